@@ -1,0 +1,1 @@
+"""VLA Lens dashboard (viser), a thin layer over `core`."""

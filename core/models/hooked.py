@@ -1,0 +1,300 @@
+"""HookedVLA: named hook points on a SmolVLA policy, TransformerLens style.
+
+Hook points (l = layer index):
+    vlm.L{l}.resid_pre    residual stream entering VLM layer l        [B, T_prefix, d_model]
+    vlm.L{l}.mlp.act      input of down_proj: the FFN "neurons"        [B, T_prefix, d_mlp]
+    vlm.L{l}.resid_post   residual stream leaving VLM layer l          [B, T_prefix, d_model]
+    expert.L{l}.…         the same three in the action expert          [B, chunk, d_expert…]
+
+SmolVLA calls its layers' submodules by hand, so forward hooks on a layer never fire. We therefore
+read resid_pre at `input_layernorm` (a pre-hook that edits its input in place, so the skip path
+sees the edit too), mlp.act at a `down_proj` pre-hook, and resid_post as `resid_mid + mlp(...)`
+at an `mlp` forward hook. VLM points fire once per new action chunk (the prefix pass); expert points
+once per denoising step. The last VLM layer's output never reaches the actions: the expert reads
+each layer's K/V, computed from that layer's *input*.
+
+A hook function is `fn(act, ctx) -> Tensor | None`; a returned tensor replaces the activation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import defaultdict
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+import torch
+
+from core.models.weights import LanguageWeights
+
+KINDS = ("resid_pre", "mlp.act", "resid_post")
+
+
+@dataclass
+class HookContext:
+    name: str
+    module: str  # "vlm" or "expert"
+    layer: int
+    kind: str
+    step: int | None  # the control step whose action chunk is being computed
+    pad_mask: torch.Tensor | None  # [B, T] valid prefix tokens (vlm points); None for the expert
+
+
+HookFn = Callable[[torch.Tensor, HookContext], "torch.Tensor | None"]
+
+
+@dataclass
+class ModelInfo:
+    name: str
+    n_vlm_layers: int
+    n_expert_layers: int
+    d_model: int
+    d_mlp: int
+    d_expert: int
+    d_expert_mlp: int
+    vocab_size: int
+    chunk_size: int
+    n_action_steps: int
+    cameras: tuple[str, ...]
+    state_dim: int
+    action_dim: int
+
+    @property
+    def steerable_vlm_layers(self) -> range:
+        return range(self.n_vlm_layers - 1)
+
+
+def parse_hook_name(name: str) -> tuple[str, int, str]:
+    module, _, rest = name.partition(".")
+    layer, _, kind = rest.partition(".")
+    if module not in ("vlm", "expert") or not layer.startswith("L") or not layer[1:].isdigit() or kind not in KINDS:
+        raise ValueError(f"hook point {name!r}: expected vlm|expert.L<layer>.{'|'.join(KINDS)}")
+    return module, int(layer[1:]), kind
+
+
+class HookedVLA:
+    """A LeRobot SmolVLA policy with its processors, named hook points and weight accessors."""
+
+    def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu"):
+        self.policy = policy.eval()
+        self.preprocessor = preprocessor
+        self.postprocessor = postprocessor
+        self.device = device
+        self.control_step: int | None = None
+        self._hooks: dict[str, list[HookFn]] = defaultdict(list)
+        self._fired: dict[str, int] = defaultdict(int)
+        self._pad_mask: torch.Tensor | None = None
+        self._resid_mid: dict[str, torch.Tensor] = {}
+        wx = policy.model.vlm_with_expert
+        self._layers = {"vlm": list(wx.get_vlm_model().text_model.layers), "expert": list(wx.lm_expert.layers)}
+        cfg = policy.config
+        tcfg = wx.config.text_config
+        self.info = ModelInfo(
+            name=name,
+            n_vlm_layers=len(self._layers["vlm"]),
+            n_expert_layers=len(self._layers["expert"]),
+            d_model=tcfg.hidden_size,
+            d_mlp=self._layers["vlm"][0].mlp.down_proj.in_features,
+            d_expert=wx.expert_hidden_size,
+            d_expert_mlp=self._layers["expert"][0].mlp.down_proj.in_features,
+            vocab_size=wx.vlm.lm_head.weight.shape[0],
+            chunk_size=cfg.chunk_size,
+            n_action_steps=cfg.n_action_steps,
+            cameras=tuple(k for k in cfg.image_features),
+            state_dim=cfg.robot_state_feature.shape[0] if cfg.robot_state_feature else 0,
+            action_dim=cfg.action_feature.shape[0],
+        )
+        self._install()
+
+    # ----- hook points -------------------------------------------------------------------------
+    def hook_names(self) -> list[str]:
+        return [f"{m}.L{l}.{k}" for m in ("vlm", "expert") for l in range(len(self._layers[m])) for k in KINDS]
+
+    def check_layer(self, module: str, layer: int) -> None:
+        n = len(self._layers.get(module, []))
+        if module not in self._layers:
+            raise ValueError(f"module {module!r}: expected 'vlm' or 'expert'")
+        if not isinstance(layer, (int, np.integer)) or not 0 <= layer < n:
+            raise IndexError(f"{module} layer {layer} out of range: valid layers are 0..{n - 1}")
+
+    def check_neuron(self, module: str, layer: int, index: int) -> None:
+        self.check_layer(module, layer)
+        n = self._layers[module][layer].mlp.down_proj.in_features
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+            raise IndexError(f"neuron {index} of {module} layer {layer} out of range: valid indices are 0..{n - 1}")
+
+    def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
+        module, layer, kind = parse_hook_name(name)
+        self.check_layer(module, layer)
+        if editing and module == "vlm" and layer == self.info.n_vlm_layers - 1 and kind != "resid_pre":
+            warnings.warn(f"{name}: the last VLM layer's output never reaches the actions (the expert reads "
+                          f"layer inputs); steering it has no effect", stacklevel=3)
+        return module, layer, kind
+
+    @contextmanager
+    def hooks(self, fwd_hooks: Iterable[tuple[str, HookFn]], editing: bool = True):
+        """Add hooks for the duration of the block; they are removed on exit and on exception."""
+        added = []
+        try:
+            for name, fn in fwd_hooks:
+                self.check_hook(name, editing)
+                self._hooks[name].append(fn)
+                added.append((name, fn))
+            yield self
+        finally:
+            for name, fn in added:
+                self._hooks[name].remove(fn)
+                if not self._hooks[name]:
+                    del self._hooks[name]
+
+    @contextmanager
+    def run_with_cache(self, names: Iterable[str]):
+        """Record detached copies of activations: cache[name] is a list, one tensor per fire."""
+        cache: dict[str, list[torch.Tensor]] = {n: [] for n in names}
+
+        def save(act, ctx):
+            cache[ctx.name].append(act.detach().clone())
+
+        with self.hooks([(n, save) for n in cache], editing=False):
+            yield cache
+
+    def fired(self) -> dict[str, int]:
+        """How often each hook point with a hook attached fired since the last reset_counts()."""
+        return dict(self._fired)
+
+    def reset_counts(self) -> None:
+        self._fired.clear()
+
+    def _run(self, name: str, act: torch.Tensor) -> torch.Tensor | None:
+        fns = self._hooks.get(name)
+        if not fns:
+            return None
+        self._fired[name] += 1
+        module, layer, kind = parse_hook_name(name)
+        ctx = HookContext(name, module, layer, kind, self.control_step, self._pad_mask if module == "vlm" else None)
+        out = act
+        for fn in list(fns):
+            new = fn(out, ctx)
+            if new is not None:
+                if new.shape != out.shape:
+                    raise ValueError(f"hook on {name} returned shape {tuple(new.shape)}, expected {tuple(out.shape)}")
+                out = new
+        return None if out is act else out
+
+    def _install(self) -> None:
+        """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
+        for module, layers in self._layers.items():
+            for l, layer in enumerate(layers):
+                pre, act, post = (f"{module}.L{l}.{k}" for k in KINDS)
+
+                def resid_pre(mod, args, name=pre):
+                    new = self._run(name, args[0])
+                    if new is not None:
+                        args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
+
+                def mlp_act(mod, args, name=act):
+                    new = self._run(name, args[0])
+                    return None if new is None else (new, *args[1:])
+
+                def resid_mid(mod, args, name=post):
+                    if name in self._hooks:
+                        self._resid_mid[name] = args[0]
+
+                def resid_post(mod, args, output, name=post):
+                    if name not in self._hooks:
+                        return None
+                    mid = self._resid_mid.pop(name)
+                    resid = mid + output
+                    new = self._run(name, resid)
+                    return None if new is None else output + (new - resid)
+
+                layer.input_layernorm.register_forward_pre_hook(resid_pre)
+                layer.mlp.down_proj.register_forward_pre_hook(mlp_act)
+                layer.post_attention_layernorm.register_forward_pre_hook(resid_mid)
+                layer.mlp.register_forward_hook(resid_post)
+
+        # Record the prefix pad mask so hooks can find the last valid token ("pos=last").
+        inner = self.policy.model
+        embed_prefix = inner.embed_prefix
+
+        def embed_prefix_recording(*args, **kwargs):
+            embs, pad_masks, att_masks = embed_prefix(*args, **kwargs)
+            self._pad_mask = pad_masks
+            return embs, pad_masks, att_masks
+
+        inner.embed_prefix = embed_prefix_recording
+
+    # ----- acting ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self.policy.reset()
+        self.control_step = None
+
+    def prepare(self, obs: dict) -> dict:
+        """A LeRobot-format observation (as from core.sim) through the policy's pre-processor."""
+        return self.preprocessor(dict(obs))
+
+    @torch.no_grad()
+    def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+        """One action (numpy [action_dim]); a new chunk is computed when the queue is empty."""
+        self.control_step = step
+        batch = self.prepare(obs)
+        action = self.policy.select_action(batch, noise=noise)
+        action = self.postprocessor(action)
+        return action.squeeze(0).cpu().numpy().astype(np.float64)
+
+    def needs_new_chunk(self) -> bool:
+        """True when the next select_action computes a new chunk (and so needs fresh images)."""
+        return self.policy._check_get_actions_condition() if hasattr(self.policy, "_queues") else True
+
+    @torch.no_grad()
+    def predict_chunk(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+        """A whole action chunk [chunk, action_dim], bypassing the queue."""
+        self.control_step = step
+        actions = self.policy.predict_action_chunk(self.prepare(obs), noise=noise)
+        return self.postprocessor(actions).squeeze(0).cpu().numpy().astype(np.float64)
+
+    @torch.no_grad()
+    def run_prefix(self, obs: dict, step: int | None = None) -> None:
+        """Only the VLM prefix pass (vlm.* hooks fire): a cheap way to read the residual stream."""
+        self.control_step = step
+        p = self.policy
+        batch = p._prepare_batch(self.prepare(obs))
+        images, img_masks = p.prepare_images(batch)
+        state = p.prepare_state(batch)
+        inner = p.model
+        embs, pad, att = inner.embed_prefix(images, img_masks, batch["observation.language.tokens"],
+                                            batch["observation.language.attention_mask"], state=state)
+        from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
+
+        inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
+                                      position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None,
+                                      inputs_embeds=[embs, None], use_cache=inner.config.use_cache,
+                                      fill_kv_cache=True)
+
+    def example_observation(self, task: str = "pick up the object and place it in the basket", seed: int = 0) -> dict:
+        """A valid synthetic LeRobot observation (random image and state), for tests and prompt pairs."""
+        g = torch.Generator().manual_seed(seed)
+        obs = {"task": task}
+        for key, feat in self.policy.config.image_features.items():
+            obs[key] = torch.rand(feat.shape, generator=g)
+        if self.policy.config.robot_state_feature:
+            obs["observation.state"] = torch.randn(self.policy.config.robot_state_feature.shape, generator=g) * 0.1
+        return obs
+
+    # ----- weights -----------------------------------------------------------------------------
+    def language_weights(self) -> LanguageWeights:
+        wx = self.policy.model.vlm_with_expert
+        text = wx.get_vlm_model().text_model
+        return LanguageWeights(
+            down_proj=[l.mlp.down_proj.weight.detach() for l in self._layers["vlm"]],
+            unembed=wx.vlm.lm_head.weight.detach(),
+            final_norm=text.norm.weight.detach(),
+            tokenizer=wx.processor.tokenizer,
+            name=self.info.name,
+        )
+
+    def mlp_weights(self, module: str, layer: int):
+        self.check_layer(module, layer)
+        return self._layers[module][layer].mlp

@@ -1,0 +1,39 @@
+"""Turn parsed steers into hooks on a HookedVLA, and prompt steers into an instruction."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+from core.steering.spec import NeuronSteer, PromptSteer, RandomSteer, SaeSteer, Steer, parse_spec
+
+
+def steer_hooks(model, steers: list[Steer]) -> list[tuple[str, callable]]:
+    """All hooks for the steers, validated up front: a bad index fails before anything runs."""
+    from core.steering.neurons import neuron_hooks
+
+    hooks = []
+    for s in steers:
+        if isinstance(s, (NeuronSteer, RandomSteer)):
+            hooks += neuron_hooks(model, s)
+        elif isinstance(s, SaeSteer):
+            from core.sae.intervene import sae_hooks
+
+            hooks += sae_hooks(model, s)
+    return hooks
+
+
+@contextmanager
+def apply_steers(model, steers: list[Steer] | str | None):
+    """`with apply_steers(model, "clamp:L25:1187@5"):` — hooks active inside, removed after."""
+    if steers is None or isinstance(steers, str):
+        steers = parse_spec(steers)
+    with model.hooks(steer_hooks(model, steers)):
+        yield model
+
+
+def steered_instruction(instruction: str, steers: list[Steer] | str | None) -> str:
+    """Prompt steers prepend their text: prompt:"move fast, " + "put the bowl…"."""
+    if steers is None or isinstance(steers, str):
+        steers = parse_spec(steers)
+    prefix = "".join(s.text for s in steers if isinstance(s, PromptSteer))
+    return prefix + instruction

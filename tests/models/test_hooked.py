@@ -1,0 +1,129 @@
+"""Hook points of the real SmolVLA classes: where they fire, what edits do, and that they clean up."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from core.steering import apply_steers
+
+
+def act(model, obs, seed=0):
+    model.reset()
+    torch.manual_seed(seed)  # the flow-matching noise
+    return model.select_action(obs)
+
+
+def test_tiny_checkpoint_loads_through_the_hub_code_path(tiny_model):
+    assert tiny_model.info.n_vlm_layers == 4 and tiny_model.info.d_model == 64
+    a = act(tiny_model, tiny_model.example_observation())
+    assert a.shape == (7,) and np.isfinite(a).all()
+
+
+def test_hook_points_fire_where_documented(tiny_model):
+    m = tiny_model
+    names = m.hook_names()
+    assert "vlm.L0.resid_pre" in names and "expert.L3.mlp.act" in names and len(names) == 2 * 4 * 3
+    with m.run_with_cache(names) as cache:
+        act(m, m.example_observation())
+    steps = m.policy.config.num_steps
+    for name in names:
+        expected = 1 if name.startswith("vlm.") else steps  # prefix once per chunk; expert per denoising step
+        assert len(cache[name]) == expected, name
+    T = cache["vlm.L0.resid_pre"][0].shape[1]
+    assert cache["vlm.L1.mlp.act"][0].shape == (1, T, 128)
+    assert cache["expert.L1.mlp.act"][0].shape[1] == m.info.chunk_size
+    # resid_post of layer l is resid_pre of layer l+1
+    torch.testing.assert_close(cache["vlm.L1.resid_post"][0], cache["vlm.L2.resid_pre"][0])
+    assert m._hooks == {}
+
+
+def test_empty_and_zero_add_are_bit_identical(tiny_model):
+    m = tiny_model
+    obs = m.example_observation()
+    base = act(m, obs)
+    with m.hooks([]):
+        assert np.array_equal(act(m, obs), base)
+    with apply_steers(m, "add:L1:5,L2:7,expert.L0:3@0"):
+        assert np.array_equal(act(m, obs), base)
+    with m.hooks([("vlm.L1.resid_post", lambda a, c: a.clone()), ("vlm.L0.resid_pre", lambda a, c: a.clone())]):
+        assert np.array_equal(act(m, obs), base)
+
+
+def test_clamp_on_real_neurons_changes_actions(embedded_model):
+    m = embedded_model
+    obs = m.example_observation("pick up the alphabet soup and place it in the basket")
+    base = act(m, obs)
+    with apply_steers(m, "clamp:L25:1187,L27:188,L24:108@10"):
+        steered = act(m, obs)
+    assert np.abs(steered - base).max() > 1e-4
+    assert np.array_equal(act(m, obs), base)  # and nothing is left behind
+
+
+def test_clamp_sets_exactly_the_chosen_neurons(tiny_model):
+    m = tiny_model
+    obs = m.example_observation()
+    with m.run_with_cache(["vlm.L1.mlp.act"]) as before:
+        act(m, obs)
+    with apply_steers(m, "clamp:L1:5,L1:9@3.5"):
+        with m.run_with_cache(["vlm.L1.mlp.act"]) as after:
+            act(m, obs)
+    b, a = before["vlm.L1.mlp.act"][0], after["vlm.L1.mlp.act"][0]
+    assert torch.all(a[..., [5, 9]] == 3.5)
+    others = [i for i in range(b.shape[-1]) if i not in (5, 9)]
+    assert torch.equal(a[..., others], b[..., others])
+
+
+def test_hooks_removed_on_exception(tiny_model):
+    m = tiny_model
+    with pytest.raises(RuntimeError, match="boom"):
+        with m.hooks([("vlm.L1.mlp.act", lambda a, c: a * 0)]):
+            raise RuntimeError("boom")
+    assert m._hooks == {}
+    with pytest.raises(ZeroDivisionError):
+        with m.hooks([("vlm.L1.mlp.act", lambda a, c: 1 / 0)]):
+            act(m, m.example_observation())
+    assert m._hooks == {}
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("clamp:L4:1@5", r"vlm layer 4 out of range: valid layers are 0\.\.3"),
+    ("clamp:L1:128@5", r"neuron 128 of vlm layer 1 out of range: valid indices are 0\.\.127"),
+    ("clamp:expert.L9:1@5", r"expert layer 9 out of range: valid layers are 0\.\.3"),
+    ("random:L7@5#0", r"vlm layer 7 out of range"),
+])
+def test_out_of_range_fails_loudly(tiny_model, spec, message):
+    with pytest.raises(IndexError, match=message):
+        with apply_steers(tiny_model, spec):
+            pass
+    assert tiny_model._hooks == {}
+
+
+def test_bad_hook_name_and_inert_layer_warning(tiny_model):
+    with pytest.raises(ValueError, match="hook point 'vlm.L1.attn'"):
+        with tiny_model.hooks([("vlm.L1.attn", lambda a, c: None)]):
+            pass
+    with pytest.warns(UserWarning, match="last VLM layer"):
+        with apply_steers(tiny_model, "clamp:L3:1@5"):
+            pass
+
+
+def test_embedded_language_backbone_is_real_smollm2(embedded_model):
+    """The VLM text model carries SmolLM2-135M's weights: greedy decoding knows Paris."""
+    wx = embedded_model.policy.model.vlm_with_expert
+    tok = wx.processor.tokenizer
+    text = wx.get_vlm_model().text_model
+    ids = tok("The capital of France is", return_tensors="pt").input_ids
+    with torch.no_grad():
+        for _ in range(2):
+            h = text(input_ids=ids).last_hidden_state
+            nxt = wx.vlm.lm_head(h[:, -1]).argmax(-1, keepdim=True)
+            ids = torch.cat([ids, nxt], 1)
+    assert tok.decode(ids[0, -2:]).startswith(" Paris")
+
+
+def test_language_weights_match_the_modules(embedded_model):
+    w = embedded_model.language_weights()
+    assert w.n_layers == 30 and w.d_mlp == 1536 and w.unembed.shape[1] == 576
+    assert w.down_proj[25].shape == (576, 1536)
