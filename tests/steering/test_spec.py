@@ -1,0 +1,65 @@
+"""The steering spec grammar: exact round trips and clear errors."""
+
+from __future__ import annotations
+
+import pytest
+
+from core.steering.spec import (NeuronRef, NeuronSteer, PromptSteer, RandomSteer, SaeSteer, SpecError, Window,
+                                format_spec, parse_spec, with_alpha)
+
+CANONICAL = [
+    "clamp:L25:1187,L27:188@5",
+    "add:L25:1187@-3",
+    'prompt:"move fast, "',
+    "random:5@5#3",
+    "random:5/L21-26@5#3",
+    "random:L26,L23,L25@2.5#7",
+    "sae:L16:F345@8",
+    "sae:L16:v=open_close@4",
+    "sae:L12:v=vectors/oc.safetensors@-2",
+    "sae:L12:F1,F2@0.5[pos=last,mode=set,err=drop]",
+    "clamp:expert.L3:40@1[pos=last,steps=0-20]",
+    'clamp:L1:2@5;prompt:"a; b"',
+    "add:L2:3@0.1",
+]
+
+
+@pytest.mark.parametrize("text", CANONICAL)
+def test_round_trip(text):
+    steers = parse_spec(text)
+    assert format_spec(steers) == text
+    assert parse_spec(format_spec(steers)) == steers
+
+
+def test_parsed_values():
+    (s,) = parse_spec("clamp:L25:1187,expert.L3:7@5[steps=2-9]")
+    assert s == NeuronSteer("clamp", (NeuronRef(25, 1187), NeuronRef(3, 7, "expert")), 5.0, Window("all", (2, 9)))
+    assert s.neurons[1].hook_name == "expert.L3.mlp.act"
+    assert s.window.active(2) and not s.window.active(9)
+    assert parse_spec("random:L21,L21,L24@5#2") == [RandomSteer(alpha=5.0, seed=2, layers=(21, 21, 24))]
+    assert parse_spec('prompt:"move fast, "') == [PromptSteer("move fast, ")]
+    assert parse_spec("none") == [] and parse_spec("") == [] and format_spec([]) == "none"
+    assert parse_spec(["clamp:L1:1@1", "sae:L2:F3@4"])[1] == SaeSteer(layer=2, alpha=4.0, features=(3,))
+    assert with_alpha(parse_spec("clamp:L1:1@1")[0], 7).alpha == 7.0
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("clamp:L25:x@5", "neuron 'L25:x'"),
+    ("clamp:L25:1@nan", "must be finite"),
+    ("clamp:L25:1@inf", "must be finite"),
+    ("clamp:L25:1", "needs '@alpha'"),
+    ("random:5@5", "needs '#seed'"),
+    ("random:0@5#1", "count 0"),
+    ("random:5/L26-21@5#1", "layer range"),
+    ("sae:L1:G3@1", "feature 'G3'"),
+    ("sae:L1:v=x@1[mode=set]", "mode=set applies to features"),
+    ("foo:bar", "steer kind 'foo'"),
+    ("clamp:L1:1@1[pos=mid]", "pos='mid'"),
+    ("clamp:L1:1@1[steps=5-5]", "steps='5-5'"),
+    ("clamp:L1:1@1[color=red]", "option 'color=red'"),
+    ("prompt:abc", "double quotes"),
+    ('prompt:"abc', "unterminated quote"),
+])
+def test_errors_name_the_bad_value(bad, message):
+    with pytest.raises(SpecError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        parse_spec(bad)
