@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 EMBEDDED = "embedded"
 
 
@@ -18,4 +21,6 @@ def load_model(name_or_dir: str | None = None, device: str | None = None):
     else:
         path, name = name_or_dir, name_or_dir
     policy, pre, post = load_smolvla(path, device)
-    return HookedVLA(policy, pre, post, name=name, device=device)
+    extra = Path(path) / "vlalens.json"
+    state_keys = json.loads(extra.read_text()).get("state_keys") if extra.exists() else None
+    return HookedVLA(policy, pre, post, name=name, device=device, state_keys=state_keys)

@@ -77,8 +77,12 @@ def parse_hook_name(name: str) -> tuple[str, int, str]:
 class HookedVLA:
     """A LeRobot SmolVLA policy with its processors, named hook points and weight accessors."""
 
-    def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu"):
+    def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu",
+                 state_keys: list[str] | None = None):
         self.policy = policy.eval()
+        # observation.state is these observation entries concatenated (the embedded policy also
+        # reads observation.environment_state: privileged object positions).
+        self.state_keys = list(state_keys or ["observation.state"])
         self.preprocessor = preprocessor
         self.postprocessor = postprocessor
         self.device = device
@@ -233,7 +237,13 @@ class HookedVLA:
 
     def prepare(self, obs: dict) -> dict:
         """A LeRobot-format observation (as from core.sim) through the policy's pre-processor."""
-        return self.preprocessor(dict(obs))
+        obs = dict(obs)
+        if self.state_keys != ["observation.state"]:
+            missing = [k for k in self.state_keys if k not in obs]
+            if missing:
+                raise KeyError(f"this model's state needs {self.state_keys}; the observation lacks {missing}")
+            obs["observation.state"] = torch.cat([torch.as_tensor(obs[k]).float() for k in self.state_keys], -1)
+        return self.preprocessor(obs)
 
     @torch.no_grad()
     def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
@@ -280,7 +290,10 @@ class HookedVLA:
         for key, feat in self.policy.config.image_features.items():
             obs[key] = torch.rand(feat.shape, generator=g)
         if self.policy.config.robot_state_feature:
-            obs["observation.state"] = torch.randn(self.policy.config.robot_state_feature.shape, generator=g) * 0.1
+            n = self.policy.config.robot_state_feature.shape[0]
+            obs["observation.state"] = torch.randn(n, generator=g) * 0.1
+            if len(self.state_keys) > 1:  # the robot's 8-D state, the rest as environment state
+                obs["observation.state"], obs["observation.environment_state"] = obs["observation.state"].split([8, n - 8])
         return obs
 
     # ----- weights -----------------------------------------------------------------------------

@@ -194,6 +194,9 @@ def materialize(verbose: bool = True) -> Path:
     policy.save_pretrained(tmp)
     pre.save_pretrained(tmp)
     post.save_pretrained(tmp)
+    # How to build observation.state from a sim observation (see HookedVLA.prepare).
+    (tmp / "vlalens.json").write_text(json.dumps({"state_keys": meta.get("state_keys", ["observation.state"]),
+                                                  "task": {k: meta[k] for k in ("suite", "task") if k in meta}}))
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
     return out

@@ -1,0 +1,86 @@
+"""Live metrics: uPlot series (speed, eef height, gripper opening) + an HTML line of scalars.
+
+uPlot, not plotly: a plotly update resends the whole figure; here each update is a few arrays, and we
+throttle to ~5 Hz so a fast rollout does not flood the websocket."""
+
+from __future__ import annotations
+
+import html
+import time
+
+import numpy as np
+
+
+class MetricsPanel:
+    def __init__(self, gui, period_s: float = 0.2):
+        self.period_s, self._last_send = period_s, 0.0
+        with gui.add_folder("Live metrics"):
+            self.summary = gui.add_html("<i>no rollout yet</i>")
+            empty = (np.zeros(0),) * 4
+            self.plot = gui.add_uplot(empty, (
+                {"label": "step"},
+                {"label": "speed ×100", "stroke": "#d62728", "width": 2},
+                {"label": "eef z", "stroke": "#1f77b4", "width": 2},
+                {"label": "gripper open", "stroke": "#2ca02c", "width": 2},
+            ), title="rollout", aspect=1.6)
+            self.delta = gui.add_html("")
+        self.reset()
+
+    def reset(self) -> None:
+        self.t, self.speed, self.z, self.grip, self.cmd = [], [], [], [], []
+        self.success, self.prev = False, None
+        self.plot.data = (np.zeros(0),) * 4
+
+    def add(self, rec: dict, force: bool = False) -> None:
+        pos = np.array([rec["eef_x"], rec["eef_y"], rec["eef_z"]])
+        self.speed.append(0.0 if self.prev is None else float(np.linalg.norm(pos - self.prev)))
+        self.prev = pos
+        self.t.append(rec["step"])
+        self.z.append(float(rec["eef_z"]))
+        self.grip.append(float(rec["gripper_open"]))
+        self.cmd.append(float(rec["gripper_cmd"]))
+        self.success = bool(rec["success_so_far"])
+        now = time.perf_counter()
+        if force or now - self._last_send >= self.period_s:
+            self.flush()
+            self._last_send = now
+
+    def values(self) -> dict:
+        cmd = np.array(self.cmd)
+        closed = int((cmd >= 0).sum())
+        return dict(steps=len(self.t), speed=float(np.mean(self.speed)) if self.speed else 0.0,
+                    eef_z=self.z[-1] if self.z else 0.0, gripper=self.grip[-1] if self.grip else 0.0,
+                    open_ratio=float((cmd < 0).sum() / closed) if closed else float("inf"), success=self.success)
+
+    def flush(self) -> None:
+        v = self.values()
+        self.plot.data = (np.array(self.t, float), np.array(self.speed) * 100, np.array(self.z), np.array(self.grip))
+        state = "open" if v["gripper"] > 0.5 else "closed"
+        self.summary.content = (
+            f"<div id='vlalens-metrics' style='font:12px monospace'>steps {v['steps']} · speed {v['speed']:.4f} m/step · "
+            f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
+            f"success {'yes' if v['success'] else 'no'}</div>")
+
+    def show_delta(self, base: dict, steered: dict) -> None:
+        """Compare: steered − baseline for each rollout metric."""
+        keys = ("mean_disp", "max_height", "open_ratio", "success", "steps")
+        rows = "".join(
+            f"<tr><td>{k}</td><td>{_fmt(base.get(k))}</td><td>{_fmt(steered.get(k))}</td>"
+            f"<td>{_fmt(_diff(steered.get(k), base.get(k)))}</td></tr>" for k in keys)
+        self.delta.content = ("<table style='font:12px monospace'><tr><th>metric</th><th>baseline</th><th>steered</th>"
+                              f"<th>Δ</th></tr>{rows}</table>")
+
+
+def _diff(a, b):
+    try:
+        return float(a) - float(b)
+    except (TypeError, ValueError):
+        return None
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, bool):
+        return str(x)
+    return html.escape(f"{x:.4g}" if isinstance(x, float) else str(x))

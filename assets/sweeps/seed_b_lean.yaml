@@ -1,0 +1,18 @@
+# Seed B's lean sweep (Table 1): single neurons at alpha 10 and prompt variants, task 0.
+name: seed_b_lean
+model: embedded
+horizon: 600
+seeds: [42]
+tasks:
+  - {suite: libero_10, task: 0, inits: 10}
+alphas: [10]
+conditions:
+  - {name: baseline}
+  - {name: prompt_fast, spec: 'prompt:"move fast, "'}
+  - {name: prompt_slow, spec: 'prompt:"move slowly, "'}
+  - {name: prompt_high, spec: 'prompt:"move high, "'}
+  - {name: prompt_low, spec: 'prompt:"move low, "'}
+  - {name: random_L26, spec: "random:L26@10#0", draws: 20}
+  - {name: fast_L25_1187, spec: "clamp:L25:1187@10", control: random_L26}
+  - {name: slow_L19_1207, spec: "clamp:L19:1207@10", control: random_L26}
+  - {name: up_L28_1490, spec: "clamp:L28:1490@10", control: random_L26}

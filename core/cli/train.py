@@ -1,0 +1,65 @@
+"""`vlalens train-embedded`: rebuild the embedded policy's action expert from scripted demos."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train-embedded", help="record scripted LIBERO demos and train the embedded action expert")
+    p.add_argument("--suite", default="libero_object")
+    p.add_argument("--task", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=60, help="successful demonstrations to record")
+    p.add_argument("--steps", type=int, default=2500, help="optimizer steps")
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--seed", type=int, default=0, help="data and training seed")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (1 is fastest for the tiny expert and on a loaded machine)")
+    p.add_argument("--work", default=None, help="dataset and logs (default: <cache>/train-embedded)")
+    p.add_argument("--out", default=None, help="checkpoint dir (default: assets/embedded)")
+    p.add_argument("--dataset", nargs="*", default=None,
+                   help="train on these recorded datasets (from `vlalens record-demos`) instead of recording")
+    p.set_defaults(func=run)
+    p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
+    p.add_argument("--suite", default="libero_object")
+    p.add_argument("--task", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0, help="draws the manner words")
+    p.add_argument("--first-init", type=int, default=0, help="init states are cycled from this one")
+    p.add_argument("--out", required=True, help="dataset root (replaced)")
+    p.set_defaults(func=record_demos)
+
+
+def record_demos(args) -> int:
+    from tqdm import tqdm
+
+    from core.models.embedded.demos import record
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes {args.episodes} must be at least 1")
+    bar = tqdm(total=args.episodes, desc="scripted demos")
+    _, stats = record(Path(args.out), args.suite, args.task, args.episodes, seed=args.seed,
+                      first_init=args.first_init, progress=lambda st: bar.update(1))
+    bar.close()
+    print(json.dumps(stats))
+    return 0
+
+
+def run(args) -> int:
+    import torch
+
+    from core.models.embedded.build import ASSET_DIR
+    from core.models.embedded.smollm2 import cache_dir
+    from core.models.embedded.train import train_embedded
+
+    for name in ("episodes", "steps", "batch", "threads"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} {getattr(args, name)} must be at least 1")
+    torch.set_num_threads(args.threads)
+    work = Path(args.work) if args.work else cache_dir() / "train-embedded"
+    meta = train_embedded(work, Path(args.out) if args.out else ASSET_DIR, args.suite, args.task, args.episodes,
+                          args.steps, batch=args.batch, seed=args.seed,
+                          datasets=[Path(d) for d in args.dataset] if args.dataset else None)
+    print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
+    return 0

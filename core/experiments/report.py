@@ -1,0 +1,182 @@
+"""`vlalens report DIR`: per-condition statistics of a sweep as HTML (plotly.js inline: the machine is
+offline) plus CSV files next to it.
+
+Tables follow seed B's Tables 1–3 (condition, avg displacement m/step mean ± sd, max height mean ± sd,
+d_spd vs baseline, success k/n), with bootstrap 95 % CIs on every d, a Wilson interval on success, and
+d vs the matched random-draw distribution (all rollouts of the condition's control — its `control:` key,
+else the first random:… condition — at the same task and α). The figure is seed A's Fig. 3: open/closed
+gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from core.experiments.stats import d_with_ci, mean_sd, ratio_with_ci, wilson
+
+
+def _baseline_name(df) -> str | None:
+    names = df.loc[df["spec"] == "none", "condition"].unique().tolist()
+    return "baseline" if "baseline" in names else (names[0] if names else None)
+
+
+def _random_names(df) -> list[str]:
+    return list(dict.fromkeys(df.loc[df["spec"].str.contains(r"(?:^|;)random:", regex=True), "condition"]))
+
+
+def condition_order(df, base: str | None, plan: list[str] | None = None) -> list[str]:
+    """The sweep file's condition order when known (df.attrs["conditions"]), baseline first."""
+    seen = list(dict.fromkeys(df["condition"]))
+    plan = [c for c in (plan or df.attrs.get("conditions") or sorted(seen)) if c in seen]
+    order = plan + [c for c in seen if c not in plan]
+    return ([base] if base in order else []) + [c for c in order if c != base]
+
+
+def summarize(df, n_boot: int = 2000, seed: int = 0):
+    """One row per (suite, task, condition, alpha) with every statistic; df = the results table."""
+    import pandas as pd
+
+    ok = df[df["error"].isna()]
+    base = _baseline_name(df)
+    order = condition_order(df, base)
+    randoms = _random_names(df)
+    rows = []
+    for (suite, task), g in df.groupby(["suite", "task"], sort=True):
+        gok = ok[(ok["suite"] == suite) & (ok["task"] == task)]
+        b = gok[gok["condition"] == base] if base else gok.iloc[:0]
+        cells = g[["condition", "alpha"]].drop_duplicates()
+        cells = cells.assign(o=cells["condition"].map(order.index)).sort_values(["o", "alpha"], na_position="first")
+        for cond, alpha in zip(cells["condition"], cells["alpha"]):
+            same_alpha = (gok["alpha"] == alpha) if not pd.isna(alpha) else gok["alpha"].isna()
+            c = gok[(gok["condition"] == cond) & same_alpha]
+            all_c = g[(g["condition"] == cond) & ((g["alpha"] == alpha) if not pd.isna(alpha) else g["alpha"].isna())]
+            ctrl_names = [x for x in all_c["control"].dropna().unique()] or randoms[:1]
+            ctrl = gok[gok["condition"].isin(ctrl_names) & same_alpha] if cond not in randoms else gok.iloc[:0]
+            k, n = int(c["success"].sum()), len(c)
+            row = dict(suite=suite, task=int(task), condition=cond, alpha=alpha,
+                       label=cond if pd.isna(alpha) else f"{cond} α={alpha:g}", n=n, failed=len(all_c) - n,
+                       success_k=k, success_rate=k / n if n else math.nan)
+            row["success_lo"], row["success_hi"] = wilson(k, n)
+            for m in ("mean_disp", "max_height"):
+                row[f"{m}_mean"], row[f"{m}_sd"], _ = mean_sd(c[m])
+            row["open_ratio"], row["open_ratio_lo"], row["open_ratio_hi"] = ratio_with_ci(
+                c["open_steps"], c["closed_steps"], n_boot=n_boot, seed=seed)
+            for tag, ref in (("base", b if cond != base else b.iloc[:0]), ("rand", ctrl)):
+                for m, short in (("mean_disp", "spd"), ("max_height", "ht")):
+                    d = d_with_ci(c[m], ref[m], n_boot=n_boot, seed=seed) if len(ref) else (math.nan,) * 3
+                    row[f"d_{short}_{tag}"], row[f"d_{short}_{tag}_lo"], row[f"d_{short}_{tag}_hi"] = d
+            if len(ctrl) and "draw" in ctrl and ctrl["draw"].notna().any() and n:
+                # Where the condition's mean speed falls among the per-draw means of its random control.
+                draws = ctrl.groupby("draw")["mean_disp"].mean().to_numpy()
+                row["spd_pct_of_draws"] = float((draws < c["mean_disp"].mean()).mean() * 100)
+                row["n_draws"] = len(draws)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _fmt(x, digits=5) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _d(row, key) -> str:
+    d, lo, hi = row[key], row[f"{key}_lo"], row[f"{key}_hi"]
+    if d is None or math.isnan(d):
+        return "—"
+    ci = "" if math.isnan(lo) else f" [{lo:+.2f}, {hi:+.2f}]"
+    return f"{d:+.2f}{ci}"
+
+
+def _pct(row) -> str:
+    """Where the condition's mean speed ranks among its random control's per-draw means."""
+    p = row.get("spd_pct_of_draws")
+    return "" if p is None or math.isnan(p) else f" (above {p:.0f} % of {int(row['n_draws'])} draws)"
+
+
+def _table(s) -> str:
+    head = ["Condition", "Avg Disp. (m/step)", "Max Ht. (m)", "d_spd vs base [95% CI]", "d_spd vs random",
+            "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "failed"]
+    out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    for _, r in s.iterrows():
+        succ = f"{r.success_k}/{r.n}" + ("" if r.n == 0 else f" [{r.success_lo:.2f}, {r.success_hi:.2f}]")
+        ratio = _fmt(r.open_ratio, 2) + ("" if math.isnan(r.open_ratio_lo) else
+                                         f" [{r.open_ratio_lo:.2f}, {r.open_ratio_hi:.2f}]")
+        cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}",
+                 f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base"),
+                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, ratio, str(r.failed)]
+        out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
+    return "\n".join(out + ["</table>"])
+
+
+def _ratio_figure(s, base_name):
+    """Seed A, Fig. 3: open/closed gripper-step ratio vs α, one line per steered condition, baseline as a
+    dashed level with its CI band."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
+    for (suite, task), g in s.groupby(["suite", "task"]):
+        where = f"{suite}/{task}"
+        base = g[g["condition"] == base_name]
+        for cond, c in g[g["alpha"].notna()].groupby("condition", sort=False):
+            c = c.sort_values("alpha")
+            fig.add_trace(go.Scatter(x=c["alpha"], y=c["open_ratio"], mode="lines+markers", name=f"{cond} ({where})",
+                                     error_y=dict(type="data", symmetric=False,
+                                                  array=(c["open_ratio_hi"] - c["open_ratio"]).clip(lower=0),
+                                                  arrayminus=(c["open_ratio"] - c["open_ratio_lo"]).clip(lower=0))))
+        for _, b in base.iterrows():
+            fig.add_hline(y=b["open_ratio"], line_dash="dash", annotation_text=f"{b['label']} ({where})")
+    fig.update_layout(title="Gripper open/closed step ratio vs α (seed A, Fig. 3); error bars: bootstrap 95 % CI",
+                      xaxis_title="α", yaxis_title="open steps / closed steps", template="plotly_white", height=480)
+    return fig
+
+
+def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot: int = 2000, seed: int = 0) -> dict:
+    """Write the HTML report and summary.csv / open_ratio.csv / failures.csv next to it; returns paths."""
+    from core.experiments.sweep import ResultStore
+
+    results_dir = Path(results_dir)
+    df = ResultStore(results_dir).rollouts()
+    if df is None or not len(df):
+        raise FileNotFoundError(f"no results in {str(results_dir)!r} (expected rollouts.parquet or parts/rollouts/)")
+    out = Path(out) if out else results_dir / "report.html"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plan = results_dir / "sweep.yaml"
+    if plan.is_file():  # the sweep file copied in by run_sweep: its condition order
+        import yaml
+
+        df.attrs["conditions"] = [c.get("name") for c in (yaml.safe_load(plan.read_text()) or {}).get("conditions", [])]
+    s = summarize(df, n_boot=n_boot, seed=seed)
+    base = _baseline_name(df)
+    paths = {"html": out, "summary_csv": out.with_name(out.stem + "_summary.csv"),
+             "ratio_csv": out.with_name(out.stem + "_open_ratio.csv"),
+             "failures_csv": out.with_name(out.stem + "_failures.csv")}
+    s.to_csv(paths["summary_csv"], index=False)
+    s[["suite", "task", "condition", "alpha", "n", "open_ratio", "open_ratio_lo", "open_ratio_hi"]].to_csv(
+        paths["ratio_csv"], index=False)
+    fails = df[df["error"].notna()][["rollout_id", "suite", "task", "init", "seed", "condition", "spec", "error"]]
+    fails.to_csv(paths["failures_csv"], index=False)
+
+    ordered = s
+    fig = _ratio_figure(s, base)
+    parts = [f"<h1>VLA Lens sweep report</h1><p>{len(df)} rollouts ({len(fails)} failed) from "
+             f"<code>{html.escape(str(results_dir))}</code>; models: {html.escape(', '.join(df['model'].unique()))}; "
+             f"code: {html.escape(', '.join(df['code_version'].dropna().unique()))}. Displacement = mean end-effector "
+             f"distance per control step (m); d = Cohen's d with pooled sd; CIs: seeded percentile bootstrap "
+             f"({n_boot} resamples) and Wilson for success.</p>"]
+    for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
+        parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))
+    parts.append(fig.to_html(full_html=False, include_plotlyjs=True))
+    if len(fails):
+        parts.append("<h2>Failed rollouts</h2><pre>" + html.escape(
+            "\n".join(f"{r.condition} init={r.init} seed={r.seed}: {str(r.error).splitlines()[0]}"
+                      for r in fails.itertuples())) + "</pre>")
+    style = ("<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin-bottom:1.5em}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}</style>")
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>VLA Lens report</title>{style}</head>"
+                   f"<body>{''.join(parts)}</body></html>", encoding="utf-8")
+    tmp.replace(out)
+    return {k: str(v) for k, v in paths.items()}

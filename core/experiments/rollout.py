@@ -1,0 +1,186 @@
+"""Closed-loop rollouts: policy ↔ LIBERO for N control steps (or until success), with per-step records.
+
+Step k's record is the state *after* action k was applied (t = (k+1)·dt); the initial state (after
+reset) is kept apart and counts for displacement and height. Camera images are rendered only when the
+policy is about to compute a new chunk: renders are 5–15× a physics step and queued actions never
+look at them.
+
+Determinism: torch (flow-matching noise) and numpy are seeded from the rollout seed and the env is
+reset with it, so the same seed + init + no steer (or an α = 0 add steer) replays bit for bit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+CONTROL_DT = 0.05  # LIBERO runs its controller at 20 Hz
+
+
+@dataclass
+class SimParams:
+    suite: str = "libero_object"
+    task: int = 0
+    init: int = 0
+    seed: int = 0
+
+
+@dataclass
+class Rollout:
+    rollout_id: str
+    metrics: dict  # mean_disp, max_height, success, steps, open_steps, closed_steps, open_ratio, wall_s
+    steps: "pd.DataFrame"  # one row per control step (DESIGN.md per-step schema)  # noqa: F821
+    poses: "pd.DataFrame | None"  # rollout_id, step, body, px..pz, qw..qz; step -1 = initial state  # noqa: F821
+    fired: dict[str, int]  # hook point -> times it fired during the rollout
+    instruction: str = ""
+    spec: str = "none"
+    stopped: bool = False  # stop_event ended it early
+    timing: dict = field(default_factory=dict)  # seconds in env / policy / total (for the benchmark)
+
+
+def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> dict:
+    """Metrics of one trajectory. eef: [N+1, 3] positions incl. the initial one; gripper_cmd: [N]
+    (LIBERO: < 0 opens, > 0 closes). mean_disp = mean ‖Δeef‖ per step (seed B's speed proxy);
+    max_height = max eef z; open_ratio = open steps / closed steps (seed A, Fig. 3; inf if never closed)."""
+    eef = np.asarray(eef, dtype=np.float64)
+    cmd = np.asarray(gripper_cmd, dtype=np.float64)
+    if eef.ndim != 2 or eef.shape[1] != 3 or len(eef) != len(cmd) + 1 or len(cmd) < 1:
+        raise ValueError(f"eef must be [N+1, 3] and gripper_cmd [N] with N >= 1; got {eef.shape}, {cmd.shape}")
+    disp = np.linalg.norm(np.diff(eef, axis=0), axis=1)
+    open_steps, closed_steps = int((cmd < 0).sum()), int((cmd >= 0).sum())
+    ratio = open_steps / closed_steps if closed_steps else float("inf")
+    return dict(mean_disp=float(disp.mean()), max_height=float(eef[:, 2].max()), success=bool(success),
+                steps=len(cmd), open_steps=open_steps, closed_steps=closed_steps, open_ratio=ratio)
+
+
+def _check_args(steps, seed, on_step, stop_event):
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps={steps!r} is invalid: expected an int >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+        raise ValueError(f"seed={seed!r} is invalid: expected an int in [0, 2**32)")
+    if on_step is not None and not callable(on_step):
+        raise ValueError(f"on_step={on_step!r} is not callable")
+    if stop_event is not None and not hasattr(stop_event, "is_set"):
+        raise ValueError("stop_event must be a threading.Event (or have is_set())")
+
+
+def _poses_rows(poses: dict, step: int) -> list[tuple]:
+    return [(step, name, *p, *q) for name, (p, q) in poses.items()]
+
+
+def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: str | None = None,
+                seed: int = 0, record_poses: bool = True, on_step: Callable | None = None,
+                stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None) -> Rollout:
+    """Run `model` closed loop in a LiberoSim (or build one from SimParams/dict in this thread and close
+    it after). A given sim is reset to `init` (default: its current init) with `seed`. `steers`: a spec
+    string or parsed steers. Stops after `steps` steps, on success, at the sim's max_steps, or within one
+    step of `stop_event.set()`. `on_step(record, poses)` is called after every step."""
+    import pandas as pd
+    import torch
+
+    from core.steering.apply import apply_steers, steered_instruction
+    from core.steering.spec import format_spec, parse_spec
+
+    _check_args(steps, seed, on_step, stop_event)
+    steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
+    spec = format_spec(steers)
+
+    own_sim = not hasattr(sim_or_params, "step")
+    if own_sim:
+        from core.sim.libero import LiberoSim
+
+        p = sim_or_params if isinstance(sim_or_params, SimParams) else SimParams(**dict(sim_or_params or {}))
+        sim = LiberoSim(p.suite, p.task, p.init if init is None else init, seed=seed, max_steps=min(steps, 990))
+    else:
+        sim = sim_or_params
+        sim.reset(init=init, seed=seed)
+    try:
+        return _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
+                     rollout_id, apply_steers, steered_instruction, pd, torch)
+    finally:
+        if own_sim:
+            sim.close()
+
+
+def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
+          rollout_id, apply_steers, steered_instruction, pd, torch) -> Rollout:
+    t_start = time.perf_counter()
+    instr = steered_instruction(instruction if instruction is not None else sim.instruction, steers)
+    n = min(steps, sim.max_steps - sim.steps)
+    if n < 1:
+        raise ValueError(f"the sim's episode is over (max_steps={sim.max_steps}); reset it first")
+    # Global RNGs: SmolVLA draws its flow-matching noise from torch's default generator.
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    model.reset()
+    model.reset_counts()
+
+    eef = [sim.eef_pos]
+    cols: dict[str, list] = {k: [] for k in ("step", "t", "gripper_open", "gripper_cmd", "success_so_far",
+                                             "chunk_start", "hooks_fired")}
+    actions, qpos = [], []
+    pose_rows = _poses_rows(sim.body_poses(), -1) if record_poses else []
+    t_env = t_policy = 0.0
+    stopped = False
+    fired_total = 0
+    with apply_steers(model, steers):
+        for k in range(n):
+            if stop_event is not None and stop_event.is_set():
+                stopped = True
+                break
+            chunk = bool(model.needs_new_chunk())
+            t0 = time.perf_counter()
+            obs = sim.observation(render=chunk)
+            obs["task"] = [instr]
+            t1 = time.perf_counter()
+            action = model.select_action(obs, step=k)
+            t2 = time.perf_counter()
+            sim.step(action)
+            t3 = time.perf_counter()
+            t_env += (t1 - t0) + (t3 - t2)
+            t_policy += t2 - t1
+
+            fired_now = sum(model.fired().values())
+            pos = sim.eef_pos
+            eef.append(pos)
+            actions.append(np.asarray(action, dtype=np.float64))
+            qpos.append(sim.qpos)
+            for key, val in (("step", k), ("t", (k + 1) * CONTROL_DT), ("gripper_open", sim.gripper_opening),
+                             ("gripper_cmd", float(action[6])), ("success_so_far", bool(sim.success)),
+                             ("chunk_start", chunk), ("hooks_fired", fired_now - fired_total)):
+                cols[key].append(val)
+            fired_total = fired_now
+            poses = sim.body_poses() if (record_poses or on_step is not None) else None
+            if record_poses:
+                pose_rows += _poses_rows(poses, k)
+            if on_step is not None:
+                rec = {key: v[-1] for key, v in cols.items()}
+                rec.update(rollout_id=rollout_id, eef_x=pos[0], eef_y=pos[1], eef_z=pos[2],
+                           **{f"action_{i}": float(a) for i, a in enumerate(action)})
+                on_step(rec, poses)
+            if sim.success:
+                break
+    if not actions:
+        raise RuntimeError("rollout stopped before its first step (stop_event was already set)")
+
+    eef_arr = np.array(eef)
+    act = np.array(actions)
+    table = {"rollout_id": rollout_id, **cols}
+    table.update({f"eef_{c}": eef_arr[1:, i] for i, c in enumerate("xyz")})
+    table.update({f"action_{i}": act[:, i] for i in range(act.shape[1])})
+    qp = np.array(qpos)
+    table.update({f"qpos_{i}": qp[:, i] for i in range(qp.shape[1])})
+    steps_df = pd.DataFrame(table)
+    poses_df = None
+    if record_poses:
+        poses_df = pd.DataFrame(pose_rows, columns=["step", "body", "px", "py", "pz", "qw", "qx", "qy", "qz"])
+        poses_df.insert(0, "rollout_id", rollout_id)
+    metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
+    wall = time.perf_counter() - t_start
+    metrics["wall_s"] = wall
+    return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), instr, spec, stopped,
+                   timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)))

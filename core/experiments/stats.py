@@ -1,0 +1,94 @@
+"""Small, explicit statistics for rollout comparisons: mean ± sd, Wilson intervals, Cohen's d with a
+pooled sd, and seeded percentile bootstraps. NaNs (failed rollouts) are dropped, never imputed."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+
+def _clean(x) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64).ravel()
+    return a[~np.isnan(a)]
+
+
+def mean_sd(x) -> tuple[float, float, int]:
+    """(mean, sample sd with ddof=1, n); sd is nan for n < 2, both nan for n = 0."""
+    a = _clean(x)
+    if len(a) == 0:
+        return math.nan, math.nan, 0
+    return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else math.nan, len(a)
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for k successes out of n (95 % by default); (nan, nan) for n = 0."""
+    if n < 0 or not 0 <= k <= n:
+        raise ValueError(f"wilson: need 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def cohens_d(a, b) -> float:
+    """(mean(a) - mean(b)) / pooled sd, pooled = sqrt(((na-1)sa² + (nb-1)sb²) / (na+nb-2)).
+    nan when either group has < 2 values or both have zero spread and equal means; ±inf when the
+    spread is zero but the means differ (an exact, infinitely 'large' effect: report it, don't hide it)."""
+    a, b = _clean(a), _clean(b)
+    na, nb = len(a), len(b)
+    if na < 2 or nb < 2:
+        return math.nan
+    pooled = math.sqrt(((na - 1) * a.var(ddof=1) + (nb - 1) * b.var(ddof=1)) / (na + nb - 2))
+    diff = float(a.mean() - b.mean())
+    if pooled == 0:
+        return math.nan if diff == 0 else math.copysign(math.inf, diff)
+    return diff / pooled
+
+
+def bootstrap_ci(stat: Callable[..., float], samples: Sequence, n_boot: int = 2000, level: float = 0.95,
+                 seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap CI of stat(*samples), each sample resampled independently with replacement
+    (seeded: the same data and seed give the same interval). Non-finite replicates are dropped."""
+    if not 0 < level < 1 or n_boot < 1:
+        raise ValueError(f"bootstrap_ci: need 0 < level < 1 and n_boot >= 1, got {level}, {n_boot}")
+    groups = [_clean(s) for s in samples]
+    if any(len(g) == 0 for g in groups):
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    reps = np.empty(n_boot)
+    for i in range(n_boot):
+        reps[i] = stat(*(g[rng.integers(0, len(g), len(g))] for g in groups))
+    reps = reps[np.isfinite(reps)]
+    if len(reps) < max(10, n_boot // 10):  # mostly degenerate resamples: no honest interval
+        return math.nan, math.nan
+    lo, hi = np.quantile(reps, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def d_with_ci(a, b, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Cohen's d of a vs b and its bootstrap 95 % CI: (d, lo, hi)."""
+    d = cohens_d(a, b)
+    lo, hi = bootstrap_ci(cohens_d, [a, b], n_boot=n_boot, seed=seed) if math.isfinite(d) else (math.nan, math.nan)
+    return d, lo, hi
+
+
+def pooled_ratio(open_steps, closed_steps) -> float:
+    """Σ open / Σ closed over rollouts (seed A's Fig. 3 y-axis); inf if nothing ever closed."""
+    o, c = float(np.sum(open_steps)), float(np.sum(closed_steps))
+    return o / c if c else (math.nan if o == 0 else math.inf)
+
+
+def ratio_with_ci(open_steps, closed_steps, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Pooled open/closed ratio with a bootstrap CI over rollouts (pairs resampled together)."""
+    o = np.asarray(open_steps, dtype=np.float64)
+    c = np.asarray(closed_steps, dtype=np.float64)
+    if len(o) == 0:
+        return math.nan, math.nan, math.nan
+    idx = np.arange(len(o), dtype=np.float64)
+    lo, hi = bootstrap_ci(lambda i: pooled_ratio(o[i.astype(int)], c[i.astype(int)]), [idx], n_boot=n_boot, seed=seed)
+    return pooled_ratio(o, c), lo, hi

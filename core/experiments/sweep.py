@@ -1,0 +1,426 @@
+"""Sweeps: a YAML file → a deterministic list of rollouts → Ray actors → an append-only parquet store.
+
+Sweep file (every key checked; see assets/sweeps/*.yaml):
+    model: embedded            # hub id or checkpoint dir otherwise
+    device: cpu
+    horizon: 300               # control steps per rollout (stops early on success)
+    seeds: [42]                # rollout seeds
+    tasks: [{suite: libero_10, task: 0, inits: 10}]   # inits: a list or N (= 0..N-1)
+    alphas: [2, 5, 10]         # default grid for conditions whose steers have an alpha
+    record_poses: true
+    conditions:
+      - {name: baseline}                                   # unsteered
+      - {name: prompt_fast, spec: 'prompt:"move fast, "'}  # no alpha: one cell
+      - {name: fast, spec: "clamp:L25:1187,L27:188,L24:108@5", alphas: [5]}
+      - {name: random, spec: "random:L25,L27,L24@5#0", draws: 20}   # random seeds 0..19
+
+Every (task, init, seed) episode runs once per condition × alpha × draw. Rollout ids hash what defines
+a rollout, so a rerun after SIGKILL skips finished rollouts. Store layout (all writes tmp + rename):
+    parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
+    parts/steps/<id>.parquet     its per-step table
+    poses/<id>.parquet           body poses for replay (a side file, never compacted)
+    rollouts.parquet, steps.parquet   compactions of the parts (at start and end of a sweep)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
+TASK_KEYS = {"suite", "task", "inits", "instruction"}
+COND_KEYS = {"name", "spec", "alphas", "draws", "control"}
+ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "alpha", "condition",
+               "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
+               "closed_steps", "wall_s", "error", "code_version", "fired"]
+
+
+# Fixed column types: a failed rollout's nulls must not change a part file's schema.
+DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64", "draw": "Int64", "steps": "Int64",
+          "success": "boolean", "mean_disp": "float64", "max_height": "float64", "open_ratio": "float64",
+          "open_steps": "Int64", "closed_steps": "Int64", "wall_s": "float64",
+          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "condition", "control",
+                                   "error", "code_version", "fired")}}
+
+
+class SweepError(ValueError):
+    """A sweep file that names a bad key or value."""
+
+
+@dataclass(frozen=True)
+class Job:
+    rollout_id: str
+    model: str
+    device: str
+    suite: str
+    task: int
+    init: int
+    seed: int
+    instruction: str | None
+    spec: str
+    alpha: float | None
+    condition: str
+    control: str | None
+    draw: int | None
+    horizon: int
+    record_poses: bool
+
+
+def _int_list(value, where: str, lo: int = 0) -> list[int]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = list(range(value)) if where.endswith("inits") else [value]
+    if not isinstance(value, list) or not value or any(isinstance(v, bool) or not isinstance(v, int) or v < lo for v in value):
+        raise SweepError(f"{where}: {value!r} is invalid: expected a non-empty list of ints >= {lo}")
+    return value
+
+
+def _alpha_list(value, where: str) -> list[float]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                           and np.isfinite(v) for v in value):
+        raise SweepError(f"{where}: {value!r} is invalid: expected a non-empty list of finite numbers")
+    return [float(v) for v in value]
+
+
+def _unknown(d: dict, allowed: set, where: str) -> None:
+    bad = sorted(set(d) - allowed)
+    if bad:
+        raise SweepError(f"{where}: unknown key {bad[0]!r} (allowed: {', '.join(sorted(allowed))})")
+
+
+def rollout_id(**fields) -> str:
+    """A stable id from what defines a rollout (key order and float formatting don't matter)."""
+    blob = json.dumps(fields, sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:16]
+
+
+def load_sweep(path: str | Path) -> list[Job]:
+    """Parse and validate a sweep file into its jobs (deterministic order). Raises SweepError."""
+    import yaml
+
+    from core.sim.libero import SUITES
+    from core.steering.spec import PromptSteer, RandomSteer, SpecError, format_spec, parse_spec, with_alpha
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep file {str(path)!r} does not exist")
+    try:
+        cfg = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise SweepError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(cfg, dict):
+        raise SweepError(f"{path}: expected a mapping at the top level")
+    _unknown(cfg, TOP_KEYS, str(path))
+    model = str(cfg.get("model") or "embedded")
+    device = str(cfg.get("device") or "cpu")
+    horizon = cfg.get("horizon", 300)
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= 990:
+        raise SweepError(f"horizon: {horizon!r} is invalid: expected an int in [1, 990]")
+    seeds = _int_list(cfg.get("seeds", [0]), "seeds")
+    grid = _alpha_list(cfg["alphas"], "alphas") if "alphas" in cfg else None
+    record_poses = cfg.get("record_poses", True)
+    if not isinstance(record_poses, bool):
+        raise SweepError(f"record_poses: {record_poses!r} is invalid: expected true or false")
+
+    tasks = cfg.get("tasks")
+    if not isinstance(tasks, list) or not tasks:
+        raise SweepError("tasks: expected a non-empty list of {suite, task, inits}")
+    episodes = []
+    for i, t in enumerate(tasks):
+        where = f"tasks[{i}]"
+        if not isinstance(t, dict):
+            raise SweepError(f"{where}: expected a mapping")
+        _unknown(t, TASK_KEYS, where)
+        if t.get("suite") not in SUITES:
+            raise SweepError(f"{where}.suite: {t.get('suite')!r} is invalid: expected one of {', '.join(SUITES)}")
+        task = _int_list(t.get("task", 0), f"{where}.task")[0]
+        for init in _int_list(t.get("inits", [0]), f"{where}.inits"):
+            episodes += [(t["suite"], task, init, s, t.get("instruction")) for s in seeds]
+
+    conds = cfg.get("conditions")
+    if not isinstance(conds, list) or not conds:
+        raise SweepError("conditions: expected a non-empty list of {name, spec, ...}")
+    names = [c.get("name") if isinstance(c, dict) else None for c in conds]
+    cells = []  # (condition, spec, alpha, draw, control)
+    for i, c in enumerate(conds):
+        where = f"conditions[{i}]"
+        if not isinstance(c, dict) or not isinstance(c.get("name"), str) or not c["name"]:
+            raise SweepError(f"{where}: expected a mapping with a non-empty 'name'")
+        _unknown(c, COND_KEYS, where)
+        name = c["name"]
+        if names.count(name) > 1:
+            raise SweepError(f"{where}.name: {name!r} is used by more than one condition")
+        control = c.get("control")
+        if control is not None and control not in names:
+            raise SweepError(f"{where}.control: {control!r} names no condition")
+        try:
+            steers = parse_spec(c.get("spec") or "none")
+        except SpecError as e:
+            raise SweepError(f"{where}.spec: {e}") from None
+        has_alpha = any(not isinstance(s, PromptSteer) for s in steers)
+        alphas = (_alpha_list(c["alphas"], f"{where}.alphas") if "alphas" in c else grid) if has_alpha else [None]
+        if has_alpha and alphas is None:  # no grid anywhere: the spec's own alpha
+            alphas = [next(s.alpha for s in steers if not isinstance(s, PromptSteer))]
+        draws = c.get("draws")
+        if draws is not None:
+            if not any(isinstance(s, RandomSteer) for s in steers):
+                raise SweepError(f"{where}.draws: only a condition with a random:… steer can have draws")
+            if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+                raise SweepError(f"{where}.draws: {draws!r} is invalid: expected an int >= 1")
+        for alpha in alphas:
+            at = [with_alpha(s, alpha) for s in steers] if alpha is not None else steers
+            for d in range(draws) if draws else [None]:
+                ds = [s.__class__(**{**s.__dict__, "seed": d}) if d is not None and isinstance(s, RandomSteer) else s
+                      for s in at]
+                cells.append((name, format_spec(ds), alpha, d, control))
+
+    jobs = []
+    for suite, task, init, seed, instr in episodes:
+        for name, spec, alpha, draw, control in cells:
+            rid = rollout_id(model=model, suite=suite, task=task, init=init, seed=seed, spec=spec,
+                             condition=name, horizon=horizon, instruction=instr)
+            jobs.append(Job(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
+                            horizon, record_poses))
+    return jobs
+
+
+def code_version() -> str:
+    """`git describe` of the repo when it has commits, else the installed package version."""
+    import subprocess
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).resolve().parent)
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        return f"vlalens-{version('vlalens')}"
+    except PackageNotFoundError:
+        return "unknown"
+
+
+# ----- the results store ---------------------------------------------------------------------------
+
+def _write_atomic(df, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    df.to_parquet(tmp, index=False)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one, never half
+
+
+class ResultStore:
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def _read(self, kind: str):
+        """Compacted file ∪ parts; a rollout's part overrides its compacted copy (a rerun, or a compaction
+        killed between its rename and its part deletions)."""
+        import pandas as pd
+
+        main = self.root / f"{kind}.parquet"
+        parts = [pd.read_parquet(p) for p in sorted((self.root / "parts" / kind).glob("*.parquet"))]
+        frames = [f for f in parts if len(f)]
+        if main.exists():
+            old = pd.read_parquet(main)
+            ids = set().union(*(set(f["rollout_id"]) for f in frames)) if frames else set()
+            frames.insert(0, old[~old["rollout_id"].isin(ids)])
+        if not frames:
+            return None
+        return pd.concat(frames, ignore_index=True)
+
+    def rollouts(self):
+        return self._read("rollouts")
+
+    def steps(self):
+        return self._read("steps")
+
+    def done_ids(self, include_failed: bool = True) -> set[str]:
+        df = self.rollouts()
+        if df is None:
+            return set()
+        return set(df["rollout_id"] if include_failed else df.loc[df["error"].isna(), "rollout_id"])
+
+    def write(self, row: dict, steps_df=None, poses_df=None) -> None:
+        import pandas as pd
+
+        rid = row["rollout_id"]
+        if steps_df is not None:
+            _write_atomic(steps_df, self.root / "parts" / "steps" / f"{rid}.parquet")
+        if poses_df is not None:
+            _write_atomic(poses_df, self.root / "poses" / f"{rid}.parquet")
+        df = pd.DataFrame([{k: row.get(k) for k in ROW_COLUMNS}]).astype(DTYPES)
+        _write_atomic(df, self.root / "parts" / "rollouts" / f"{rid}.parquet")
+
+    def compact(self) -> None:
+        """Fold the parts into rollouts.parquet / steps.parquet. Crash-safe: the merged file replaces the
+        old one atomically before any part is deleted; reading dedupes parts already folded in."""
+        import pandas as pd
+
+        for p in self.root.rglob(".*.tmp"):  # half-written files of a killed run
+            p.unlink(missing_ok=True)
+        for kind in ("steps", "rollouts"):  # steps first: a row in rollouts.parquet implies its steps
+            parts = sorted((self.root / "parts" / kind).glob("*.parquet"))
+            if not parts:
+                continue
+            new = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+            main = self.root / f"{kind}.parquet"
+            if main.exists():
+                old = pd.read_parquet(main)
+                new = pd.concat([old[~old["rollout_id"].isin(set(new["rollout_id"]))], new], ignore_index=True)
+            if kind == "rollouts":
+                new = new.drop_duplicates("rollout_id", keep="last")
+            _write_atomic(new, main)
+            for p in parts:
+                p.unlink(missing_ok=True)
+
+
+def job_row(job: Job, version: str) -> dict:
+    return dict(rollout_id=job.rollout_id, model=job.model, suite=job.suite, task=job.task, init=job.init,
+                seed=job.seed, spec=job.spec, alpha=job.alpha, condition=job.condition, control=job.control,
+                draw=job.draw, code_version=version)
+
+
+# ----- running -------------------------------------------------------------------------------------
+
+class Worker:
+    """Loads the model once and keeps one sim per task. Everything runs in one private thread: a
+    LIBERO GL context only renders in the thread that created it, and Ray may call methods from others."""
+
+    def __init__(self, model: str, device: str, threads: int = 1):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(max_workers=1)
+        self._sim, self._sim_key = None, None
+        self._pool.submit(self._load, model, device, threads).result()
+
+    def _load(self, model, device, threads):
+        import torch
+
+        from core.models import load_model
+
+        torch.set_num_threads(threads)
+        self.model = load_model(None if model == "embedded" else model, device=device)
+
+    def run(self, job: Job, version: str):
+        return self._pool.submit(self._run, job, version).result()
+
+    def _run(self, job: Job, version: str):
+        from core.experiments.rollout import run_rollout
+        from core.sim.libero import LiberoSim
+
+        row = job_row(job, version)
+        t0 = time.perf_counter()
+        try:
+            key = (job.suite, job.task, job.horizon)
+            if self._sim_key != key:  # building an env costs 5-25 s: keep it while the task stays the same
+                if self._sim is not None:
+                    self._sim.close()
+                self._sim = None
+                # max_steps = horizon: the sweep's horizon wins over LIBERO's per-suite default.
+                self._sim = LiberoSim(job.suite, job.task, job.init, seed=job.seed, max_steps=job.horizon)
+                self._sim_key = key
+            r = run_rollout(self.model, self._sim, job.spec, steps=job.horizon, instruction=job.instruction,
+                            seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id)
+        except Exception as e:  # recorded, not raised: one bad rollout must not end the sweep
+            if not isinstance(e, (ValueError, IndexError, KeyError)):  # the sim may be broken: rebuild it
+                self._sim_key = None
+            tb = traceback.format_exc(limit=-3)
+            row.update(error=f"{type(e).__name__}: {e}\n{tb}", wall_s=time.perf_counter() - t0,
+                       instruction=job.instruction or "", fired="{}")
+            return row, None, None
+        m = r.metrics
+        row.update({k: m[k] for k in ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
+                                      "closed_steps", "wall_s")},
+                   instruction=r.instruction, error=None, fired=json.dumps(r.fired, sort_keys=True))
+        return row, r.steps, r.poses
+
+
+def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: str | None = None,
+              retry_failed: bool = False, progress: bool = True) -> dict:
+    """Run the sweep's missing rollouts; returns {total, skipped, done, failed, wall_s}. workers=0 runs
+    in this process without Ray (debugging); otherwise one Ray actor per worker."""
+    from tqdm import tqdm
+
+    jobs = load_sweep(path)  # validate before touching the store
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise ValueError(f"workers={workers!r} is invalid: expected an int >= 0")
+    store = ResultStore(out)
+    store.compact()
+    store.root.mkdir(parents=True, exist_ok=True)
+    tmp = store.root / f".sweep.yaml.{os.getpid()}.tmp"  # provenance, and the report's condition order
+    tmp.write_text(Path(path).read_text())
+    os.replace(tmp, store.root / "sweep.yaml")
+    done = store.done_ids(include_failed=not retry_failed)
+    todo = [j for j in jobs if j.rollout_id not in done]
+    version = code_version()
+    t0 = time.perf_counter()
+    stats = dict(total=len(jobs), skipped=len(jobs) - len(todo), done=0, failed=0)
+    bar = tqdm(total=len(jobs), initial=stats["skipped"], desc="rollouts", unit="rollout", disable=not progress,
+               dynamic_ncols=True)
+
+    def finish(row, steps_df, poses_df):
+        store.write(row, steps_df, poses_df)
+        stats["done"] += 1
+        stats["failed"] += row.get("error") is not None
+        bar.update(1)
+        bar.set_postfix(failed=stats["failed"])
+
+    if todo and workers == 0:
+        w = Worker(todo[0].model, todo[0].device, threads=os.cpu_count() or 1)
+        for job in todo:
+            finish(*w.run(job, version))
+    elif todo:
+        _run_ray(todo, workers, ray_address, version, finish)
+    bar.close()
+    store.compact()
+    stats["wall_s"] = time.perf_counter() - t0
+    return stats
+
+
+def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: str, finish) -> None:
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        # address="local": always a private local instance, never another user's `ray start` cluster.
+        kw = dict(address=ray_address) if ray_address else dict(address="local", num_cpus=workers,
+                                                                 include_dashboard=False)
+        ray.init(log_to_driver=False, configure_logging=False, **kw)
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    Actor = ray.remote(num_cpus=1, max_restarts=0)(Worker)
+    model, device = todo[0].model, todo[0].device
+    try:
+        actors = [Actor.remote(model, device, threads) for _ in range(min(workers, len(todo)))]
+        queue = list(reversed(todo))
+        running = {}
+        for a in actors:
+            job = queue.pop()
+            running[a.run.remote(job, version)] = (a, job)
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1)
+            actor, job = running.pop(ready[0])
+            try:
+                finish(*ray.get(ready[0]))
+            except ray.exceptions.RayError as e:  # the worker process died (OOM, segfault in the sim)
+                row = job_row(job, version)
+                row.update(error=f"worker died: {type(e).__name__}: {e}"[:4000], fired="{}",
+                           instruction=job.instruction or "")
+                finish(row, None, None)
+                actor = Actor.remote(model, device, threads)
+            if queue:
+                job = queue.pop()
+                running[actor.run.remote(job, version)] = (actor, job)
+    finally:
+        if started:
+            ray.shutdown()

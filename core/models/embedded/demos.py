@@ -1,0 +1,108 @@
+"""Scripted LIBERO demonstrations with manner words, recorded as a LeRobotDataset.
+
+The instruction wraps the task's own instruction with a speed word and a height phrase that change
+the demonstration, so a policy trained on it must read language: "quickly pick up the alphabet soup
+and place it in the basket, lifting it high".
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# word -> ScriptedExpert parameter; "" is the plain instruction.
+SPEEDS = {"": 1.0, "quickly ": 1.6, "slowly ": 0.5}
+HEIGHTS = {"": 0.15, ", lifting it high": 0.28, ", keeping it low": 0.07}
+FPS = 20  # LIBERO's control rate
+
+
+@dataclass(frozen=True)
+class Manner:
+    speed_word: str = ""
+    height_phrase: str = ""
+
+    def instruction(self, base: str) -> str:
+        return f"{self.speed_word}{base}{self.height_phrase}"
+
+    @property
+    def params(self) -> dict:
+        return {"speed": SPEEDS[self.speed_word], "lift_height": HEIGHTS[self.height_phrase]}
+
+
+ALL_MANNERS = [Manner(s, h) for s in SPEEDS for h in HEIGHTS]
+
+
+def env_state(sim) -> np.ndarray:
+    """Privileged state for the embedded policy: positions of the task's object and receptacle."""
+    poses = sim.object_poses()
+    return np.concatenate([poses[name][0] for name in sim.objects_of_interest[:2]]).astype(np.float32)
+
+
+def features(image_size: int, state_dim: int) -> dict:
+    return {
+        "observation.images.image": {"dtype": "image", "shape": (image_size, image_size, 3),
+                                     "names": ["height", "width", "channel"]},
+        "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
+        "action": {"dtype": "float32", "shape": (7,), "names": None},
+        "observation.image_fresh": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, image_stride: int = 8,
+           image_size: int = 128, max_steps: int = 500, first_init: int = 0, progress=None):
+    """Record `episodes` successful scripted episodes (inits cycled, manners drawn with `seed`).
+
+    Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
+    between repeat the last image and carry observation.image_fresh = False.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from core.sim.libero import LiberoSim
+    from core.sim.scripted import ScriptedExpert
+
+    root = Path(root)
+    if root.exists():
+        shutil.rmtree(root)
+    sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=("image",), max_steps=max_steps)
+    state_dim = 8 + len(env_state(sim))
+    ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
+                               features=features(image_size, state_dim), use_videos=False)
+    rng = np.random.default_rng(seed)
+    stats = {"attempts": 0, "saved": 0}
+    init = first_init
+    while stats["saved"] < episodes:
+        if stats["attempts"] > 2 * episodes + 10:
+            raise RuntimeError(f"scripted expert failed too often: {stats['saved']} of {stats['attempts']} episodes")
+        manner = ALL_MANNERS[rng.integers(len(ALL_MANNERS))]
+        sim.reset(init=init % sim.n_inits)
+        init += 1
+        expert = ScriptedExpert(sim, **manner.params)
+        text = manner.instruction(sim.instruction)
+        stats["attempts"] += 1
+        step, idle = 0, 0
+        # After the release the object still has to settle in the receptacle: keep recording a
+        # few "stay put, open" steps (what the policy should do then, too).
+        while not sim.done and idle < 20:
+            idle += expert.done
+            fresh = step % image_stride == 0
+            obs = sim.observation(render=fresh)
+            img = obs["observation.images.image"][0].permute(1, 2, 0).numpy()
+            state = np.concatenate([obs["observation.state"][0].numpy(), env_state(sim)]).astype(np.float32)
+            action = expert.act().astype(np.float32)
+            ds.add_frame({"observation.images.image": img, "observation.state": state, "action": action,
+                          "observation.image_fresh": np.array([fresh]), "task": text})
+            sim.step(action)
+            step += 1
+        if sim.success:
+            ds.save_episode()
+            stats["saved"] += 1
+            if progress:
+                progress(stats)
+        else:
+            ds.clear_episode_buffer()
+    ds.finalize()
+    sim.close()
+    return ds, stats

@@ -1,0 +1,235 @@
+"""Train the SmolVLA-135 action expert on scripted demonstrations, on a CPU, in under an hour.
+
+The VLM is frozen and so is the state projection (a fixed random map): then nothing trainable
+feeds the prefix, and its per-layer K/V — the only thing the expert reads from the VLM — can be
+computed once per training frame. Each step then runs only the action expert, through LeRobot's own
+`denoise_step` (the inference path), with LeRobot's flow-matching loss: x_t = t·noise + (1−t)·actions,
+target u_t = noise − actions, t ~ Beta(1.5, 1).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from core.models.embedded.build import ACTION_DIM
+
+
+def dataset_stats(datasets) -> dict:
+    """Mean/std (and min/max) of state and action over all datasets, as LeRobot stores them."""
+    out = {}
+    for key in ("observation.state", "action"):
+        x = torch.stack([torch.as_tensor(v) for ds in datasets for v in ds.hf_dataset[key]]).float()
+        out[key] = {"mean": x.mean(0), "std": x.std(0).clamp_min(1e-3), "min": x.min(0).values,
+                    "max": x.max(0).values}
+    return out
+
+
+def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """For every frame: the next `chunk` actions of its episode, padded with the last one, and a mask
+    of the real ones (LeRobot's action_is_pad)."""
+    actions = torch.stack([torch.as_tensor(a) for a in ds.hf_dataset["action"]]).float()
+    episode = torch.as_tensor(np.asarray(ds.hf_dataset["episode_index"]))
+    n = len(actions)
+    idx = torch.arange(n)[:, None] + torch.arange(chunk)[None, :]
+    idx = idx.clamp_max(n - 1)
+    same = episode[idx] == episode[:, None]
+    last = torch.where(same, idx, torch.zeros_like(idx)).max(1, keepdim=True).values
+    idx = torch.where(same, idx, last)
+    return actions[idx], same
+
+
+@torch.no_grad()
+def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress=None) -> dict:
+    """Per training frame: the VLM's K/V per layer (fp16) and the prefix pad mask."""
+    from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
+
+    inner = policy.model
+    keys, vals, masks = [], [], []
+    for start in range(0, len(frames), batch):
+        items = [ds[i] for i in frames[start:start + batch]]
+        obs = {"observation.images.image": torch.stack([it["observation.images.image"] for it in items]),
+               "observation.state": torch.stack([it["observation.state"] for it in items]),
+               "task": [it["task"] for it in items]}
+        b = pre(obs)
+        images, img_masks = policy.prepare_images(b)
+        embs, pad, att = inner.embed_prefix(images, img_masks, b["observation.language.tokens"],
+                                            b["observation.language.attention_mask"], state=policy.prepare_state(b))
+        _, kv = inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
+                                              position_ids=torch.cumsum(pad, 1) - 1, past_key_values=None,
+                                              inputs_embeds=[embs, None], use_cache=True, fill_kv_cache=True)
+        for j in range(len(items)):
+            keys.append(torch.stack([kv[l]["key_states"][j] for l in sorted(kv)]).half())
+            vals.append(torch.stack([kv[l]["value_states"][j] for l in sorted(kv)]).half())
+            masks.append(pad[j])
+        if progress:
+            progress(min(start + batch, len(frames)), len(frames))
+    return {"keys": keys, "values": vals, "masks": masks}
+
+
+def _collate(cache, rows):
+    """Pad a batch of cached prefixes to a common length (pad tokens masked out)."""
+    T = max(cache["masks"][r].shape[0] for r in rows)
+    L, _, H, D = cache["keys"][rows[0]].shape
+    k = torch.zeros(len(rows), L, T, H, D)
+    v = torch.zeros_like(k)
+    m = torch.zeros(len(rows), T, dtype=torch.bool)
+    for i, r in enumerate(rows):
+        t = cache["masks"][r].shape[0]
+        k[i, :, :t], v[i, :, :t], m[i, :t] = cache["keys"][r].float(), cache["values"][r].float(), cache["masks"][r]
+    kv = {l: {"key_states": k[:, l], "value_states": v[:, l]} for l in range(L)}
+    return kv, m
+
+
+def trainable_parameters(policy):
+    inner = policy.model
+    mods = [inner.vlm_with_expert.lm_expert, inner.action_in_proj, inner.action_out_proj,
+            inner.action_time_mlp_in, inner.action_time_mlp_out]
+    return [p for m in mods for p in m.parameters()]
+
+
+def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: float = 3e-4, seed: int = 0,
+                 log=None) -> list[float]:
+    """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up."""
+    cfg = policy.config
+    inner = policy.model
+    params = trainable_parameters(policy)
+    for p in policy.parameters():
+        p.requires_grad_(False)
+    for p in params:
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(params, lr=lr, betas=cfg.optimizer_betas, eps=cfg.optimizer_eps,
+                            weight_decay=cfg.optimizer_weight_decay)
+    warmup = max(1, steps // 20)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: min(1.0, (s + 1) / warmup) * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, s / steps)))))
+    g = torch.Generator().manual_seed(seed)
+    n = len(cache["masks"])
+    losses = []
+    inner.train()
+    for step in range(steps):
+        rows = torch.randint(0, n, (batch,), generator=g).tolist()
+        kv, mask = _collate(cache, rows)
+        actions = targets[rows]
+        noise = torch.randn(actions.shape, generator=g)
+        t = (torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001)[:, None, None]
+        x_t = t * noise + (1 - t) * actions
+        v_t = inner.denoise_step(prefix_pad_masks=mask, past_key_values=kv, x_t=x_t, timestep=t[:, 0, 0])
+        err = ((v_t - (noise - actions)) ** 2)[..., :ACTION_DIM]
+        keep = pad[rows][:, :, None].float()
+        loss = (err * keep).sum() / (keep.sum() * err.shape[-1])
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
+        opt.step()
+        sched.step()
+        losses.append(float(loss))
+        if log:
+            log(step, float(loss))
+    inner.eval()
+    for p in params:
+        p.requires_grad_(False)
+    return losses
+
+
+def pad_actions(actions: torch.Tensor, dim: int) -> torch.Tensor:
+    out = torch.zeros(*actions.shape[:-1], dim)
+    out[..., : actions.shape[-1]] = actions
+    return out
+
+
+def export(policy, stats: dict, meta: dict, out_dir: Path) -> Path:
+    """assets/embedded: expert weights in fp16 plus meta.json (normalisation stats, config, provenance)."""
+    from safetensors.torch import save_file
+
+    from core.models.embedded.build import trainable_state
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().half().contiguous() for k, v in trainable_state(policy).items()}
+    save_file(state, str(out_dir / "expert.safetensors"))
+    import hashlib
+
+    digest = hashlib.sha256((out_dir / "expert.safetensors").read_bytes()).hexdigest()
+    (out_dir / "expert.safetensors.sha256").write_text(f"{digest}  expert.safetensors\n")
+    meta = {**meta, "stats": {k: {s: v.tolist() for s, v in d.items()} for k, d in stats.items()},
+            "created": time.strftime("%Y-%m-%d %H:%M:%S")}
+    (out_dir / "meta.json").write_text(json.dumps(meta, indent=1))
+    return out_dir / "expert.safetensors"
+
+
+def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
+                   seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
+                   datasets: list[Path] | None = None) -> dict:
+    """The whole recipe: scripted demos -> LeRobotDataset(s) -> cached prefixes -> expert -> assets.
+    `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
+    from tqdm import tqdm
+
+    from core.models.embedded.build import build_policy
+    from core.models.embedded.demos import record
+
+    work = Path(work)
+    t0 = time.time()
+    if datasets:
+        dss = [LeRobotDataset(f"vlalens/{suite}_{task}", root=Path(d)) for d in datasets]
+        rec = {"datasets": [str(d) for d in datasets]}
+    else:
+        bar = tqdm(total=episodes, desc="scripted demos")
+        ds, rec = record(work / "dataset", suite, task, episodes, seed=seed, image_stride=image_stride,
+                         progress=lambda st: bar.update(1) or bar.set_postfix(attempts=st["attempts"]))
+        bar.close()
+        dss = [ds]
+    t_record = time.time() - t0
+    state_dim = dss[0].meta.features["observation.state"]["shape"][0]
+    policy_overrides = {"train_state_proj": False}
+    policy = build_policy(state_dim=state_dim, seed=seed, **policy_overrides)
+    stats = dataset_stats(dss)
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
+    chunk, a_stats = policy.config.chunk_size, stats["action"]
+    cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
+    for ds in dss:
+        fresh = np.asarray(ds.hf_dataset["observation.image_fresh"]).reshape(-1).astype(bool)
+        # Frames whose image was rendered then (as at inference, where a chunk starts on a fresh
+        # render), and every `frame_stride`-th frame in between with the last image.
+        frames = [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
+        bar = tqdm(total=len(frames), desc="caching VLM prefixes")
+        part = cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n))
+        bar.close()
+        for key in cache:
+            cache[key] += part[key]
+        t, p = chunk_targets(ds, chunk)
+        targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
+        pads.append(p[frames])
+        n_frames += len(ds)
+    targets, pad = torch.cat(targets), torch.cat(pads)
+    t_cache = time.time() - t0 - t_record
+    bar = tqdm(total=steps, desc="training expert")
+    log_path = work / "loss.csv"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "w") as f:
+        f.write("step,loss\n")
+
+        def log(step, loss):
+            f.write(f"{step},{loss:.5f}\n")
+            bar.update(1)
+            if step % 20 == 0:
+                bar.set_postfix(loss=f"{loss:.4f}")
+
+        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=seed, log=log)
+    bar.close()
+    t_train = time.time() - t0 - t_record - t_cache
+    meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,
+            "state_keys": ["observation.state", "observation.environment_state"],
+            "recipe": {"episodes": sum(d.meta.total_episodes for d in dss), "steps": steps, "batch": batch,
+                       "seed": seed, "image_stride": image_stride, "frame_stride": frame_stride,
+                       "train_frames": len(targets), "dataset_frames": n_frames},
+            "record": rec, "loss_first50": float(np.mean(losses[:50])), "loss_last50": float(np.mean(losses[-50:])),
+            "minutes": {"record": t_record / 60, "cache": t_cache / 60, "train": t_train / 60}}
+    export(policy, stats, meta, Path(out_dir))
+    return meta

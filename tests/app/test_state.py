@@ -1,0 +1,53 @@
+"""The dashboard's steering state always maps to one spec string of the CLI grammar (and back)."""
+
+import pytest
+
+from app.state import SteeringState, state_from_spec
+from core.steering.spec import format_spec, parse_spec
+
+
+def test_neuron_clamp_with_multiplier_and_window():
+    st = SteeringState()
+    st.add_feature("L25:1187", 5)
+    st.add_feature("L27:188", -2.5)
+    st.multiplier = 2.0
+    st.window = (10, 40)
+    assert st.spec() == "clamp:L25:1187@10[steps=10-40];clamp:L27:188@-5[steps=10-40]"
+    assert format_spec(parse_spec(st.spec())) == st.spec()
+
+
+def test_modes_prompt_and_disabled():
+    st = SteeringState(prompt="move fast, ")
+    st.set_mode("neuron add")
+    st.add_feature("L19:1207", 3)
+    assert st.spec() == 'prompt:"move fast, ";add:L19:1207@3'
+    st.enabled = False
+    assert st.spec() == 'prompt:"move fast, "'
+    st = SteeringState(mode="SAE feature", layer=16)
+    st.add_feature("345", 8)
+    assert st.spec() == "sae:L16:F345@8" and st.intended_features() == [345]
+    st.set_mode("SAE vector")
+    st.vector, st.vector_alpha = "open_close", 4
+    assert st.spec() == "sae:L16:v=open_close@4"
+    assert SteeringState().spec() == "none"
+
+
+def test_switching_between_neuron_and_sae_clears_features():
+    st = SteeringState()
+    st.add_feature("L25:1187")
+    st.set_mode("SAE feature")
+    assert st.features == {}
+
+
+@pytest.mark.parametrize("bad", ["L25", "x:1", "L25:abc"])
+def test_bad_feature_names_the_text(bad):
+    with pytest.raises(ValueError, match="neuron"):
+        SteeringState().add_feature(bad)
+    with pytest.raises(ValueError, match="F<index>"):
+        SteeringState(mode="SAE feature").add_feature("L3:4")
+
+
+@pytest.mark.parametrize("spec", ["clamp:L25:1187@5", "add:L19:1207@-3[steps=0-20]", "sae:L16:F3@8",
+                                  "sae:L16:v=open_close@4", 'prompt:"go fast, ";clamp:L25:1187@5'])
+def test_spec_round_trips_through_the_state(spec):
+    assert state_from_spec(spec).spec() == spec

@@ -1,0 +1,77 @@
+"""Closed-loop rollouts with the real embedded model in a real LIBERO env (16 steps = one chunk)."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from core.experiments.rollout import rollout_metrics, run_rollout
+
+STEPS = 16  # the embedded model's n_action_steps: one policy chunk per rollout
+
+
+@pytest.fixture(scope="module")
+def sim():
+    from core.sim.libero import LiberoSim
+
+    s = LiberoSim("libero_object", 0, 0, seed=0)
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def base(embedded_model, sim):
+    return run_rollout(embedded_model, sim, None, steps=STEPS, seed=5, init=1, rollout_id="base")
+
+
+def test_alpha_zero_is_bit_identical(embedded_model, sim, base):
+    r = run_rollout(embedded_model, sim, "add:L25:1187@0", steps=STEPS, seed=5, init=1, rollout_id="base")
+    assert r.fired == {"vlm.L25.mlp.act": 1}  # the hook really ran (once per chunk)...
+    cols = [c for c in base.steps.columns if c != "hooks_fired"]
+    assert base.steps[cols].equals(r.steps[cols])  # ...and changed nothing, bit for bit
+    assert base.poses.equals(r.poses)
+    assert r.steps["hooks_fired"].sum() == 1 and base.steps["hooks_fired"].sum() == 0
+    assert {k: v for k, v in base.metrics.items() if k != "wall_s"} == {k: v for k, v in r.metrics.items() if k != "wall_s"}
+
+
+def test_records_and_metrics(sim, base):
+    s = base.steps
+    assert len(s) == STEPS and list(s["step"]) == list(range(STEPS))
+    assert s["chunk_start"].tolist() == [True] + [False] * (STEPS - 1)
+    for c in ["rollout_id", "t", "eef_x", "eef_y", "eef_z", "gripper_open", "gripper_cmd", "success_so_far",
+              *[f"action_{i}" for i in range(7)], "qpos_0"]:
+        assert c in s.columns, c
+    assert s["gripper_open"].between(0, 1).all() and np.allclose(s["gripper_cmd"], s["action_6"])
+    # Poses: every body at the initial state (step -1) and after each step.
+    assert sorted(base.poses["step"].unique()) == list(range(-1, STEPS))
+    sim.reset(init=1, seed=5)
+    eef = np.vstack([sim.eef_pos, s[["eef_x", "eef_y", "eef_z"]].to_numpy()])
+    expect = rollout_metrics(eef, s["gripper_cmd"].to_numpy(), bool(s["success_so_far"].iloc[-1]))
+    assert {k: base.metrics[k] for k in expect} == expect
+    assert base.metrics["mean_disp"] > 0 and base.metrics["wall_s"] > 0
+
+
+def test_stop_event_and_on_step(embedded_model, sim):
+    stop, seen = threading.Event(), []
+
+    def on_step(rec, poses):
+        seen.append(rec["step"])
+        assert "eef_z" in rec and poses
+        if rec["step"] == 2:
+            stop.set()
+
+    r = run_rollout(embedded_model, sim, "clamp:L25:1187@5", steps=STEPS, seed=1, on_step=on_step, stop_event=stop,
+                    record_poses=False)
+    assert r.stopped and seen == [0, 1, 2] and len(r.steps) == 3 and r.poses is None
+
+
+@pytest.mark.parametrize("kw, msg", [(dict(steps=0), "steps=0"), (dict(steps=2.5), "steps=2.5"),
+                                     (dict(seed=-1), "seed=-1"), (dict(on_step=3), "not callable")])
+def test_bad_arguments(embedded_model, sim, kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        run_rollout(embedded_model, sim, None, **{"steps": 4, **kw})
+
+
+def test_bad_steer_fails_before_stepping(embedded_model, sim):
+    with pytest.raises(IndexError, match="out of range"):
+        run_rollout(embedded_model, sim, "clamp:L25:99999@5", steps=4)

@@ -1,0 +1,88 @@
+"""Statistics and metrics on data whose answers are known by hand."""
+
+import math
+
+import numpy as np
+import pytest
+
+from core.experiments.rollout import rollout_metrics
+from core.experiments.stats import bootstrap_ci, cohens_d, d_with_ci, mean_sd, pooled_ratio, ratio_with_ci, wilson
+
+
+def test_cohens_d_pooled_sd():
+    a, b = [1.0, 2.0, 3.0], [3.0, 4.0, 5.0]  # both sd 1 → pooled 1, means differ by 2
+    assert cohens_d(a, b) == pytest.approx(-2.0)
+    # unequal sizes: checked against the pooled-sd formula written out
+    a, b = np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    pooled = math.sqrt((2 * a.var(ddof=1) + 4 * b.var(ddof=1)) / 6)
+    assert cohens_d(a, b) == pytest.approx((1.0 - 2.0) / pooled)
+    assert math.isnan(cohens_d([1.0], [1.0, 2.0]))  # too few values
+    assert cohens_d([1.0, 1.0], [0.0, 0.0]) == math.inf  # zero spread, different means
+    assert cohens_d([1.0, 2.0, np.nan], [3.0, 4.0]) == pytest.approx(cohens_d([1.0, 2.0], [3.0, 4.0]))  # NaN dropped
+
+
+def test_wilson_known_values():
+    lo, hi = wilson(0, 10)  # the classic 0/10 interval: [0, 0.2775]
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = wilson(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    assert all(math.isnan(v) for v in wilson(0, 0))
+    with pytest.raises(ValueError, match="k <= n"):
+        wilson(3, 2)
+
+
+def test_bootstrap_seeded_and_covers():
+    rng = np.random.default_rng(1)
+    x = rng.normal(10.0, 1.0, 200)
+    ci1 = bootstrap_ci(np.mean, [x], n_boot=500, seed=7)
+    assert ci1 == bootstrap_ci(np.mean, [x], n_boot=500, seed=7)  # same seed, same interval
+    assert ci1[0] < x.mean() < ci1[1] and ci1[1] - ci1[0] == pytest.approx(2 * 1.96 / math.sqrt(200), rel=0.3)
+    d, lo, hi = d_with_ci(x + 1.0, x, n_boot=300, seed=0)  # shift of one sd: d ≈ 1
+    assert d == pytest.approx(1.0, rel=0.1) and lo < d < hi
+    assert mean_sd([1.0, 2.0, 3.0]) == (2.0, 1.0, 3)
+
+
+def test_open_ratio_pooled():
+    assert pooled_ratio([3, 1], [1, 3]) == 1.0
+    assert pooled_ratio([2], [0]) == math.inf
+    r, lo, hi = ratio_with_ci([3, 1, 2, 2], [1, 3, 2, 2], n_boot=200, seed=0)
+    assert r == 1.0 and lo <= r <= hi
+
+
+def test_metrics_known_trajectory():
+    # 3-4-5 steps: each move is 0.05 m; heights 0.1 → 0.3; two open (<0) and one closed command.
+    eef = np.array([[0, 0, 0.1], [0.03, 0.04, 0.1], [0.03, 0.04, 0.15], [0.03, 0.04, 0.30]])
+    m = rollout_metrics(eef, np.array([-1.0, -0.2, 1.0]), success=False)
+    assert m["mean_disp"] == pytest.approx((0.05 + 0.05 + 0.15) / 3)
+    assert m["max_height"] == pytest.approx(0.30)
+    assert (m["open_steps"], m["closed_steps"], m["open_ratio"], m["steps"]) == (2, 1, 2.0, 3)
+    assert rollout_metrics(eef, np.array([-1.0, -1.0, -1.0]), True)["open_ratio"] == math.inf
+    with pytest.raises(ValueError, match="N >= 1"):
+        rollout_metrics(eef, np.array([1.0]), False)
+
+
+def test_summarize_known_table():
+    """The report's statistics on a hand-made results table: d vs baseline, vs the random control, Wilson."""
+    import pandas as pd
+
+    from core.experiments.report import summarize
+
+    rows = []
+    def add(cond, spec, alpha, disp, draw=None, control=None, success=False, error=None):
+        rows.append(dict(rollout_id=f"r{len(rows)}", suite="libero_10", task=0, condition=cond, spec=spec, alpha=alpha,
+                         draw=draw, control=control, success=success, mean_disp=disp, max_height=0.5, open_steps=3,
+                         closed_steps=1, error=error))
+    for x in (1.0, 2.0, 3.0):
+        add("baseline", "none", np.nan, x, success=x == 3.0)
+        add("fast", "clamp:L25:1187@5", 5.0, x + 2, control="rnd")
+    for d, x in enumerate((0.0, 1.0, 2.0, 10.0)):
+        add("rnd", f"random:L25@5#{d}", 5.0, x, draw=d)
+    add("fast", "clamp:L25:1187@5", 5.0, np.nan, control="rnd", error="boom")
+    s = summarize(pd.DataFrame(rows), n_boot=100).set_index("condition")
+    assert list(s.index) == ["baseline", "fast", "rnd"]  # baseline first
+    assert s.loc["fast", "d_spd_base"] == pytest.approx(2.0) and s.loc["fast", "failed"] == 1
+    assert s.loc["fast", "n"] == 3 and s.loc["fast", "d_spd_rand"] == pytest.approx(cohens_d([3, 4, 5], [0, 1, 2, 10]))
+    assert s.loc["fast", "spd_pct_of_draws"] == 75.0  # mean 4 beats 3 of the 4 draw means
+    assert (s.loc["baseline", "success_k"], s.loc["baseline", "n"]) == (1, 3)
+    assert s.loc["baseline", "success_hi"] == pytest.approx(wilson(1, 3)[1])
+    assert s.loc["baseline", "open_ratio"] == 3.0 and math.isnan(s.loc["rnd", "d_spd_rand"])

@@ -1,0 +1,101 @@
+"""A tiny real sweep (embedded model, LIBERO, Ray): SIGKILL mid-way, resume, failures recorded, report built."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from core.experiments.sweep import ResultStore, SweepError, load_sweep
+
+SWEEP = """\
+name: tiny
+horizon: 4
+seeds: [0]
+tasks:
+  - {suite: libero_object, task: 0, inits: 1}
+alphas: [5]
+conditions:
+  - {name: baseline}
+  - {name: out_of_range, spec: "clamp:L25:99999@5"}
+  - {name: random, spec: "random:L25@5#0", draws: 2}
+"""
+N_JOBS = 1 + 1 + 2
+
+
+def _sweep(file, out, *extra):
+    return [sys.executable, "-m", "core", "sweep", str(file), "--out", str(out), "--workers", "1", *extra]
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sweep")
+    file, out = root / "tiny.yaml", root / "out"
+    file.write_text(SWEEP)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(_sweep(file, out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 400
+    while not list((out / "parts" / "rollouts").glob("*.parquet")) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.5)
+    assert proc.poll() is None, "the sweep finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_rows = len(ResultStore(out).rollouts())
+    done = subprocess.run(_sweep(file, out), capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return file, out, killed_rows, done.stdout
+
+
+def test_resume_after_sigkill(swept):
+    file, out, killed_rows, stdout = swept
+    assert 1 <= killed_rows < N_JOBS
+    df = ResultStore(out).rollouts()
+    assert len(df) == N_JOBS and df["rollout_id"].is_unique
+    assert set(df["rollout_id"]) == {j.rollout_id for j in load_sweep(file)}
+    assert f'"skipped": {killed_rows}' in stdout  # finished rollouts were not redone
+    steps = ResultStore(out).steps()
+    ok = df[df["error"].isna()]
+    assert len(steps) == 4 * len(ok) and not steps.duplicated(["rollout_id", "step"]).any()
+    assert (out / "rollouts.parquet").exists() and not list((out / "parts" / "rollouts").glob("*"))
+    assert len(list((out / "poses").glob("*.parquet"))) == len(ok)
+    assert sorted(df["draw"].dropna().astype(int)) == [0, 1]
+
+
+def test_failed_rollout_recorded(swept):
+    df = ResultStore(swept[1]).rollouts()
+    bad = df[df["condition"] == "out_of_range"]
+    assert len(bad) == 1 and bad["error"].str.contains("neuron 99999 of vlm layer 25 out of range").all()
+    good = df[df["condition"] != "out_of_range"]
+    assert good["error"].isna().all() and (good["steps"] == 4).all() and good["mean_disp"].gt(0).all()
+
+
+def test_report_builds(swept):
+    from core.experiments.report import build_report
+
+    out = swept[1]
+    paths = build_report(out, out / "rep" / "report.html", n_boot=200)
+    html = Path(paths["html"]).read_text()
+    assert "baseline" in html and "random α=5" in html and "out_of_range" in html
+    assert "<script src=" not in html  # plotly.js inline: works offline
+    summary = Path(paths["summary_csv"]).read_text()
+    assert "baseline" in summary and "random" in summary and "d_spd_base" in summary
+    assert Path(paths["ratio_csv"]).exists() and "out_of_range" in Path(paths["failures_csv"]).read_text()
+
+
+def test_bad_sweep_file_never_touches_results(swept, tmp_path):
+    out = swept[1]
+    before = sorted(p.stat().st_mtime_ns for p in out.rglob("*.parquet"))
+    for text, msg in [(SWEEP.replace("horizon: 4", "horizn: 4"), "unknown key 'horizn'"),
+                      (SWEEP.replace("libero_object", "libero_nope"), "tasks\\[0\\].suite"),
+                      (SWEEP.replace("draws: 2", "draws: -2"), "draws"),
+                      (SWEEP.replace('"clamp:L25:99999@5"', '"clamp:L25@5"'), "conditions\\[1\\].spec")]:
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        with pytest.raises(SweepError, match=msg):
+            load_sweep(bad)
+        r = subprocess.run(_sweep(bad, out), capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and "error" in r.stderr
+    assert sorted(p.stat().st_mtime_ns for p in out.rglob("*.parquet")) == before

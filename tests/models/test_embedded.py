@@ -1,0 +1,89 @@
+"""The embedded policy's recipe, for real on a small slice: scripted demos -> LeRobotDataset ->
+cached VLM prefixes -> expert training; and the shipped checkpoint's integrity."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from core.models.embedded.build import ASSET_DIR
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    from core.models.embedded.demos import record
+
+    root = tmp_path_factory.mktemp("demo") / "dataset"
+    ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8)
+    return root, ds, stats
+
+
+def test_dataset_round_trips_through_lerobot(demo):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, ds, stats = demo
+    assert stats["saved"] == 1
+    back = LeRobotDataset("vlalens/libero_object_0", root=root)
+    assert len(back) == ds.num_frames > 50
+    item = back[0]
+    assert item["observation.images.image"].shape == (3, 128, 128)
+    assert item["observation.state"].shape == (14,) and item["action"].shape == (7,)
+    assert "alphabet soup" in item["task"]
+    fresh = np.asarray(back.hf_dataset["observation.image_fresh"]).reshape(-1)
+    assert fresh[0] and fresh[8] and not fresh[1]
+    acts = torch.stack([back[i]["action"] for i in range(len(back))])
+    assert (acts[:, 6] > 0).any() and (acts[:, 6] < 0).any()  # the gripper closes and opens
+
+
+def test_a_few_training_steps_reduce_the_loss(demo):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from core.models.embedded import train as T
+    from core.models.embedded.build import build_policy
+
+    _, ds, _ = demo
+    policy = build_policy(state_dim=14, train_state_proj=False)
+    stats = T.dataset_stats([ds])
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
+    frames = list(range(0, 64, 4))
+    cache = T.cache_prefixes(policy, pre, ds, frames)
+    assert len(cache["keys"]) == 16 and cache["keys"][0].shape[0] == 30  # one K per VLM layer
+    targets, pad = T.chunk_targets(ds, policy.config.chunk_size)
+    a = stats["action"]
+    targets = T.pad_actions((targets - a["mean"]) / a["std"], policy.config.max_action_dim)[frames]
+    before = {k: v.clone() for k, v in policy.state_dict().items() if "text_model" in k or "state_proj" in k}
+    losses = T.train_expert(policy, cache, targets, pad[frames], steps=40, batch=16, lr=1e-3)
+    assert np.mean(losses[-10:]) < 0.7 * np.mean(losses[:5])
+    after = policy.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # VLM and state projection stay frozen
+
+
+def test_chunk_targets_pad_at_episode_end(demo):
+    from core.models.embedded.train import chunk_targets
+
+    _, ds, _ = demo
+    targets, pad = chunk_targets(ds, 16)
+    n = ds.num_frames
+    assert pad[0].all() and pad[n - 1].sum() == 1
+    assert torch.equal(targets[n - 1, 5], targets[n - 1, 0])
+
+
+shipped = pytest.mark.skipif(not (ASSET_DIR / "expert.safetensors").exists(), reason="no shipped checkpoint")
+
+
+@shipped
+def test_shipped_checkpoint_hash_and_load(embedded_model):
+    from safetensors.torch import load_file
+
+    meta = json.loads((ASSET_DIR / "meta.json").read_text())
+    digest = hashlib.sha256((ASSET_DIR / "expert.safetensors").read_bytes()).hexdigest()
+    assert digest == (ASSET_DIR / "expert.safetensors.sha256").read_text().split()[0]
+    shipped_sd = load_file(str(ASSET_DIR / "expert.safetensors"))
+    sd = embedded_model.policy.state_dict()
+    for k in list(shipped_sd)[:50]:
+        torch.testing.assert_close(sd[k], shipped_sd[k].float())
+    assert embedded_model.info.state_dim == meta["state_dim"]

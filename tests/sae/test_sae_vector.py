@@ -1,0 +1,51 @@
+import torch
+
+from core.sae.intervene import sae_hooks
+from core.sae.vector import load_vector, save_vector, steering_vector
+from core.steering.spec import parse_spec
+
+
+def _planted(n=40, d=64, seed=0):
+    """Pairs with planted latents: F3 only in x+ (target), F4 only in x- (anti-target), F5 in both with
+    a difference (shared), F6 rare (2 pairs), rest noise in both."""
+    g = torch.Generator().manual_seed(seed)
+    zp = torch.zeros(n, d)
+    zn = torch.zeros(n, d)
+    zp[:, 3] = 2.0 + torch.rand(n, generator=g)
+    zn[:, 4] = 1.5
+    zp[:, 5], zn[:, 5] = 3.0, 1.0
+    zp[:2, 6] = 9.0
+    noise = torch.rand(n, d, generator=g) < 0.3
+    zp[:, 10:] += noise[:, 10:] * 0.5
+    zn[:, 10:] += noise[:, 10:] * 0.5  # same noise on both sides: zero delta
+    return zp, zn
+
+
+def test_filters_on_planted_latents():
+    zp, zn = _planted()
+    vec = steering_vector(zp, zn, min_freq=0.05, max_both=0.5, layer=1)
+    assert vec.v[3] > 2 and abs(vec.v[4] + 1.5) < 1e-6
+    assert vec.v[5] == 0 and vec.v[6] == 0  # shared and rare dropped
+    assert vec.top(2) == [3, 4]
+    reasons = {r["feature"]: r["reason"] for r in vec.table}
+    assert reasons[5] == "shared" and reasons[6] == "rare"
+    assert vec.meta["pairs"] == 40 and vec.meta["n_kept"] >= 2
+
+
+def test_thresholds_are_parameters():
+    zp, zn = _planted()
+    loose = steering_vector(zp, zn, min_freq=0.0, max_both=1.0)
+    assert loose.v[5] == 2.0 and loose.v[6] > 0
+
+
+def test_vector_save_resolve_apply(tmp_path, tiny_llama, tiny_sae_dir):
+    zp, zn = _planted(d=128)
+    vec = steering_vector(zp, zn, layer=1, sae=str(tiny_sae_dir), axis="open_close")
+    path = save_vector(vec, tmp_path / "oc.safetensors")
+    back = load_vector(str(path))
+    assert torch.equal(back.v, vec.v) and back.layer == 1 and back.meta["axis"] == "open_close"
+    assert back.table[0]["feature"] == 3
+    (steer,) = parse_spec(f"sae:L1:v={path}@2[sae={tiny_sae_dir}]")
+    ((hook, edit),) = sae_hooks(tiny_llama, steer)
+    x = torch.randn(1, 4, 64)
+    assert torch.allclose(edit(x) - x, (2 * vec.v) @ edit.sae.W_dec, atol=1e-4)

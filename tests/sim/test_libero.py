@@ -1,0 +1,173 @@
+"""LiberoSim and the scripted expert against a real LIBERO env (offline; one env for the module,
+~20 s to build). The observation is checked against values computed here from raw robosuite state."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from core.sim.libero import LiberoSim
+from core.sim.scripted import ScriptedExpert, run_expert
+
+SIZE = 128  # smaller images keep the renders cheap; the format does not depend on the size
+
+
+@pytest.fixture(scope="module")
+def sim():
+    s = LiberoSim("libero_object", task=0, init=0, seed=0, image_size=SIZE)
+    yield s
+    s.close()
+
+
+def test_observation_format(sim):
+    sim.reset(init=0)
+    obs = sim.observation(render=True)
+    for cam in ("image", "image2"):
+        img = obs[f"observation.images.{cam}"]
+        assert img.shape == (1, 3, SIZE, SIZE) and img.dtype == torch.float32
+        assert 0.0 <= img.min() and img.max() <= 1.0
+        assert img.std() > 0.05, "image looks blank"
+    assert obs["observation.state"].shape == (1, 8) and obs["observation.state"].dtype == torch.float32
+    assert obs["task"] == ["pick up the alphabet soup and place it in the basket"] == [sim.instruction]
+    frame = sim.frame(render=False)
+    assert frame["observation.images.image"].shape == (SIZE, SIZE, 3) and frame["observation.images.image"].dtype == np.uint8
+    assert frame["observation.state"].shape == (8,)
+
+
+def test_state_and_images_match_raw_robosuite(sim):
+    from robosuite.utils.transform_utils import quat2axisangle
+
+    sim.reset(init=0)
+    for _ in range(3):
+        sim.step(np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.1, 1.0]))
+    obs = sim.observation(render=True)
+    raw = sim._rs._get_observations()  # robosuite's own observables (cameras are off)
+    expected = np.concatenate([raw["robot0_eef_pos"], quat2axisangle(raw["robot0_eef_quat"]), raw["robot0_gripper_qpos"]])
+    np.testing.assert_allclose(obs["observation.state"][0].numpy(), expected, atol=1e-5)
+    # LIBERO's cameras render upside down; the policy gets them rotated by 180° (H and W flipped).
+    for cam, mj_cam in (("image", "agentview"), ("image2", "robot0_eye_in_hand")):
+        direct = sim._rs.sim.render(camera_name=mj_cam, width=SIZE, height=SIZE)
+        want = torch.from_numpy(direct[::-1, ::-1].copy()).permute(2, 0, 1).float() / 255
+        torch.testing.assert_close(obs[f"observation.images.{cam}"][0], want)
+
+
+def test_render_false_reuses_last_images_without_rendering(sim):
+    sim.reset(init=0)
+    first = sim.observation(render=True)
+    n = sim.render_count
+    t = time.perf_counter()
+    for _ in range(5):
+        sim.step(np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]))
+        obs = sim.observation(render=False)
+    cheap = (time.perf_counter() - t) / 5
+    assert sim.render_count == n
+    torch.testing.assert_close(obs["observation.images.image"], first["observation.images.image"])
+    assert not torch.equal(obs["observation.state"], first["observation.state"])  # state is fresh
+    t = time.perf_counter()
+    sim.observation(render=True)
+    rendered = time.perf_counter() - t
+    assert sim.render_count == n + 1
+    assert cheap < rendered, (cheap, rendered)  # a step without render beats a render alone
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(suite="libero_99"), r"suite='libero_99'.*libero_spatial, libero_object, libero_goal, libero_10"),
+        (dict(task=10), r"task=10.*\[0, 9\]"),
+        (dict(init=50), r"init=50.*\[0, 49\]"),
+        (dict(seed=-1), r"seed=-1.*\[0, 4294967295\]"),
+        (dict(cameras=("image", "image3")), r"cameras=.*image3"),
+    ],
+)
+def test_bad_arguments_raise_before_building(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        LiberoSim(**kwargs)
+
+
+def test_bad_reset_and_action(sim):
+    with pytest.raises(ValueError, match=r"init=99.*\[0, 49\]"):
+        sim.reset(init=99)
+    with pytest.raises(ValueError, match="shape"):
+        sim.step(np.zeros(6))
+    with pytest.raises(ValueError, match="finite"):
+        sim.step(np.array([0, 0, np.nan, 0, 0, 0, 0]))
+
+
+def test_same_seed_and_init_give_identical_trajectories(sim):
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(15, 7))
+
+    def rollout(init):
+        sim.reset(init=init, seed=3)
+        out = []
+        for a in actions:
+            sim.step(a)
+            out.append(sim.qpos)
+        return np.array(out)
+
+    a, b = rollout(1), rollout(1)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, rollout(2))
+
+
+def test_state_accessors(sim):
+    data = sim.mj_data
+    sim.reset(init=0)
+    assert sim.mj_data is not data  # reset rebuilds the MuJoCo model and data
+    poses = sim.body_poses()
+    assert len(poses) == sim.mj_model.nbody and "alphabet_soup_1_main" in poses
+    pos, quat = poses["world"]
+    assert pos.shape == (3,) and quat.shape == (4,)
+    objs = sim.object_poses()
+    assert set(sim.objects_of_interest) <= set(objs)
+    np.testing.assert_allclose(objs["alphabet_soup_1"][0], poses["alphabet_soup_1_main"][0])
+    assert sim.eef_pos.shape == (3,) and sim.qpos.shape == (sim.mj_model.nq,)
+    assert sim.gripper_opening > 0.9  # LIBERO starts with the gripper open
+    for _ in range(12):
+        sim.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))  # +1 closes
+    assert sim.gripper_opening < 0.1
+
+
+def test_rendering_from_another_thread_is_refused(sim):
+    errors = []
+    worker = threading.Thread(target=lambda: errors.append(_catch(lambda: sim.observation(render=True))))
+    worker.start()
+    worker.join()
+    assert isinstance(errors[0], RuntimeError) and "thread" in str(errors[0])
+
+
+def _catch(fn):
+    try:
+        fn()
+    except Exception as e:  # noqa: BLE001 - handed back to the test thread
+        return e
+    return None
+
+
+def test_scripted_expert_succeeds_on_a_fixed_init(sim):
+    result = run_expert(sim, init=0)
+    assert result["success"], result
+    assert result["steps"] < 250
+
+
+def test_expert_validates_manner(sim):
+    with pytest.raises(ValueError, match="speed"):
+        ScriptedExpert(sim, speed=5.0)
+    with pytest.raises(ValueError, match="lift_height"):
+        ScriptedExpert(sim, lift_height=2.0)
+
+
+@pytest.mark.slow
+def test_scripted_expert_success_rate_and_manner(sim):
+    results = [run_expert(sim, init=i) for i in range(20)]
+    assert sum(r["success"] for r in results) >= 18, results
+    slow, quick = (run_expert(sim, init=3, speed=s) for s in (0.5, 1.5))
+    assert slow["success"] and quick["success"]
+    assert quick["mean_disp"] > 1.5 * slow["mean_disp"]
+    low, high = (run_expert(sim, init=3, lift_height=h) for h in (0.08, 0.25))
+    assert low["success"] and high["success"]
+    assert high["max_height_carry"] > low["max_height_carry"] + 0.1
