@@ -5,7 +5,7 @@
    control step. Target: overhead <= 5 % of env + policy.
 2. Steady-state sweep throughput (rollouts/min) with 1 and 2 Ray workers, after each worker has loaded
    its model and built its env (startup is printed separately: it is paid once per worker per sweep).
-   Target: speed-up >= 1.7x. Worker torch threads = cores // workers, as `vlalens sweep` sets them.
+   Target: speed-up >= 1.7x. Worker torch threads as `vlalens sweep` sets them (1).
 
     .venv/bin/python benchmarks/bench_rollout.py [--steps 48] [--rollouts 6]
 """
@@ -29,6 +29,11 @@ def bench_runner(steps: int) -> None:
     from core.models import load_model
     from core.sim.libero import LiberoSim
 
+    import torch
+
+    from core.experiments.sweep import WORKER_THREADS
+
+    torch.set_num_threads(WORKER_THREADS)  # as a sweep worker runs it (and fastest on a shared machine)
     model = load_model(None, device="cpu")
     sim = LiberoSim("libero_object", 0, 0, seed=0)
     run_rollout(model, sim, None, steps=2, seed=0)  # warm-up: first-call costs are not per-step costs
@@ -47,11 +52,11 @@ def bench_sweep(workers: int, jobs, version: str, threads: int | None = None) ->
     """(startup s, steady-state rollouts/min) for `workers` Ray actors."""
     import ray
 
-    from core.experiments.sweep import Worker
+    from core.experiments.sweep import WORKER_THREADS, Worker
 
     ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
-        threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        threads = threads or WORKER_THREADS
         Actor = ray.remote(num_cpus=1)(Worker)
         t0 = time.perf_counter()
         actors = [Actor.remote("embedded", "cpu", threads) for _ in range(workers)]
@@ -79,7 +84,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=48, help="control steps of the runner benchmark")
     ap.add_argument("--rollouts", type=int, default=6, help="rollouts per throughput measurement")
     ap.add_argument("--horizon", type=int, default=32, help="steps per throughput rollout")
-    ap.add_argument("--threads", type=int, default=None, help="torch threads per worker (default cores // workers)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads per worker (default: the sweep's, 1)")
     args = ap.parse_args()
     print(f"[machine] {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     bench_runner(args.steps)

@@ -33,6 +33,8 @@ def register(sub) -> None:
     p.add_argument("--instruction", default=None, help="override the task's instruction")
     p.add_argument("--out", default=None, help="write the per-step table to this parquet file (poses beside it)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1, as sweep workers: same trajectories, and faster on a shared box)")
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("sweep", help="run a sweep file on Ray into a results dir (resumable)")
@@ -63,7 +65,12 @@ def cmd_rollout(args) -> int:
     from core.models import load_model
     from core.steering.spec import format_spec, parse_spec
 
+    import torch
+
     steers = parse_spec(args.steer)  # bad specs fail before the slow loads
+    if args.threads < 1:
+        raise ValueError(f"--threads={args.threads} is invalid: expected an int >= 1")
+    torch.set_num_threads(args.threads)
     dflt = default_task()
     suite = args.suite or dflt["suite"]
     task = dflt["task"] if args.task is None else args.task

@@ -29,7 +29,7 @@ import json
 import os
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -176,8 +176,7 @@ def load_sweep(path: str | Path) -> list[Job]:
         for alpha in alphas:
             at = [with_alpha(s, alpha) for s in steers] if alpha is not None else steers
             for d in range(draws) if draws else [None]:
-                ds = [s.__class__(**{**s.__dict__, "seed": d}) if d is not None and isinstance(s, RandomSteer) else s
-                      for s in at]
+                ds = [replace(s, seed=d) if d is not None and isinstance(s, RandomSteer) else s for s in at]
                 cells.append((name, format_spec(ds), alpha, d, control))
 
     jobs = []
@@ -187,6 +186,12 @@ def load_sweep(path: str | Path) -> list[Job]:
                              condition=name, horizon=horizon, instruction=instr)
             jobs.append(Job(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
                             horizon, record_poses))
+    seen = set()
+    for j in jobs:
+        if j.rollout_id in seen:
+            raise SweepError(f"condition {j.condition!r}: rollout {j.spec} (init {j.init}, seed {j.seed}) appears twice; "
+                             f"remove the repeated alpha, init or seed")
+        seen.add(j.rollout_id)
     return jobs
 
 
@@ -293,6 +298,12 @@ def job_row(job: Job, version: str) -> dict:
 
 # ----- running -------------------------------------------------------------------------------------
 
+# One torch thread per worker: measured here (2 cores, shared), a new chunk takes 0.6 s with 1 thread and
+# 4.5-14 s with 2 once other processes compete for the cores; parallelism comes from workers instead. The
+# same thread count in every mode also keeps float reductions, hence trajectories, identical.
+WORKER_THREADS = 1
+
+
 class Worker:
     """Loads the model once and keeps one sim per task. Everything runs in one private thread: a
     LIBERO GL context only renders in the thread that created it, and Ray may call methods from others."""
@@ -377,7 +388,7 @@ def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: 
         bar.set_postfix(failed=stats["failed"])
 
     if todo and workers == 0:
-        w = Worker(todo[0].model, todo[0].device, threads=os.cpu_count() or 1)
+        w = Worker(todo[0].model, todo[0].device, threads=WORKER_THREADS)
         for job in todo:
             finish(*w.run(job, version))
     elif todo:
@@ -397,7 +408,7 @@ def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: st
         kw = dict(address=ray_address) if ray_address else dict(address="local", num_cpus=workers,
                                                                  include_dashboard=False)
         ray.init(log_to_driver=False, configure_logging=False, **kw)
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = WORKER_THREADS
     Actor = ray.remote(num_cpus=1, max_restarts=0)(Worker)
     model, device = todo[0].model, todo[0].device
     try:

@@ -77,6 +77,14 @@ def train_topk(acts: torch.Tensor, d_sae: int = 4096, k: int = 32, total_samples
         logger=LoggingConfig(log_to_wandb=False), n_batches_for_norm_estimate=min(50, max(1, acts.shape[0] // batch)),
     )
     trainer = SAETrainer(cfg=tcfg, sae=sae, data_provider=batches(acts, batch, seed))
+    # The bare SAETrainer neither estimates the scale from all data nor initialises b_dec (SAE Lens'
+    # LLM runner does): residuals have a large shared mean, and with b_dec = 0 every input picks the
+    # same latents (87 % dead, EV 0.14 at L16). Set both here: scale = sqrt(d_in) / mean norm, and
+    # b_dec = the mean input in that scaled space (subtracted before encoding).
+    scale = math.sqrt(d_in) / float(acts.norm(dim=1).mean())
+    trainer.activation_scaler.scaling_factor = scale
+    with torch.no_grad():
+        sae.b_dec.copy_(acts.mean(0) * scale)
     t0 = time.time()
     # The trainer's tqdm bar goes to stderr; silence it unless asked (keeps --json output clean).
     with contextlib.redirect_stderr(io.StringIO()) if not progress else contextlib.nullcontext():

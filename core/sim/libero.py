@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import torch
 
 from core.sim.assets import prepare_libero
 
@@ -199,7 +200,10 @@ class LiberoSim:
         # Batch of one, as a gym SyncVectorEnv (what lerobot-eval steps) stacks each array.
         obs = preprocess_observation(_batch(self.raw_observation(render)))
         obs["task"] = [self.instruction]  # what add_envs_task adds for a one-env vector env
-        return self._env_pre(obs)
+        obs = self._env_pre(obs)
+        # LeRobot's key for privileged environment state; read only by models that ask for it.
+        obs["observation.environment_state"] = torch.from_numpy(self.environment_state())[None]
+        return obs
 
     def frame(self, render: bool = True) -> dict:
         """The same observation as numpy for recording a LeRobot dataset: images (H,W,3) uint8
@@ -271,6 +275,12 @@ class LiberoSim:
     def objects_of_interest(self) -> list[str]:
         """The objects the task's goal is about (from its BDDL file), e.g. ['alphabet_soup_1', 'basket_1']."""
         return list(self._rs.obj_of_interest)
+
+    def environment_state(self) -> np.ndarray:
+        """Privileged state for the embedded policy: positions of the task's first two objects of
+        interest (the object to move and its receptacle), (6,) float32."""
+        poses = self.object_poses()
+        return np.concatenate([poses[n][0] for n in self.objects_of_interest[:2]]).astype(np.float32)
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Privileged state: every movable object's world pose, name → (pos (3,), quat wxyz (4,))."""

@@ -8,8 +8,11 @@ gripper -1 open / +1 close (robosuite's PandaGripper).
 Phases: approach (above the object) → descend → grasp → lift → carry (above the basket) → release →
 done. A grasp that does not lift the object goes back to approach (at most `retries` times).
 The manner is set by `speed` (caps the commanded translation per step: 0.5 slow, 1.0 normal, 1.6 quick)
-and `lift_height` (how far above its grasp point the object is carried, m). The expert is a pure
-function of the sim state, so a deterministic sim gives deterministic demonstrations.
+and `lift_height` (how far above its grasp point the object is carried, m). Both ranges are the ones
+measured to work on libero_object task 0: below 0.15 m the can catches the basket's rim (~0.15 m
+above the floor; 0/10 at 0.08, 0/2 at 0.10 and 0.12), and speed 0.5 needs ~300 steps, more than
+LeRobot's 280-step budget for the suite (build the LiberoSim with max_steps=400). The expert is a
+pure function of the sim state, so a deterministic sim gives deterministic demonstrations.
 """
 
 from __future__ import annotations
@@ -47,10 +50,10 @@ class ScriptedExpert:
     def __init__(self, sim: LiberoSim, speed: float = 1.0, lift_height: float = 0.15, retries: int = 2):
         if sim.suite not in SUPPORTED_SUITES:
             raise ValueError(f"ScriptedExpert supports suites {SUPPORTED_SUITES}, not {sim.suite!r}")
-        if not 0.2 <= speed <= 2.0:
-            raise ValueError(f"speed={speed!r} is invalid: expected a float in [0.2, 2.0]")
-        if not 0.05 <= lift_height <= 0.4:
-            raise ValueError(f"lift_height={lift_height!r} is invalid: expected metres in [0.05, 0.4]")
+        if not 0.5 <= speed <= 1.6:
+            raise ValueError(f"speed={speed!r} is invalid: expected a float in [0.5, 1.6]")
+        if not 0.15 <= lift_height <= 0.4:
+            raise ValueError(f"lift_height={lift_height!r} is invalid: expected metres in [0.15, 0.4]")
         self.sim, self.speed, self.lift_height, self.retries = sim, float(speed), float(lift_height), retries
         self.obj, self.receptacle = sim.objects_of_interest[:2]
         self.reset()

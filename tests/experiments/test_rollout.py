@@ -10,6 +10,17 @@ from core.experiments.rollout import rollout_metrics, run_rollout
 STEPS = 16  # the embedded model's n_action_steps: one policy chunk per rollout
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """Sweep workers run torch on one thread (a 2-thread chunk is 8-20x slower on a shared 2-core box)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def sim():
     from core.sim.libero import LiberoSim

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from core.sae.intervene import SaeEdit, sae_hooks
@@ -64,6 +65,7 @@ def test_alpha_zero_bit_identical_tiny_smolvla(tiny_model, tmp_path):
     _alpha_zero_then_steer(tiny_model, tmp_path, layer=1)
 
 
+@pytest.mark.slow  # ~20 s idle, minutes on a loaded machine; the tiny SmolVLA test above runs by default
 def test_alpha_zero_bit_identical_embedded_smolvla(embedded_model, tmp_path):
     """The embedded SmolVLA-135 (real SmolLM2 weights), with an SAE of its width at layer 16."""
     _alpha_zero_then_steer(embedded_model, tmp_path, layer=16)

@@ -12,10 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 # word -> ScriptedExpert parameter; "" is the plain instruction.
 SPEEDS = {"": 1.0, "quickly ": 1.6, "slowly ": 0.5}
-HEIGHTS = {"": 0.15, ", lifting it high": 0.28, ", keeping it low": 0.07}
+# Carry heights above the grasp (m). Lower than 0.15 the object catches the basket rim (measured).
+HEIGHTS = {"": 0.22, ", lifting it high": 0.32, ", keeping it low": 0.15}
 FPS = 20  # LIBERO's control rate
 
 
@@ -33,12 +35,6 @@ class Manner:
 
 
 ALL_MANNERS = [Manner(s, h) for s in SPEEDS for h in HEIGHTS]
-
-
-def env_state(sim) -> np.ndarray:
-    """Privileged state for the embedded policy: positions of the task's object and receptacle."""
-    poses = sim.object_poses()
-    return np.concatenate([poses[name][0] for name in sim.objects_of_interest[:2]]).astype(np.float32)
 
 
 def features(image_size: int, state_dim: int) -> dict:
@@ -67,7 +63,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     if root.exists():
         shutil.rmtree(root)
     sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=("image",), max_steps=max_steps)
-    state_dim = 8 + len(env_state(sim))
+    state_dim = 8 + len(sim.environment_state())
     ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
                                features=features(image_size, state_dim), use_videos=False)
     rng = np.random.default_rng(seed)
@@ -90,7 +86,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             fresh = step % image_stride == 0
             obs = sim.observation(render=fresh)
             img = obs["observation.images.image"][0].permute(1, 2, 0).numpy()
-            state = np.concatenate([obs["observation.state"][0].numpy(), env_state(sim)]).astype(np.float32)
+            state = torch.cat([obs["observation.state"][0], obs["observation.environment_state"][0]]).numpy()
             action = expert.act().astype(np.float32)
             ds.add_frame({"observation.images.image": img, "observation.state": state, "action": action,
                           "observation.image_fresh": np.array([fresh]), "task": text})
