@@ -6,8 +6,12 @@ from __future__ import annotations
 import warnings
 
 import pytest
+import torch
 
 warnings.filterwarnings("ignore", message=".*tokenizer class.*")
+# One torch thread: tests share the 2 cores with Ray workers and subprocesses, and torch's default of
+# 2 threads per process is then 8-20x slower (measured); results are bit-identical only at equal counts.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

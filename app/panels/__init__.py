@@ -17,8 +17,3 @@ def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", width_px: i
                    f"<span style='display:inline-block;height:10px;width:{w}px;background:{color}'></span>"
                    f"<span>{v:+.2f}</span></div>")
     return "".join(out) + "</div>"
-
-
-def unavailable(gui, what: str, module: str):
-    """A clear placeholder for a panel whose core API is not there yet."""
-    return gui.add_markdown(f"*{what}: not available yet* (`{module}` is missing or failed to import).")

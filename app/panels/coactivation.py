@@ -19,11 +19,8 @@ class CoactivationPanel:
     def update(self, latents, intended) -> None:
         if latents is None:
             return
-        try:
-            from core.sae.coactivation import coactivation_table
-        except ImportError:
-            self.out.content = "<i>co-activation: not available yet (core.sae.coactivation)</i>"
-            return
+        from core.sae.coactivation import coactivation_table
+
         z_steered, z_base = latents
         df = coactivation_table(z_steered, z_base, intended=intended, top=self.top)
         good = [(f"F{r.feature} ✓", r.mean_diff) for r in df.itertuples() if r.intended]

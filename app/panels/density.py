@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 
 def density_figure(rows: list[dict]):
     import plotly.graph_objects as go
@@ -15,7 +13,7 @@ def density_figure(rows: list[dict]):
         if rows and key in rows[0]:
             fig.add_bar(x=layers, y=[r[key] for r in rows], name=key, marker_color=color)
     fig.update_layout(barmode="group", height=260, margin=dict(t=30, b=30, l=40, r=10), template="plotly_white",
-                      title="semantic density per layer (null = shuffled baseline)", xaxis_title="layer")
+                      title="semantic density per layer (null = random directions, each layer's mean and covariance)", xaxis_title="layer")
     return fig
 
 
@@ -29,20 +27,12 @@ class DensityPanel:
         self.button.on_click(lambda _: self.compute())
 
     def compute(self) -> None:
-        try:
-            mod = importlib.import_module("core.analysis.density")
-        except ImportError:
-            self.note.content = "*semantic density: not available yet* (`core.analysis.density` missing)"
-            return
-        fn = next((getattr(mod, n) for n in ("layer_density", "density", "semantic_density", "compute_density")
-                   if callable(getattr(mod, n, None))), None)
-        if fn is None:
-            self.note.content = "*semantic density: core.analysis.density has no density function yet*"
-            return
+        from core.analysis.density import semantic_density
+
         self.button.disabled = True
-        self.note.content = "computing…"
+        self.note.content = "computing… (first time on a model: several minutes, then cached)"
         try:
-            rows = fn(self.model.language_weights())
+            rows = semantic_density(self.model.language_weights(), progress=False)
             fig = density_figure(list(rows))
             if self.plot is None:
                 self.plot = self.gui.add_plotly(fig, aspect=1.4, order=self.note.order + 0.01)

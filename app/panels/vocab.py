@@ -1,11 +1,8 @@
 """Value-vector vocabulary projection: type `L25:1187` or search a concept; top tokens of both signs.
-
-Concept search is core.analysis.concepts (being written in parallel); until it exists the panel says so
-and typed neuron ids still work. Found neurons go to a dropdown; "add to steering" hands the pick on."""
+Found neurons go to a dropdown; "add to steering" hands the pick on."""
 
 from __future__ import annotations
 
-import importlib
 import re
 
 from app.panels import bars_html
@@ -13,23 +10,13 @@ from app.panels import bars_html
 _REF = re.compile(r"^\s*L(\d+):(\d+)\s*$")
 
 
-def concept_search(model, concept: str, top: int = 12) -> list[str]:
-    """Neuron ids ("L25:1187") for a concept via core.analysis.concepts; ImportError if not there."""
-    mod = importlib.import_module("core.analysis.concepts")
-    fn = next((getattr(mod, n) for n in ("search", "search_concept", "find_neurons", "concept_neurons")
-               if callable(getattr(mod, n, None))), None)
-    if fn is None:
-        raise ImportError("core.analysis.concepts has no search function yet")
-    hits = fn(model.language_weights(), concept)
-    out = []
-    for h in list(hits)[:top]:
-        if isinstance(h, str):
-            out.append(h.rstrip("+-−"))
-        elif isinstance(h, dict):
-            out.append(f"L{int(h['layer'])}:{int(h.get('index', h.get('neuron')))}")
-        else:
-            out.append(f"L{int(h[0])}:{int(h[1])}")
-    return out
+def concept_search(weights, concept: str, top: int = 12) -> list[str]:
+    """Neuron ids ("L25:1187") for a concept (assets/keywords.yaml), best first. The first call on a
+    model projects every value vector (minutes), later ones read the on-disk cache."""
+    from core.analysis.concepts import search
+    from core.analysis.vocab import project_all
+
+    return [h.neuron.id for h in search(project_all(weights, progress=False), concept, top=top)]
 
 
 class VocabPanel:
@@ -58,11 +45,9 @@ class VocabPanel:
             self.found.value = text
             self.project(text)
             return
+        self.out.content = "<i>searching (the first search on a model projects all value vectors: ~2 min)…</i>"
         try:
-            refs = concept_search(self.model, text)
-        except ImportError as e:
-            self.out.content = f"<i>concept search not available yet ({e}); type a neuron like L25:1187</i>"
-            return
+            refs = concept_search(self.weights(), text)
         except Exception as e:
             self.out.content = f"<b>search failed:</b> {type(e).__name__}: {e}"
             return

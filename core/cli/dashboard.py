@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
-EMBEDDED_TASK = Path(__file__).resolve().parents[2] / "assets" / "embedded_task.json"
-
 
 def default_task() -> dict:
-    """suite/task/init/seed of the embedded model's task (assets/embedded_task.json), else libero_object 0."""
-    task = dict(suite="libero_object", task=0, init=0, seed=0)
-    if EMBEDDED_TASK.exists():
-        d = json.loads(EMBEDDED_TASK.read_text())
-        for k, alt in (("suite", "task_suite"), ("task", "task_id"), ("init", "init_state"), ("seed", None)):
-            if k in d or (alt and alt in d):
-                task[k] = d.get(k, d.get(alt))
-    return task
+    from core.models.embedded import embedded_task
+
+    return {k: v for k, v in embedded_task().items() if k != "instruction"}
 
 
 def register(sub) -> None:

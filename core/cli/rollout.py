@@ -8,15 +8,11 @@ import math
 import sys
 from pathlib import Path
 
-EMBEDDED_TASK = Path(__file__).resolve().parents[2] / "assets" / "embedded_task.json"
-
-
 def default_task() -> dict:
-    """The embedded model's task (assets/embedded_task.json) if present, else libero_object/0."""
-    if EMBEDDED_TASK.is_file():
-        d = json.loads(EMBEDDED_TASK.read_text())
-        return {"suite": d.get("suite", "libero_object"), "task": int(d.get("task", 0)), "instruction": d.get("instruction")}
-    return {"suite": "libero_object", "task": 0, "instruction": None}
+    from core.models.embedded import embedded_task
+
+    d = embedded_task()
+    return {"suite": d["suite"], "task": int(d["task"]), "instruction": d["instruction"]}
 
 
 def register(sub) -> None:

@@ -14,7 +14,6 @@ import html
 import math
 from pathlib import Path
 
-import numpy as np
 
 from core.experiments.stats import d_with_ci, mean_sd, ratio_with_ci, wilson
 
@@ -135,7 +134,7 @@ def _ratio_figure(s, base_name):
 
 def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot: int = 2000, seed: int = 0) -> dict:
     """Write the HTML report and summary.csv / open_ratio.csv / failures.csv next to it; returns paths."""
-    from core.experiments.sweep import ResultStore
+    from core.experiments.store import ResultStore
 
     results_dir = Path(results_dir)
     df = ResultStore(results_dir).rollouts()

@@ -18,6 +18,8 @@ from typing import Callable
 
 import numpy as np
 
+from core.models.hooked import RolloutStopped
+
 CONTROL_DT = 0.05  # LIBERO runs its controller at 20 Hz
 
 
@@ -127,7 +129,7 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
     t_env = t_policy = 0.0
     stopped = False
     fired_total = 0
-    with apply_steers(model, steers):
+    with apply_steers(model, steers), model.interruptible(stop_event):
         for k in range(n):
             if stop_event is not None and stop_event.is_set():
                 stopped = True
@@ -137,7 +139,11 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
             obs = sim.observation(render=chunk)
             obs["task"] = [instr]
             t1 = time.perf_counter()
-            action = model.select_action(obs, step=k)
+            try:
+                action = model.select_action(obs, step=k)
+            except RolloutStopped:  # stop pressed while a chunk was being computed
+                stopped = True
+                break
             t2 = time.perf_counter()
             sim.step(action)
             t3 = time.perf_counter()
@@ -165,7 +171,7 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
             if sim.success:
                 break
     if not actions:
-        raise RuntimeError("rollout stopped before its first step (stop_event was already set)")
+        raise RolloutStopped("the rollout was stopped before its first step")
 
     eef_arr = np.array(eef)
     act = np.array(actions)

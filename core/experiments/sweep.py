@@ -34,22 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from core.experiments.store import ResultStore, code_version  # noqa: F401  (re-exported)
+
 TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
 TASK_KEYS = {"suite", "task", "inits", "instruction"}
 COND_KEYS = {"name", "spec", "alphas", "draws", "control"}
-ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "alpha", "condition",
-               "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
-               "closed_steps", "wall_s", "error", "code_version", "fired"]
-
-
-# Fixed column types: a failed rollout's nulls must not change a part file's schema.
-DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64", "draw": "Int64", "steps": "Int64",
-          "success": "boolean", "mean_disp": "float64", "max_height": "float64", "open_ratio": "float64",
-          "open_steps": "Int64", "closed_steps": "Int64", "wall_s": "float64",
-          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "condition", "control",
-                                   "error", "code_version", "fired")}}
-
-
 class SweepError(ValueError):
     """A sweep file that names a bad key or value."""
 
@@ -193,101 +182,6 @@ def load_sweep(path: str | Path) -> list[Job]:
                              f"remove the repeated alpha, init or seed")
         seen.add(j.rollout_id)
     return jobs
-
-
-def code_version() -> str:
-    """`git describe` of the repo when it has commits, else the installed package version."""
-    import subprocess
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parent)
-        if out.returncode == 0 and out.stdout.strip():
-            return out.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        return f"vlalens-{version('vlalens')}"
-    except PackageNotFoundError:
-        return "unknown"
-
-
-# ----- the results store ---------------------------------------------------------------------------
-
-def _write_atomic(df, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)  # atomic on POSIX: readers see the old file or the new one, never half
-
-
-class ResultStore:
-    def __init__(self, root: str | Path):
-        self.root = Path(root)
-
-    def _read(self, kind: str):
-        """Compacted file ∪ parts; a rollout's part overrides its compacted copy (a rerun, or a compaction
-        killed between its rename and its part deletions)."""
-        import pandas as pd
-
-        main = self.root / f"{kind}.parquet"
-        parts = [pd.read_parquet(p) for p in sorted((self.root / "parts" / kind).glob("*.parquet"))]
-        frames = [f for f in parts if len(f)]
-        if main.exists():
-            old = pd.read_parquet(main)
-            ids = set().union(*(set(f["rollout_id"]) for f in frames)) if frames else set()
-            frames.insert(0, old[~old["rollout_id"].isin(ids)])
-        if not frames:
-            return None
-        return pd.concat(frames, ignore_index=True)
-
-    def rollouts(self):
-        return self._read("rollouts")
-
-    def steps(self):
-        return self._read("steps")
-
-    def done_ids(self, include_failed: bool = True) -> set[str]:
-        df = self.rollouts()
-        if df is None:
-            return set()
-        return set(df["rollout_id"] if include_failed else df.loc[df["error"].isna(), "rollout_id"])
-
-    def write(self, row: dict, steps_df=None, poses_df=None) -> None:
-        import pandas as pd
-
-        rid = row["rollout_id"]
-        if steps_df is not None:
-            _write_atomic(steps_df, self.root / "parts" / "steps" / f"{rid}.parquet")
-        if poses_df is not None:
-            _write_atomic(poses_df, self.root / "poses" / f"{rid}.parquet")
-        df = pd.DataFrame([{k: row.get(k) for k in ROW_COLUMNS}]).astype(DTYPES)
-        _write_atomic(df, self.root / "parts" / "rollouts" / f"{rid}.parquet")
-
-    def compact(self) -> None:
-        """Fold the parts into rollouts.parquet / steps.parquet. Crash-safe: the merged file replaces the
-        old one atomically before any part is deleted; reading dedupes parts already folded in."""
-        import pandas as pd
-
-        for p in self.root.rglob(".*.tmp"):  # half-written files of a killed run
-            p.unlink(missing_ok=True)
-        for kind in ("steps", "rollouts"):  # steps first: a row in rollouts.parquet implies its steps
-            parts = sorted((self.root / "parts" / kind).glob("*.parquet"))
-            if not parts:
-                continue
-            new = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
-            main = self.root / f"{kind}.parquet"
-            if main.exists():
-                old = pd.read_parquet(main)
-                new = pd.concat([old[~old["rollout_id"].isin(set(new["rollout_id"]))], new], ignore_index=True)
-            if kind == "rollouts":
-                new = new.drop_duplicates("rollout_id", keep="last")
-            _write_atomic(new, main)
-            for p in parts:
-                p.unlink(missing_ok=True)
 
 
 def job_row(job: Job, version: str) -> dict:

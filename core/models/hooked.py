@@ -42,6 +42,10 @@ class HookContext:
     pad_mask: torch.Tensor | None  # [B, T] valid prefix tokens (vlm points); None for the expert
 
 
+class RolloutStopped(Exception):
+    """Raised inside the policy's forward pass once the `interruptible` stop event is set."""
+
+
 HookFn = Callable[[torch.Tensor, HookContext], "torch.Tensor | None"]
 
 
@@ -64,6 +68,18 @@ class ModelInfo:
     @property
     def steerable_vlm_layers(self) -> range:
         return range(self.n_vlm_layers - 1)
+
+
+def run_hooks(fns: list[HookFn], act: torch.Tensor, ctx: HookContext) -> torch.Tensor | None:
+    """Apply hook functions in order; None when none of them replaced the activation."""
+    out = act
+    for fn in list(fns):
+        new = fn(out, ctx)
+        if new is not None:
+            if new.shape != out.shape:
+                raise ValueError(f"hook on {ctx.name} returned shape {tuple(new.shape)}, expected {tuple(out.shape)}")
+            out = new
+    return None if out is act else out
 
 
 def parse_hook_name(name: str) -> tuple[str, int, str]:
@@ -91,6 +107,7 @@ class HookedVLA:
         self._fired: dict[str, int] = defaultdict(int)
         self._pad_mask: torch.Tensor | None = None
         self._resid_mid: dict[str, torch.Tensor] = {}
+        self._stop_event = None  # see interruptible()
         wx = policy.model.vlm_with_expert
         self._layers = {"vlm": list(wx.get_vlm_model().text_model.layers), "expert": list(wx.lm_expert.layers)}
         cfg = policy.config
@@ -164,6 +181,16 @@ class HookedVLA:
         with self.hooks([(n, save) for n in cache], editing=False):
             yield cache
 
+    @contextmanager
+    def interruptible(self, stop_event):
+        """Inside the block, setting `stop_event` aborts a running forward pass at the next layer with
+        RolloutStopped: a new chunk can take seconds on a loaded CPU, and a stop must not wait for it."""
+        previous, self._stop_event = self._stop_event, stop_event
+        try:
+            yield
+        finally:
+            self._stop_event = previous
+
     def fired(self) -> dict[str, int]:
         """How often each hook point with a hook attached fired since the last reset_counts()."""
         return dict(self._fired)
@@ -178,14 +205,7 @@ class HookedVLA:
         self._fired[name] += 1
         module, layer, kind = parse_hook_name(name)
         ctx = HookContext(name, module, layer, kind, self.control_step, self._pad_mask if module == "vlm" else None)
-        out = act
-        for fn in list(fns):
-            new = fn(out, ctx)
-            if new is not None:
-                if new.shape != out.shape:
-                    raise ValueError(f"hook on {name} returned shape {tuple(new.shape)}, expected {tuple(out.shape)}")
-                out = new
-        return None if out is act else out
+        return run_hooks(fns, act, ctx)
 
     def _install(self) -> None:
         """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
@@ -199,6 +219,8 @@ class HookedVLA:
                         args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
 
                 def mlp_act(mod, args, name=act):
+                    if self._stop_event is not None and self._stop_event.is_set():
+                        raise RolloutStopped(name)
                     new = self._run(name, args[0])
                     return None if new is None else (new, *args[1:])
 

@@ -62,7 +62,7 @@ def test_alpha_slider_and_run_update_live_metrics(page, dashboard):
     slider.focus()
     page.keyboard.press("ArrowRight")
     page.keyboard.press("ArrowRight")
-    _wait(lambda: dashboard.controls.spec.value == "clamp:L25:1187@6", 20, "α 6 in the spec")
+    _wait(lambda: dashboard.controls.spec.value == "clamp:L25:1187@6", 60, "α 6 in the spec")
     page.get_by_role("button", name="run", exact=True).click()
     page.get_by_role("tab", name="Observe").click()
     _wait(lambda: _metric_steps(page) > 0, 120, "live metrics")

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from core.experiments.sweep import ResultStore, SweepError, load_sweep
+from core.experiments.store import ResultStore
+from core.experiments.sweep import SweepError, load_sweep
 
 SWEEP = """\
 name: tiny

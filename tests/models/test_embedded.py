@@ -33,7 +33,7 @@ def test_dataset_round_trips_through_lerobot(demo):
     assert item["observation.images.image"].shape == (3, 128, 128)
     assert item["observation.state"].shape == (14,) and item["action"].shape == (7,)
     assert "alphabet soup" in item["task"]
-    fresh = np.asarray(back.hf_dataset["observation.image_fresh"]).reshape(-1)
+    fresh = np.asarray(back.hf_dataset["observation.camera_fresh"]).reshape(-1)
     assert fresh[0] and fresh[8] and not fresh[1]
     acts = torch.stack([back[i]["action"] for i in range(len(back))])
     assert (acts[:, 6] > 0).any() and (acts[:, 6] < 0).any()  # the gripper closes and opens
@@ -56,8 +56,16 @@ def test_a_few_training_steps_reduce_the_loss(demo):
     a = stats["action"]
     targets = T.pad_actions((targets - a["mean"]) / a["std"], policy.config.max_action_dim)[frames]
     before = {k: v.clone() for k, v in policy.state_dict().items() if "text_model" in k or "state_proj" in k}
-    losses = T.train_expert(policy, cache, targets, pad[frames], steps=40, batch=16, lr=1e-3)
-    assert np.mean(losses[-10:]) < 0.7 * np.mean(losses[:5])
+    # The same fixed noise and times before and after: a deterministic measure of the loss.
+    g = torch.Generator().manual_seed(1)
+    rows = list(range(16))
+    noise, t = torch.randn((16, *targets.shape[1:]), generator=g), torch.rand(16, generator=g) * 0.9 + 0.05
+    with torch.no_grad():
+        start = float(T.flow_matching_loss(policy, cache, targets, pad[frames], rows, noise, t))
+    T.train_expert(policy, cache, targets, pad[frames], steps=60, batch=16, lr=1e-3)
+    with torch.no_grad():
+        end = float(T.flow_matching_loss(policy, cache, targets, pad[frames], rows, noise, t))
+    assert end < 0.7 * start
     after = policy.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # VLM and state projection stay frozen
 

@@ -1,7 +1,6 @@
 """Real small components for the SAE tests: a tiny random LLaMA VLA and SAE Lens SAEs built to its width."""
 
 import pytest
-import torch
 
 
 from saetest_helpers import make_sae  # noqa: E402

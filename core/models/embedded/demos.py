@@ -43,7 +43,8 @@ def features(image_size: int, state_dim: int) -> dict:
                                      "names": ["height", "width", "channel"]},
         "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
         "action": {"dtype": "float32", "shape": (7,), "names": None},
-        "observation.image_fresh": {"dtype": "bool", "shape": (1,), "names": None},
+        # No "image" in this name: LeRobot validates any feature whose key contains "image" as a picture.
+        "observation.camera_fresh": {"dtype": "bool", "shape": (1,), "names": None},
     }
 
 
@@ -52,7 +53,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     """Record `episodes` successful scripted episodes (inits cycled, manners drawn with `seed`).
 
     Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
-    between repeat the last image and carry observation.image_fresh = False.
+    between repeat the last image and carry observation.camera_fresh = False.
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -89,7 +90,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             state = torch.cat([obs["observation.state"][0], obs["observation.environment_state"][0]]).numpy()
             action = expert.act().astype(np.float32)
             ds.add_frame({"observation.images.image": img, "observation.state": state, "action": action,
-                          "observation.image_fresh": np.array([fresh]), "task": text})
+                          "observation.camera_fresh": np.array([fresh]), "task": text})
             sim.step(action)
             step += 1
         if sim.success:
@@ -101,4 +102,5 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             ds.clear_episode_buffer()
     ds.finalize()
     sim.close()
-    return ds, stats
+    # Reopen from disk: the writer object's in-memory table is empty after finalize().
+    return LeRobotDataset(ds.repo_id, root=root), stats

@@ -36,9 +36,9 @@ def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
     actions = torch.stack([torch.as_tensor(a) for a in ds.hf_dataset["action"]]).float()
     episode = torch.as_tensor(np.asarray(ds.hf_dataset["episode_index"]))
     n = len(actions)
-    idx = torch.arange(n)[:, None] + torch.arange(chunk)[None, :]
-    idx = idx.clamp_max(n - 1)
-    same = episode[idx] == episode[:, None]
+    raw = torch.arange(n)[:, None] + torch.arange(chunk)[None, :]
+    idx = raw.clamp_max(n - 1)
+    same = (episode[idx] == episode[:, None]) & (raw < n)
     last = torch.where(same, idx, torch.zeros_like(idx)).max(1, keepdim=True).values
     idx = torch.where(same, idx, last)
     return actions[idx], same
@@ -86,6 +86,19 @@ def _collate(cache, rows):
     return kv, m
 
 
+def flow_matching_loss(policy, cache, targets, pad, rows, noise, t) -> torch.Tensor:
+    """LeRobot SmolVLA's loss on cached prefixes: mean squared error of the predicted velocity against
+    noise − actions, over the real (unpadded) actions and action dimensions."""
+    kv, mask = _collate(cache, rows)
+    actions = targets[rows]
+    t = t[:, None, None]
+    x_t = t * noise + (1 - t) * actions
+    v_t = policy.model.denoise_step(prefix_pad_masks=mask, past_key_values=kv, x_t=x_t, timestep=t[:, 0, 0])
+    err = ((v_t - (noise - actions)) ** 2)[..., :ACTION_DIM]
+    keep = pad[rows][:, :, None].float()
+    return (err * keep).sum() / (keep.sum() * err.shape[-1])
+
+
 def trainable_parameters(policy):
     inner = policy.model
     mods = [inner.vlm_with_expert.lm_expert, inner.action_in_proj, inner.action_out_proj,
@@ -114,15 +127,9 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
     inner.train()
     for step in range(steps):
         rows = torch.randint(0, n, (batch,), generator=g).tolist()
-        kv, mask = _collate(cache, rows)
-        actions = targets[rows]
-        noise = torch.randn(actions.shape, generator=g)
-        t = (torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001)[:, None, None]
-        x_t = t * noise + (1 - t) * actions
-        v_t = inner.denoise_step(prefix_pad_masks=mask, past_key_values=kv, x_t=x_t, timestep=t[:, 0, 0])
-        err = ((v_t - (noise - actions)) ** 2)[..., :ACTION_DIM]
-        keep = pad[rows][:, :, None].float()
-        loss = (err * keep).sum() / (keep.sum() * err.shape[-1])
+        noise = torch.randn((batch, *targets.shape[1:]), generator=g)
+        t = torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001
+        loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
@@ -194,7 +201,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     chunk, a_stats = policy.config.chunk_size, stats["action"]
     cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
     for ds in dss:
-        fresh = np.asarray(ds.hf_dataset["observation.image_fresh"]).reshape(-1).astype(bool)
+        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
         # Frames whose image was rendered then (as at inference, where a chunk starts on a fresh
         # render), and every `frame_stride`-th frame in between with the last image.
         frames = [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from core.models.hooked import KINDS, HookContext, ModelInfo, parse_hook_name
+from core.models.hooked import KINDS, HookContext, ModelInfo, parse_hook_name, run_hooks
 
 
 class ConvStem(nn.Module):
@@ -95,14 +95,7 @@ class LlamaVLA:
             return None
         _, layer, kind = parse_hook_name(name)
         ctx = HookContext(name, "vlm", layer, kind, self.control_step, self._pad_mask)
-        out = act
-        for fn in list(fns):
-            new = fn(out, ctx)
-            if new is not None:
-                if new.shape != out.shape:
-                    raise ValueError(f"hook on {name} returned shape {tuple(new.shape)}, expected {tuple(out.shape)}")
-                out = new
-        return None if out is act else out
+        return run_hooks(fns, act, ctx)
 
     def _install(self) -> None:
         for l, layer in enumerate(self.layers):
