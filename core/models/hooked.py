@@ -49,6 +49,38 @@ class RolloutStopped(Exception):
 HookFn = Callable[[torch.Tensor, HookContext], "torch.Tensor | None"]
 
 
+class HookRegistry:
+    """Temporary named hooks, TransformerLens style. Subclasses fill `self._hooks` (a defaultdict(list))
+    and provide `check_hook(name, editing)`; their torch hooks call the functions registered here."""
+
+    @contextmanager
+    def hooks(self, fwd_hooks: Iterable[tuple[str, HookFn]], editing: bool = True):
+        """Add hooks for the duration of the block; they are removed on exit and on exception."""
+        added = []
+        try:
+            for name, fn in fwd_hooks:
+                self.check_hook(name, editing)
+                self._hooks[name].append(fn)
+                added.append((name, fn))
+            yield self
+        finally:
+            for name, fn in added:
+                self._hooks[name].remove(fn)
+                if not self._hooks[name]:
+                    del self._hooks[name]
+
+    @contextmanager
+    def run_with_cache(self, names: Iterable[str]):
+        """Record detached copies of activations: cache[name] is a list, one tensor per fire."""
+        cache: dict[str, list[torch.Tensor]] = {n: [] for n in names}
+
+        def save(act, ctx):
+            cache[ctx.name].append(act.detach().clone())
+
+        with self.hooks([(n, save) for n in cache], editing=False):
+            yield cache
+
+
 @dataclass
 class ModelInfo:
     name: str
@@ -90,7 +122,7 @@ def parse_hook_name(name: str) -> tuple[str, int, str]:
     return module, int(layer[1:]), kind
 
 
-class HookedVLA:
+class HookedVLA(HookRegistry):
     """A LeRobot SmolVLA policy with its processors, named hook points and weight accessors."""
 
     def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu",
@@ -153,33 +185,6 @@ class HookedVLA:
             warnings.warn(f"{name}: the last VLM layer's output never reaches the actions (the expert reads "
                           f"layer inputs); steering it has no effect", stacklevel=3)
         return module, layer, kind
-
-    @contextmanager
-    def hooks(self, fwd_hooks: Iterable[tuple[str, HookFn]], editing: bool = True):
-        """Add hooks for the duration of the block; they are removed on exit and on exception."""
-        added = []
-        try:
-            for name, fn in fwd_hooks:
-                self.check_hook(name, editing)
-                self._hooks[name].append(fn)
-                added.append((name, fn))
-            yield self
-        finally:
-            for name, fn in added:
-                self._hooks[name].remove(fn)
-                if not self._hooks[name]:
-                    del self._hooks[name]
-
-    @contextmanager
-    def run_with_cache(self, names: Iterable[str]):
-        """Record detached copies of activations: cache[name] is a list, one tensor per fire."""
-        cache: dict[str, list[torch.Tensor]] = {n: [] for n in names}
-
-        def save(act, ctx):
-            cache[ctx.name].append(act.detach().clone())
-
-        with self.hooks([(n, save) for n in cache], editing=False):
-            yield cache
 
     @contextmanager
     def interruptible(self, stop_event):

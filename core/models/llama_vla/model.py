@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import warnings
 from collections import defaultdict
-from contextlib import contextmanager
 
 import numpy as np
 import torch
 from torch import nn
 
-from core.models.hooked import KINDS, HookContext, ModelInfo, parse_hook_name, run_hooks
+from core.models.hooked import KINDS, HookContext, HookRegistry, ModelInfo, parse_hook_name, run_hooks
 
 
 class ConvStem(nn.Module):
@@ -37,7 +36,7 @@ class ConvStem(nn.Module):
         return self.proj(x.flatten(2).transpose(1, 2))
 
 
-class LlamaVLA:
+class LlamaVLA(HookRegistry):
     def __init__(self, lm, tokenizer=None, vision: nn.Module | None = None, image_size: int = 64,
                  action_dim: int = 7, n_bins: int = 256, name: str = "llama_vla"):
         self.lm = lm.eval()
@@ -65,29 +64,10 @@ class LlamaVLA:
         if not 0 <= int(layer) < len(self.layers):
             raise IndexError(f"vlm layer {layer} out of range: valid layers are 0..{len(self.layers) - 1}")
 
-    def check_hook(self, name: str):
+    def check_hook(self, name: str, editing: bool = True):
         module, layer, kind = parse_hook_name(name)
         self.check_layer(module, layer)
         return module, layer, kind
-
-    @contextmanager
-    def hooks(self, fwd_hooks):
-        added = []
-        try:
-            for name, fn in fwd_hooks:
-                self.check_hook(name)
-                self._hooks[name].append(fn)
-                added.append((name, fn))
-            yield self
-        finally:
-            for name, fn in added:
-                self._hooks[name].remove(fn)
-
-    @contextmanager
-    def run_with_cache(self, names):
-        cache = {n: [] for n in names}
-        with self.hooks([(n, lambda a, c: cache[c.name].append(a.detach().clone())) for n in cache]):
-            yield cache
 
     def _run(self, name: str, act: torch.Tensor):
         fns = self._hooks.get(name)

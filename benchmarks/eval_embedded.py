@@ -1,0 +1,57 @@
+"""Does the embedded policy do its task, and does it read its manner words?
+
+Runs assets/sweeps/embedded_eval.yaml (Ray, resumable) and prints per instruction: n, success rate
+with a Wilson 95 % interval, mean eef displacement per step and max eef height with bootstrap 95 %
+CIs, and the quickly/slowly speed ratio and high-low height difference.
+
+    .venv/bin/python benchmarks/eval_embedded.py [--out runs/embedded_eval] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from core.experiments.stats import bootstrap_ci, wilson
+from core.experiments.store import ResultStore
+from core.experiments.sweep import run_sweep
+
+SWEEP = Path(__file__).resolve().parents[1] / "assets" / "sweeps" / "embedded_eval.yaml"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="runs/embedded_eval")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    run_sweep(SWEEP, args.out, workers=args.workers)
+    df = ResultStore(args.out).rollouts()
+    df = df[df["error"].isna()]
+    groups = {}
+    for instr, g in df.groupby("instruction", sort=False):
+        k, n = int(g["success"].sum()), len(g)
+        lo, hi = wilson(k, n)
+        disp, height = g["mean_disp"].to_numpy(float), g["max_height"].to_numpy(float)
+        groups[instr] = (disp, height)
+        d_lo, d_hi = bootstrap_ci(np.mean, [disp])
+        h_lo, h_hi = bootstrap_ci(np.mean, [height])
+        print(f"{instr!r}: n={n} success {k}/{n} = {k / n:.0%} [{lo:.0%}, {hi:.0%}]  "
+              f"disp {disp.mean() * 1000:.2f} mm/step [{d_lo * 1000:.2f}, {d_hi * 1000:.2f}]  "
+              f"max height {height.mean():.3f} m [{h_lo:.3f}, {h_hi:.3f}]")
+    quick = next(v for k, v in groups.items() if k.startswith("quickly"))
+    slow = next(v for k, v in groups.items() if k.startswith("slowly"))
+    high = next(v for k, v in groups.items() if k.endswith("high"))
+    low = next(v for k, v in groups.items() if k.endswith("low"))
+    ratio = quick[0].mean() / slow[0].mean()
+    r_lo, r_hi = bootstrap_ci(lambda a, b: a.mean() / b.mean(), [quick[0], slow[0]])
+    print(f"speed ratio quickly/slowly: {ratio:.2f}x [{r_lo:.2f}, {r_hi:.2f}] (n={len(quick[0])}, {len(slow[0])})")
+    diff = high[1].mean() - low[1].mean()
+    d_lo, d_hi = bootstrap_ci(lambda a, b: a.mean() - b.mean(), [high[1], low[1]])
+    print(f"max height high - low: {diff * 100:.1f} cm [{d_lo * 100:.1f}, {d_hi * 100:.1f}] "
+          f"(n={len(high[1])}, {len(low[1])})")
+
+
+if __name__ == "__main__":
+    main()
