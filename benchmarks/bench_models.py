@@ -1,6 +1,6 @@
 """Embedded SmolVLA-135 latency and hook overhead, measured side by side in one run.
 
-    .venv/bin/python benchmarks/bench_models.py [--repeats N]
+    .venv/bin/python benchmarks/bench_models.py [--repeats N] [--threads T]
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ def time_chunks(model, obs, repeats):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest on this shared 2-core box)")
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     model = load_model(None, "cpu")
     obs = model.example_observation("pick up the alphabet soup and place it in the basket")
     time_chunks(model, obs, 2)  # warm-up

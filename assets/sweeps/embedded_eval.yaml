@@ -7,10 +7,10 @@ horizon: 400
 seeds: [0]
 tasks:
   - {suite: libero_object, task: 0, inits: 50}
-  - {suite: libero_object, task: 0, inits: 20, instruction: "quickly pick up the alphabet soup and place it in the basket"}
-  - {suite: libero_object, task: 0, inits: 20, instruction: "slowly pick up the alphabet soup and place it in the basket"}
-  - {suite: libero_object, task: 0, inits: 20, instruction: "pick up the alphabet soup and place it in the basket, lifting it high"}
-  - {suite: libero_object, task: 0, inits: 20, instruction: "pick up the alphabet soup and place it in the basket, keeping it low"}
+  - {suite: libero_object, task: 0, inits: 10, instruction: "quickly pick up the alphabet soup and place it in the basket"}
+  - {suite: libero_object, task: 0, inits: 10, instruction: "slowly pick up the alphabet soup and place it in the basket"}
+  - {suite: libero_object, task: 0, inits: 10, instruction: "pick up the alphabet soup and place it in the basket, lifting it high"}
+  - {suite: libero_object, task: 0, inits: 10, instruction: "pick up the alphabet soup and place it in the basket, keeping it low"}
 record_poses: false
 conditions:
   - {name: baseline}

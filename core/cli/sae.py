@@ -24,12 +24,19 @@ def cmd_train(args) -> int:
             raise ValueError(f"{args.acts} holds {data['hook_name']} activations, not {hook}")
     else:
         from core.models import load_model
-        from core.sae.collect import training_set
+        from core.sae.collect import training_set, training_set_from_datasets
 
         model = load_model(args.model)
         model.check_hook(hook)
-        data = training_set(model, args.layer, args.n_obs, args.held_out_obs, lm_texts=args.lm_texts,
-                            seed=args.seed, where=args.where, log=lambda m: print(m, file=sys.stderr))
+        log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+        if args.dataset:
+            if not args.held_out_dataset:
+                raise ValueError("--dataset needs --held-out-dataset (held-out rows come from other episodes)")
+            data = training_set_from_datasets(model, args.layer, args.dataset, args.held_out_dataset,
+                                              where=args.where, log=log)
+        else:
+            data = training_set(model, args.layer, args.n_obs, args.held_out_obs, lm_texts=args.lm_texts,
+                                seed=args.seed, where=args.where, log=log)
         if args.acts:
             torch.save(data, args.acts)
     from core.sae.train import drop_outliers
@@ -176,6 +183,9 @@ def register(subparsers) -> None:
     t.add_argument("--lr", type=float, default=4e-4)
     t.add_argument("--dtype", default=None, help="save weights as float16/bfloat16 to halve the file")
     t.add_argument("--acts", default="", help="cache file for the collected activations (reused when present)")
+    t.add_argument("--dataset", nargs="*", default=None,
+                   help="recorded LeRobotDatasets (e.g. from `vlalens record-demos`): train on real observations")
+    t.add_argument("--held-out-dataset", nargs="*", default=None, help="datasets for the held-out score")
     t.add_argument("--out", default="", help="output dir (default: user cache dir)")
     t.set_defaults(func=cmd_train)
 

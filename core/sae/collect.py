@@ -179,6 +179,45 @@ def observations_for(model, texts: list[str], seed: int = 0, varied_images: bool
     return out
 
 
+def dataset_observations(roots: list, every: int = 4) -> list[dict]:
+    """Real observations (rendered LIBERO images, states, instructions with manner words) from
+    LeRobotDatasets such as the embedded policy's demonstrations (`vlalens record-demos`): every
+    `every`-th frame whose camera image was fresh."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = []
+    for root in roots:
+        ds = LeRobotDataset("vlalens/demos", root=root)
+        fresh = ds.hf_dataset["observation.camera_fresh"] if "observation.camera_fresh" in ds.features else None
+        for i in range(0, len(ds), every):
+            if fresh is not None and not bool(torch.as_tensor(fresh[i]).reshape(-1)[0]):
+                continue
+            item = ds[i]
+            state = item["observation.state"]
+            obs = {"task": item["task"], "observation.images.image": item["observation.images.image"],
+                   "observation.state": state[:8]}
+            if state.shape[0] > 8:  # the embedded policy's privileged object positions
+                obs["observation.environment_state"] = state[8:]
+            out.append(obs)
+    return out
+
+
+def training_set_from_datasets(model, layer: int, roots: list, held_out_roots: list, batch: int = 16,
+                               where: str = "resid_post", log=print) -> dict:
+    """Train / held-out rows from real recorded observations, split by dataset (so by episode)."""
+    import time
+
+    hook = f"vlm.L{layer}.{where}"
+    t0 = time.time()
+    train_obs, held_obs = dataset_observations(roots, every=1), dataset_observations(held_out_roots, every=2)
+    train = policy_residuals(model, train_obs, hook, batch=batch)
+    held = policy_residuals(model, held_obs, hook, batch=batch)
+    log(f"[sae] {len(train)} train / {len(held)} held-out rows from {len(train_obs)} + {len(held_obs)} "
+        f"recorded observations ({time.time() - t0:.0f} s)")
+    return dict(train=train, held_out=held, hook_name=hook, n_obs=len(train_obs), n_held_out=len(held_obs),
+                lm_texts=0, seed=0, datasets=[str(r) for r in roots], held_out_datasets=[str(r) for r in held_out_roots])
+
+
 def training_set(model, layer: int, n_obs: int, n_held_out: int, lm_texts: int = 0, seed: int = 0,
                  batch: int = 16, where: str = "resid_post", log=print) -> dict:
     """Train and held-out residual rows at `vlm.L{layer}.{where}`; split by observation, not by row.
