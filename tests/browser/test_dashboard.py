@@ -13,10 +13,10 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 ASSET_SHOT = ARTIFACTS.parents[1] / "assets" / "screenshots" / "dashboard.png"
 
 
-def _wait(pred, timeout=60.0, what=""):
+def _wait(pred, timeout=60.0, what="", got=None):
     t0 = time.time()
     while not pred():
-        assert time.time() - t0 < timeout, f"timed out waiting for {what}"
+        assert time.time() - t0 < timeout, f"timed out waiting for {what}" + (f" (got {got()!r})" if got else "")
         time.sleep(0.25)
 
 
@@ -56,13 +56,15 @@ def test_neuron_search_shows_tokens(page):
 def test_alpha_slider_and_run_update_live_metrics(page, dashboard):
     page.get_by_role("button", name="clear features").click()
     page.get_by_role("button", name="add feature").click()
-    slider = page.locator("[role=slider]").nth(1)  # 0: SAE layer, 1: the new α L25:1187
+    # The new feature's α slider is the only one at 5 (SAE layer 16, vector α 4, global × 1, replay 0).
+    slider = page.locator("[role=slider][aria-valuenow='5']")
     slider.wait_for(timeout=20_000)
     _wait(lambda: "clamp:L25:1187@5" in dashboard.controls.spec.value, 20, "spec with the new feature")
     slider.focus()
     page.keyboard.press("ArrowRight")
     page.keyboard.press("ArrowRight")
-    _wait(lambda: dashboard.controls.spec.value == "clamp:L25:1187@6", 60, "α 6 in the spec")
+    _wait(lambda: dashboard.controls.spec.value == "clamp:L25:1187@6", 60, "α 6 in the spec",
+          got=lambda: dashboard.controls.spec.value)
     page.get_by_role("button", name="run", exact=True).click()
     page.get_by_role("tab", name="Observe").click()
     _wait(lambda: _metric_steps(page) > 0, 120, "live metrics")

@@ -86,3 +86,11 @@ def test_bad_arguments(embedded_model, sim, kw, msg):
 def test_bad_steer_fails_before_stepping(embedded_model, sim):
     with pytest.raises(IndexError, match="out of range"):
         run_rollout(embedded_model, sim, "clamp:L25:99999@5", steps=4)
+
+
+def test_a_saved_smolvla_checkpoint_runs_through_the_same_path(tiny_model, sim):
+    """A real-architecture SmolVLA saved with save_pretrained (random weights, 4 layers) drives the
+    same runner as the embedded model: LeRobot's observation format, its processors, our hooks."""
+    with_hook = run_rollout(tiny_model, sim, "add:L1:3@0", steps=6, seed=0, init=0, record_poses=False)
+    assert len(with_hook.steps) == 6 and np.isfinite(with_hook.metrics["mean_disp"])
+    assert with_hook.fired == {"vlm.L1.mlp.act": 2}  # chunks of 4: new chunks at steps 0 and 4

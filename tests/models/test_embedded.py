@@ -95,3 +95,16 @@ def test_shipped_checkpoint_hash_and_load(embedded_model):
     for k in list(shipped_sd)[:50]:
         torch.testing.assert_close(sd[k], shipped_sd[k].float())
     assert embedded_model.info.state_dim == meta["state_dim"]
+
+
+def test_recorded_observations_feed_the_policy(demo, embedded_model):
+    """Demonstration frames become policy observations (real images, manner-word instructions): what
+    `vlalens sae train --dataset` collects residuals from."""
+    from core.sae.collect import dataset_observations, policy_residuals
+
+    root, ds, _ = demo
+    obs = dataset_observations([root], every=8)
+    assert len(obs) == len(range(0, ds.num_frames, 8))  # every 8th frame is a fresh render
+    assert obs[0]["observation.environment_state"].shape == (6,)
+    rows = policy_residuals(embedded_model, obs[:3], "vlm.L16.resid_post")
+    assert rows.shape[1] == 576 and rows.shape[0] >= 3 * 20 and torch.isfinite(rows).all()
