@@ -13,6 +13,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 STEPS = 64
 
+import torch  # noqa: E402
+
+torch.set_num_threads(1)  # a 2-thread chunk is 8-20x slower on a shared 2-core box (README: Threads)
+
 
 def headless(model) -> float:
     from core.experiments.rollout import run_rollout
