@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app.panels import format_metric, metric_delta
+
 
 def export_rollout(ro, extras: dict, out_root: Path | str, model_name: str = "") -> Path:
     """Write steps.parquet, poses.parquet, manifest.json and (with frames) policy_view.gif; returns the dir."""
@@ -59,23 +61,8 @@ def sweep_report_html(rows: list[dict]) -> str:
     body = []
     for r in rows:
         m = r["metrics"]
-        cells = "".join(f"<td>{_f(m.get(k))}</td><td>{_f(_d(m.get(k), base.get(k)))}</td>" for k in keys)
+        cells = "".join(f"<td>{format_metric(m.get(k))}</td><td>{format_metric(metric_delta(m.get(k), base.get(k)))}</td>" for k in keys)
         body.append(f"<tr><td>×{r['multiplier']:g}</td><td style='max-width:140px;overflow:hidden'>"
                     f"{html.escape(r['spec'])}</td>{cells}</tr>")
     return (f"<div id='vlalens-sweep' style='font:11px monospace;overflow-x:auto'><b>sweep report</b>"
             f"<table><tr><th>α×</th><th>spec</th>{head}</tr>{''.join(body)}</table></div>")
-
-
-def _d(a, b):
-    try:
-        return float(a) - float(b)
-    except (TypeError, ValueError):
-        return None
-
-
-def _f(x) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, (bool, np.bool_)):
-        return str(bool(x))
-    return f"{float(x):.4g}"

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import html
 
+import numpy as np
+
 
 def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", width_px: int = 150, title: str = "") -> str:
     """A compact horizontal bar list (label, value), bar length ∝ |value|: cheap to resend, unlike plotly."""
@@ -17,3 +19,22 @@ def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", width_px: i
                    f"<span style='display:inline-block;height:10px;width:{w}px;background:{color}'></span>"
                    f"<span>{v:+.2f}</span></div>")
     return "".join(out) + "</div>"
+
+
+def metric_delta(a, b):
+    """a − b for two metric values, None when either is missing or not a number."""
+    try:
+        return float(a) - float(b)
+    except (TypeError, ValueError):
+        return None
+
+
+def format_metric(x) -> str:
+    """A metric value for an HTML table cell: – for missing, 4 significant digits for floats."""
+    if x is None:
+        return "–"
+    if isinstance(x, (bool, np.bool_)):
+        return str(bool(x))
+    if isinstance(x, (float, np.floating)):
+        return f"{float(x):.4g}"
+    return html.escape(str(x))

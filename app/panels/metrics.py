@@ -5,10 +5,11 @@ throttle to ~5 Hz so a fast rollout does not flood the websocket."""
 
 from __future__ import annotations
 
-import html
 import time
 
 import numpy as np
+
+from app.panels import format_metric, metric_delta
 
 
 class MetricsPanel:
@@ -65,22 +66,7 @@ class MetricsPanel:
         """Compare: steered − baseline for each rollout metric."""
         keys = ("mean_disp", "max_height", "open_ratio", "success", "steps")
         rows = "".join(
-            f"<tr><td>{k}</td><td>{_fmt(base.get(k))}</td><td>{_fmt(steered.get(k))}</td>"
-            f"<td>{_fmt(_diff(steered.get(k), base.get(k)))}</td></tr>" for k in keys)
+            f"<tr><td>{k}</td><td>{format_metric(base.get(k))}</td><td>{format_metric(steered.get(k))}</td>"
+            f"<td>{format_metric(metric_delta(steered.get(k), base.get(k)))}</td></tr>" for k in keys)
         self.delta.content = ("<table style='font:12px monospace'><tr><th>metric</th><th>baseline</th><th>steered</th>"
                               f"<th>Δ</th></tr>{rows}</table>")
-
-
-def _diff(a, b):
-    try:
-        return float(a) - float(b)
-    except (TypeError, ValueError):
-        return None
-
-
-def _fmt(x) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, bool):
-        return str(x)
-    return html.escape(f"{x:.4g}" if isinstance(x, float) else str(x))
