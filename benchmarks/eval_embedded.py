@@ -21,6 +21,18 @@ from core.experiments.sweep import run_sweep
 SWEEP = Path(__file__).resolve().parents[1] / "assets" / "sweeps" / "embedded_eval.yaml"
 
 
+def training_inits() -> set[int]:
+    """Init states the shipped expert's demonstrations started from (assets/embedded/meta.json)."""
+    import json
+
+    meta = json.loads((SWEEP.parents[1] / "embedded" / "meta.json").read_text())
+    out = set()
+    for rec in meta.get("record", {}).get("recorded") or []:
+        if rec and rec.get("inits"):
+            out |= set(range(*(int(x) for x in rec["inits"].split(":"))))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="runs/embedded_eval")
@@ -40,6 +52,15 @@ def main() -> None:
         print(f"{instr!r}: n={n} success {k}/{n} = {k / n:.0%} [{lo:.0%}, {hi:.0%}]  "
               f"disp {disp.mean() * 1000:.2f} mm/step [{d_lo * 1000:.2f}, {d_hi * 1000:.2f}]  "
               f"max height {height.mean():.3f} m [{h_lo:.3f}, {h_hi:.3f}]")
+    seen = training_inits()
+    if seen:
+        plain = df[df["instruction"] == df["instruction"].iloc[0]]
+        for name, part in (("seen in training", plain[plain["init"].isin(seen)]),
+                           ("unseen", plain[~plain["init"].isin(seen)])):
+            k, n = int(part["success"].sum()), len(part)
+            if n:
+                lo, hi = wilson(k, n)
+                print(f"  plain, init states {name}: {k}/{n} = {k / n:.0%} [{lo:.0%}, {hi:.0%}]")
     quick = next(v for k, v in groups.items() if k.startswith("quickly"))
     slow = next(v for k, v in groups.items() if k.startswith("slowly"))
     high = next(v for k, v in groups.items() if k.endswith("high"))

@@ -77,9 +77,21 @@ def _pair_latents(args):
     hook = hook_name_of(sae) or f"vlm.L{args.layer}.resid_post"
     model.check_hook(hook)
     check_width(sae, model.info.d_model, hook)
-    pairs = prompt_pairs(args.axis, n=args.n, seed=args.seed)
-    zp, zn = prompt_pair_latents(model, sae, pairs, hook, positions=args.positions, seed=args.seed)
-    return dict(z_pos=zp, z_neg=zn, pairs=pairs, axis=args.axis, layer=args.layer, sae=sae.source, hook_name=hook)
+    observations = None
+    if args.dataset:
+        import random
+
+        from core.sae.collect import dataset_observations
+
+        observations = dataset_observations(args.dataset)
+        random.Random(args.seed).shuffle(observations)
+        observations = observations[: args.n]
+    bases = [o["task"] for o in observations] if observations else None
+    pairs = prompt_pairs(args.axis, n=args.n, seed=args.seed, bases=bases)
+    zp, zn = prompt_pair_latents(model, sae, pairs, hook, positions=args.positions, seed=args.seed,
+                                 observations=observations)
+    return dict(z_pos=zp, z_neg=zn, pairs=pairs, axis=args.axis, layer=args.layer, sae=sae.source, hook_name=hook,
+                datasets=[str(d) for d in args.dataset or []])
 
 
 def cmd_pairs(args) -> int:
@@ -195,6 +207,9 @@ def register(subparsers) -> None:
         q.add_argument("--sae", default="", help="SAE dir or name (default: the shipped SAE for --layer)")
         q.add_argument("--n", type=int, default=48, help="number of prompt pairs")
         q.add_argument("--positions", choices=["last", "mean"], default="last", help="latents at the last token or mean")
+        q.add_argument("--dataset", nargs="*", default=None,
+                       help="pair members share recorded frames (real scene and state; base task = the frame's "
+                            "own instruction) instead of synthetic observations")
 
     q = sub.add_parser("pairs", help="record SAE latents of contrastive prompt pairs")
     pair_args(q)

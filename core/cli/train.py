@@ -18,6 +18,8 @@ def register(sub) -> None:
                    help="torch threads (1 is fastest for the tiny expert and on a loaded machine)")
     p.add_argument("--work", default=None, help="dataset and logs (default: <cache>/train-embedded)")
     p.add_argument("--out", default=None, help="checkpoint dir (default: assets/embedded)")
+    p.add_argument("--frame-stride", type=int, default=2,
+                   help="train on frames with a fresh camera image plus every N-th frame in between")
     p.add_argument("--dataset", nargs="*", default=None,
                    help="train on these recorded datasets (from `vlalens record-demos`) instead of recording")
     p.set_defaults(func=run)
@@ -26,9 +28,25 @@ def register(sub) -> None:
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--episodes", type=int, default=30)
     p.add_argument("--seed", type=int, default=0, help="draws the manner words")
-    p.add_argument("--first-init", type=int, default=0, help="init states are cycled from this one")
+    p.add_argument("--inits", default=None, metavar="START:STOP",
+                   help="cycle through init states START..STOP-1 (default: all of the task's)")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="DART noise std on the executed translation in half the episodes (action units)")
     p.add_argument("--out", required=True, help="dataset root (replaced)")
     p.set_defaults(func=record_demos)
+
+
+def parse_inits(text: str | None) -> range | None:
+    """'START:STOP' -> range(START, STOP); the range check against the task is record()'s."""
+    if text is None:
+        return None
+    try:
+        start, stop = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--inits {text!r} is invalid: expected START:STOP, e.g. 0:40") from None
+    if stop <= start:
+        raise ValueError(f"--inits {text!r} is invalid: STOP must be greater than START")
+    return range(start, stop)
 
 
 def record_demos(args) -> int:
@@ -40,7 +58,7 @@ def record_demos(args) -> int:
         raise ValueError(f"--episodes {args.episodes} must be at least 1")
     bar = tqdm(total=args.episodes, desc="scripted demos")
     _, stats = record(Path(args.out), args.suite, args.task, args.episodes, seed=args.seed,
-                      first_init=args.first_init, progress=lambda st: bar.update(1))
+                      inits=parse_inits(args.inits), noise=args.noise, progress=lambda st: bar.update(1))
     bar.close()
     print(json.dumps(stats))
     return 0
@@ -53,13 +71,13 @@ def run(args) -> int:
     from core.models.embedded.smollm2 import cache_dir
     from core.models.embedded.train import train_embedded
 
-    for name in ("episodes", "steps", "batch", "threads"):
+    for name in ("episodes", "steps", "batch", "threads", "frame_stride"):
         if getattr(args, name) < 1:
-            raise ValueError(f"--{name} {getattr(args, name)} must be at least 1")
+            raise ValueError(f"--{name.replace('_', '-')} {getattr(args, name)} must be at least 1")
     torch.set_num_threads(args.threads)
     work = Path(args.work) if args.work else cache_dir() / "train-embedded"
     meta = train_embedded(work, Path(args.out) if args.out else ASSET_DIR, args.suite, args.task, args.episodes,
-                          args.steps, batch=args.batch, seed=args.seed,
+                          args.steps, batch=args.batch, seed=args.seed, frame_stride=args.frame_stride,
                           datasets=[Path(d) for d in args.dataset] if args.dataset else None)
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

@@ -31,13 +31,15 @@ def base_tasks(n: int, seed: int = 0) -> list[str]:
     return [f"put the {OBJECTS[rng.integers(len(OBJECTS))]} {PLACES[rng.integers(len(PLACES))]}" for _ in range(n)]
 
 
-def prompt_pairs(axis: str, n: int = 32, seed: int = 0) -> list[tuple[str, str]]:
-    """n instruction pairs for an axis (cycling its templates over LIBERO-like base tasks)."""
+def prompt_pairs(axis: str, n: int = 32, seed: int = 0, bases: list[str] | None = None) -> list[tuple[str, str]]:
+    """n instruction pairs for an axis, cycling its templates over base tasks: `bases` (e.g. the
+    recorded observations' own instructions) or LIBERO-like ones drawn with `seed`."""
     if axis not in AXES:
         raise KeyError(f"pair axis {axis!r}: expected one of {sorted(AXES)}")
     temps = AXES[axis]
+    bases = [bases[i % len(bases)] for i in range(n)] if bases else base_tasks(n, seed)
     return [(temps[i % len(temps)][0].format(t=t), temps[i % len(temps)][1].format(t=t))
-            for i, t in enumerate(base_tasks(n, seed))]
+            for i, t in enumerate(bases)]
 
 
 @torch.no_grad()
@@ -47,10 +49,17 @@ def latents(sae, acts: torch.Tensor) -> torch.Tensor:
 
 
 def prompt_pair_latents(model, sae, pairs: list[tuple[str, str]], hook_name: str, positions: str = "last",
-                        seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """(z_pos, z_neg) [N, d_sae]: each pair shares one synthetic observation (image, state)."""
-    obs_pos = observations_for(model, [p for p, _ in pairs], seed=seed)
-    obs_neg = observations_for(model, [q for _, q in pairs], seed=seed)  # same seeds -> same image/state
+                        seed: int = 0, observations: list[dict] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(z_pos, z_neg) [N, d_sae]: the two members of a pair share one observation (image, state) —
+    pair i the i-th of `observations` (e.g. recorded frames: the scenes the policy really sees), else
+    a synthetic one."""
+    if observations:
+        obs = [observations[i % len(observations)] for i in range(len(pairs))]
+        obs_pos = [{**o, "task": p} for o, (p, _) in zip(obs, pairs)]
+        obs_neg = [{**o, "task": q} for o, (_, q) in zip(obs, pairs)]
+    else:
+        obs_pos = observations_for(model, [p for p, _ in pairs], seed=seed)
+        obs_neg = observations_for(model, [q for _, q in pairs], seed=seed)  # same seeds -> same image/state
     return (_obs_latents(model, sae, obs_pos, hook_name, positions),
             _obs_latents(model, sae, obs_neg, hook_name, positions))
 

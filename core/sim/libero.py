@@ -276,11 +276,26 @@ class LiberoSim:
         """The objects the task's goal is about (from its BDDL file), e.g. ['alphabet_soup_1', 'basket_1']."""
         return list(self._rs.obj_of_interest)
 
+    def receptacle_point(self) -> np.ndarray:
+        """Where the second object of interest receives the first: the centre of its contain region
+        (a site in LIBERO's basket), else its body position. (3,)"""
+        name = self.objects_of_interest[1]
+        try:
+            return self.mj_data.site(f"{name}_contain_region").xpos.copy()
+        except KeyError:
+            return self.object_poses()[name][0]
+
+    # Relative, not absolute, positions: near the grasp the action is a small function of a small
+    # offset, which the embedded expert reads far more precisely through the frozen VLM (measured:
+    # 18 % success with absolute positions, issue 5).
+    ENVIRONMENT_STATE = ("object_minus_eef_xyz", "receptacle_minus_eef_xyz")
+
     def environment_state(self) -> np.ndarray:
-        """Privileged state for the embedded policy: positions of the task's first two objects of
-        interest (the object to move and its receptacle), (6,) float32."""
-        poses = self.object_poses()
-        return np.concatenate([poses[n][0] for n in self.objects_of_interest[:2]]).astype(np.float32)
+        """Privileged state for the embedded policy (layout ENVIRONMENT_STATE): the object to move and
+        the receptacle's contain point, each relative to the end effector, (6,) float32."""
+        obj = self.object_poses()[self.objects_of_interest[0]][0]
+        eef = self.eef_pos
+        return np.concatenate([obj - eef, self.receptacle_point() - eef]).astype(np.float32)
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Privileged state: every movable object's world pose, name → (pos (3,), quat wxyz (4,))."""

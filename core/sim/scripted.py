@@ -72,14 +72,6 @@ class ScriptedExpert:
     def _obj_pos(self) -> np.ndarray:
         return self.sim.object_poses()[self.obj][0]
 
-    def _drop_pos(self) -> np.ndarray:
-        """Centre of the receptacle's contain region (a site in LIBERO's basket), else its body."""
-        name = f"{self.receptacle}_contain_region"
-        try:
-            return self.sim.mj_data.site(name).xpos.copy()
-        except KeyError:
-            return self.sim.object_poses()[self.receptacle][0]
-
     def _move(self, target: np.ndarray, gripper: float) -> np.ndarray:
         """Proportional step towards `target`, capped by speed along a straight line; holds the
         orientation the episode started with."""
@@ -135,7 +127,7 @@ class ScriptedExpert:
                     self._go("carry")
             return self._move(target, 1.0)
         if p == "carry":
-            drop = self._drop_pos()
+            drop = self.sim.receptacle_point()
             target = np.array([drop[0], drop[1], carry_z])
             if self._near(target, 0.01, 0.02) or self._count > 200:
                 self._go("release")

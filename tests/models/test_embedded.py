@@ -18,15 +18,35 @@ def demo(tmp_path_factory):
     from core.models.embedded.demos import record
 
     root = tmp_path_factory.mktemp("demo") / "dataset"
-    ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8)
+    ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8, inits=range(3, 4), noise=0.2)
     return root, ds, stats
+
+
+def test_record_rejects_bad_noise_and_inits(tmp_path):
+    from core.cli.train import parse_inits
+    from core.models.embedded.demos import record
+
+    keep = tmp_path / "dataset"
+    keep.mkdir()
+    (keep / "marker").write_text("results")
+    with pytest.raises(ValueError, match=r"noise=0.9 .*\[0, 0.5\]"):
+        record(keep, "libero_object", 0, episodes=1, noise=0.9)
+    with pytest.raises(ValueError, match=r"inits=range\(45, 60\) .*\[0, 49\]"):
+        record(keep, "libero_object", 0, episodes=1, inits=range(45, 60))
+    assert (keep / "marker").exists()  # a bad call leaves an existing dataset alone
+    assert parse_inits("0:40") == range(0, 40) and parse_inits(None) is None
+    for bad in ("5", "a:b", "7:3"):
+        with pytest.raises(ValueError, match="--inits"):
+            parse_inits(bad)
 
 
 def test_dataset_round_trips_through_lerobot(demo):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root, ds, stats = demo
-    assert stats["saved"] == 1
+    assert stats["saved"] == 1 and stats["noisy"] in (0, 1)
+    rec = json.loads((root / "vlalens_record.json").read_text())  # provenance train-embedded copies
+    assert rec["inits"] == "3:4" and rec["noise"] == 0.2 and rec["environment_state"][0] == "object_minus_eef_xyz"
     back = LeRobotDataset("vlalens/libero_object_0", root=root)
     assert len(back) == ds.num_frames > 50
     item = back[0]
@@ -108,3 +128,12 @@ def test_recorded_observations_feed_the_policy(demo, embedded_model):
     assert obs[0]["observation.environment_state"].shape == (6,)
     rows = policy_residuals(embedded_model, obs[:3], "vlm.L16.resid_post")
     assert rows.shape[1] == 576 and rows.shape[0] >= 3 * 20 and torch.isfinite(rows).all()
+
+    # Prompt pairs on recorded scenes: both members share the frame, only the instruction differs.
+    from core.sae.pairs import prompt_pair_latents, prompt_pairs
+    from core.sae.saes import load_sae
+
+    sae = load_sae(None, layer=16)
+    pairs = prompt_pairs("open_close", n=2, bases=[o["task"] for o in obs[:2]])
+    zp, zn = prompt_pair_latents(embedded_model, sae, pairs, "vlm.L16.resid_post", observations=obs[:2])
+    assert zp.shape == zn.shape == (2, sae.cfg.d_sae) and not torch.equal(zp, zn)

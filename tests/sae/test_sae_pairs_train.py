@@ -11,6 +11,10 @@ def test_prompt_pairs_differ_only_in_target():
     assert len(pairs) == 8
     for p, q in pairs:
         assert p != q and len(set(p.split()) ^ set(q.split())) <= 4
+    own = prompt_pairs("open_close", n=5, bases=["pick up the soup", "put the mug on the plate"])
+    assert own[0] == ("open the gripper and pick up the soup", "close the gripper and pick up the soup")
+    assert "put the mug on the plate" in own[1][0]
+    assert own[4] == own[0]  # templates (4) and bases (2) both cycle
 
 
 def test_frame_pairs_from_step_table():

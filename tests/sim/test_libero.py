@@ -126,6 +126,12 @@ def test_state_accessors(sim):
     objs = sim.object_poses()
     assert set(sim.objects_of_interest) <= set(objs)
     np.testing.assert_allclose(objs["alphabet_soup_1"][0], poses["alphabet_soup_1_main"][0])
+    # The embedded policy's privileged state: object and basket point relative to the gripper.
+    env = sim.environment_state()
+    assert env.shape == (6,) and env.dtype == np.float32
+    np.testing.assert_allclose(env[:3], objs["alphabet_soup_1"][0] - sim.eef_pos, atol=1e-5)
+    np.testing.assert_allclose(env[3:], sim.receptacle_point() - sim.eef_pos, atol=1e-5)
+    assert np.linalg.norm(sim.receptacle_point()[:2] - objs["basket_1"][0][:2]) < 0.05
     assert sim.eef_pos.shape == (3,) and sim.qpos.shape == (sim.mj_model.nq,)
     assert sim.gripper_opening > 0.9  # LIBERO starts with the gripper open
     for _ in range(12):

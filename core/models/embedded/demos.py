@@ -7,6 +7,7 @@ and place it in the basket, lifting it high".
 
 from __future__ import annotations
 
+import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,33 +50,47 @@ def features(image_size: int, state_dim: int) -> dict:
 
 
 def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, image_stride: int = 8,
-           image_size: int = 128, max_steps: int = 500, first_init: int = 0, progress=None):
-    """Record `episodes` successful scripted episodes (inits cycled, manners drawn with `seed`).
+           image_size: int = 128, max_steps: int = 500, inits: range | None = None, noise: float = 0.0,
+           progress=None):
+    """Record `episodes` successful scripted episodes (init states cycled through `inits`, default all;
+    manners and noise drawn with `seed`).
 
     Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
     between repeat the last image and carry observation.camera_fresh = False.
+
+    `noise` > 0 is DART-style noise injection: in half of the episodes (drawn) the executed translation
+    is the expert's plus a slowly varying (AR(1), 0.9) Gaussian perturbation of std `noise` (action
+    units, 1 = 5 cm), while the recorded action stays the expert's own. The expert corrects from
+    wherever the noise took it, so the data shows how to recover from the policy's own drift.
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from core.sim.libero import LiberoSim
     from core.sim.scripted import ScriptedExpert
 
+    if not 0.0 <= noise <= 0.5:
+        raise ValueError(f"noise={noise!r} is invalid: expected a std in [0, 0.5] action units")
+    sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=("image",), max_steps=max_steps)
+    if inits is None:
+        inits = range(sim.n_inits)
+    if len(inits) == 0 or min(inits) < 0 or max(inits) >= sim.n_inits:
+        sim.close()
+        raise ValueError(f"inits={inits!r} is invalid: expected a non-empty range within [0, {sim.n_inits - 1}]")
     root = Path(root)
     if root.exists():
         shutil.rmtree(root)
-    sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=("image",), max_steps=max_steps)
     state_dim = 8 + len(sim.environment_state())
     ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
                                features=features(image_size, state_dim), use_videos=False)
     rng = np.random.default_rng(seed)
-    stats = {"attempts": 0, "saved": 0}
-    init = first_init
+    stats = {"attempts": 0, "saved": 0, "noisy": 0}
     while stats["saved"] < episodes:
         if stats["attempts"] > 2 * episodes + 10:
             raise RuntimeError(f"scripted expert failed too often: {stats['saved']} of {stats['attempts']} episodes")
         manner = ALL_MANNERS[rng.integers(len(ALL_MANNERS))]
-        sim.reset(init=init % sim.n_inits)
-        init += 1
+        sim.reset(init=inits[stats["attempts"] % len(inits)])
+        sigma = noise if rng.random() < 0.5 else 0.0
+        drift = np.zeros(3)
         expert = ScriptedExpert(sim, **manner.params)
         text = manner.instruction(sim.instruction)
         stats["attempts"] += 1
@@ -91,16 +106,26 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             action = expert.act().astype(np.float32)
             ds.add_frame({"observation.images.image": img, "observation.state": state, "action": action,
                           "observation.camera_fresh": np.array([fresh]), "task": text})
-            sim.step(action)
+            drift = 0.9 * drift + np.sqrt(1 - 0.9**2) * sigma * rng.standard_normal(3)
+            executed = action.copy()
+            if not expert.done:  # let the object settle in peace
+                executed[:3] += drift
+            sim.step(executed)
             step += 1
         if sim.success:
             ds.save_episode()
             stats["saved"] += 1
+            stats["noisy"] += sigma > 0
             if progress:
                 progress(stats)
         else:
             ds.clear_episode_buffer()
     ds.finalize()
     sim.close()
+    # Provenance beside LeRobot's own metadata: what train-embedded copies into the checkpoint's meta.
+    (root / "vlalens_record.json").write_text(json.dumps(
+        {"suite": suite, "task": task, "episodes": episodes, "seed": seed, "image_stride": image_stride,
+         "image_size": image_size, "inits": f"{inits.start}:{inits.stop}",
+         "noise": noise, "environment_state": list(LiberoSim.ENVIRONMENT_STATE), **stats}, indent=1))
     # Reopen from disk: the writer object's in-memory table is empty after finalize().
     return LeRobotDataset(ds.repo_id, root=root), stats

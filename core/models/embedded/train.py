@@ -180,12 +180,15 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
 
     from core.models.embedded.build import build_policy
     from core.models.embedded.demos import record
+    from core.sim.libero import LiberoSim
 
     work = Path(work)
     t0 = time.time()
     if datasets:
         dss = [LeRobotDataset(f"vlalens/{suite}_{task}", root=Path(d)) for d in datasets]
-        rec = {"datasets": [str(d) for d in datasets]}
+        rec = {"datasets": [str(d) for d in datasets],
+               "recorded": [json.loads(f.read_text()) if (f := Path(d) / "vlalens_record.json").exists() else None
+                            for d in datasets]}
     else:
         bar = tqdm(total=episodes, desc="scripted demos")
         ds, rec = record(work / "dataset", suite, task, episodes, seed=seed, image_stride=image_stride,
@@ -233,6 +236,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     t_train = time.time() - t0 - t_record - t_cache
     meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,
             "state_keys": ["observation.state", "observation.environment_state"],
+            "environment_state": list(LiberoSim.ENVIRONMENT_STATE),
             "recipe": {"episodes": sum(d.meta.total_episodes for d in dss), "steps": steps, "batch": batch,
                        "seed": seed, "image_stride": image_stride, "frame_stride": frame_stride,
                        "train_frames": len(targets), "dataset_frames": n_frames},
