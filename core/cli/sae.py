@@ -67,6 +67,19 @@ def _exists(p: str) -> bool:
     return Path(p).exists()
 
 
+def _recorded(args) -> list[dict] | None:
+    """`--n` recorded frames (shuffled with --seed) from --dataset, or None without one."""
+    if not args.dataset:
+        return None
+    import random
+
+    from core.sae.collect import dataset_observations
+
+    observations = dataset_observations(args.dataset)
+    random.Random(args.seed).shuffle(observations)
+    return observations[: args.n]
+
+
 def _pair_latents(args):
     from core.models import load_model
     from core.sae.pairs import prompt_pair_latents, prompt_pairs
@@ -77,15 +90,7 @@ def _pair_latents(args):
     hook = hook_name_of(sae) or f"vlm.L{args.layer}.resid_post"
     model.check_hook(hook)
     check_width(sae, model.info.d_model, hook)
-    observations = None
-    if args.dataset:
-        import random
-
-        from core.sae.collect import dataset_observations
-
-        observations = dataset_observations(args.dataset)
-        random.Random(args.seed).shuffle(observations)
-        observations = observations[: args.n]
+    observations = _recorded(args)
     bases = [o["task"] for o in observations] if observations else None
     pairs = prompt_pairs(args.axis, n=args.n, seed=args.seed, bases=bases)
     zp, zn = prompt_pair_latents(model, sae, pairs, hook, positions=args.positions, seed=args.seed,
@@ -136,7 +141,7 @@ def cmd_coact(args) -> int:
         raise ValueError(f"--spec must hold exactly one sae: steer, got {args.spec!r}")
     model = load_model(args.model)
     (hook, edit), = sae_hooks(model, steers[0], record=True)
-    obs = observations_for(model, instructions(args.n, args.seed), seed=args.seed)
+    obs = _recorded(args) or observations_for(model, instructions(args.n, args.seed), seed=args.seed)
     with model.hooks([(hook, edit)]):
         for o in obs:
             model.run_prefix(o)
@@ -230,6 +235,8 @@ def register(subparsers) -> None:
     common(c, layer=False)
     c.add_argument("--spec", required=True, help='e.g. "sae:L16:v=open_close@4"')
     c.add_argument("--n", type=int, default=16, help="observations")
+    c.add_argument("--dataset", nargs="*", default=None,
+                   help="use recorded frames (real scenes and instructions) instead of synthetic observations")
     c.add_argument("--top", type=int, default=20)
     c.add_argument("--disentangle", type=int, default=0, metavar="K", help="project out the top-K inadvertent features")
     c.add_argument("--html", default="", help="write the bar chart to this HTML file")
