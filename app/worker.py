@@ -12,6 +12,7 @@ next chunk, and each change is logged as (step, spec).
 
 from __future__ import annotations
 
+import functools
 import queue
 import threading
 import time
@@ -80,7 +81,7 @@ class RolloutWorker:
 
     def __init__(self, model, sim_factory: Callable[..., object] | None = None):
         self.model = model
-        self.sim_factory = sim_factory or _libero_sim
+        self.sim_factory = sim_factory or functools.partial(_libero_sim, model.info)
         self.sim = None
         self.sim_params: dict = {}
         self.stop_event = threading.Event()
@@ -206,7 +207,7 @@ def policy_frame(sim) -> np.ndarray | None:
     return np.round(np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
-def _libero_sim(suite="libero_object", task=0, init=0, seed=0, image_size=128):
-    from core.sim.libero import LiberoSim
+def _libero_sim(info, suite="libero_object", task=0, init=0, seed=0, image_size=None):
+    from core.sim.libero import policy_sim
 
-    return LiberoSim(suite, task, init, seed, image_size=image_size, cameras=("image",))
+    return policy_sim(info, suite, task, init, seed, image_size=image_size)

@@ -27,7 +27,7 @@ warnings.filterwarnings("ignore")
 def bench_runner(steps: int) -> None:
     from core.experiments.rollout import run_rollout
     from core.models import load_model
-    from core.sim.libero import LiberoSim
+    from core.sim.libero import policy_sim
 
     import torch
 
@@ -35,7 +35,7 @@ def bench_runner(steps: int) -> None:
 
     torch.set_num_threads(WORKER_THREADS)  # as a sweep worker runs it (and fastest on a shared machine)
     model = load_model(None, device="cpu")
-    sim = LiberoSim("libero_object", 0, 0, seed=0)
+    sim = policy_sim(model.info, "libero_object", 0, 0, seed=0)
     run_rollout(model, sim, None, steps=2, seed=0)  # warm-up: first-call costs are not per-step costs
     r = run_rollout(model, sim, "clamp:L25:1187@5", steps=steps, seed=0, record_poses=True)
     t = r.timing

@@ -1,11 +1,11 @@
 # A quick version of seed_a_gripper.yaml (minutes, not hours): the SAE open-vs-close vector at a few
-# alphas on 5 init states; alpha 0 is the baseline (bit-identical with the error term kept).
+# alphas on 10 init states; alpha 0 is the baseline (bit-identical with the error term kept).
 name: seed_a_gripper_quick
 model: embedded
 horizon: 160
 seeds: [0]
 tasks:
-  - {suite: libero_object, task: 0, inits: 5}
+  - {suite: libero_object, task: 0, inits: 10}
 alphas: [-16, -8, 8, 16, 32]
 record_poses: false
 conditions:

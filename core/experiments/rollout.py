@@ -93,10 +93,11 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
 
     own_sim = not hasattr(sim_or_params, "step")
     if own_sim:
-        from core.sim.libero import LiberoSim
+        from core.sim.libero import policy_sim
 
         p = sim_or_params if isinstance(sim_or_params, SimParams) else SimParams(**dict(sim_or_params or {}))
-        sim = LiberoSim(p.suite, p.task, p.init if init is None else init, seed=seed, max_steps=min(steps, 990))
+        sim = policy_sim(model.info, p.suite, p.task, p.init if init is None else init, seed=seed,
+                         max_steps=min(steps, 990))
     else:
         sim = sim_or_params
         sim.reset(init=init, seed=seed)

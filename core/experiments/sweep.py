@@ -222,7 +222,7 @@ class Worker:
 
     def _run(self, job: Job, version: str):
         from core.experiments.rollout import run_rollout
-        from core.sim.libero import LiberoSim
+        from core.sim.libero import policy_sim
 
         row = job_row(job, version)
         t0 = time.perf_counter()
@@ -233,7 +233,8 @@ class Worker:
                     self._sim.close()
                 self._sim = None
                 # max_steps = horizon: the sweep's horizon wins over LIBERO's per-suite default.
-                self._sim = LiberoSim(job.suite, job.task, job.init, seed=job.seed, max_steps=job.horizon)
+                self._sim = policy_sim(self.model.info, job.suite, job.task, job.init, seed=job.seed,
+                                       max_steps=job.horizon)
                 self._sim_key = key
             r = run_rollout(self.model, self._sim, job.spec, steps=job.horizon, instruction=job.instruction,
                             seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id)

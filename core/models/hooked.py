@@ -96,6 +96,7 @@ class ModelInfo:
     cameras: tuple[str, ...]
     state_dim: int
     action_dim: int
+    image_size: int = 256  # the square camera resolution the policy was trained on (its image features)
 
     @property
     def steerable_vlm_layers(self) -> range:
@@ -158,6 +159,7 @@ class HookedVLA(HookRegistry):
             cameras=tuple(k for k in cfg.image_features),
             state_dim=cfg.robot_state_feature.shape[0] if cfg.robot_state_feature else 0,
             action_dim=cfg.action_feature.shape[0],
+            image_size=max((f.shape[-1] for f in cfg.image_features.values()), default=256),
         )
         self._install()
 

@@ -68,6 +68,17 @@ def _make_env_class():
     return _CameraOnDemandLiberoEnv
 
 
+def policy_sim(info, suite: str = "libero_object", task: int = 0, init: int = 0, seed: int = 0,
+               max_steps: int | None = None, image_size: int | None = None) -> "LiberoSim":
+    """A LiberoSim that renders exactly what a policy reads (`info`: its ModelInfo): the LIBERO cameras
+    among its image features, at the resolution it was trained on. Rendering 256 px for a 128 px policy
+    is wasted work and, resized, not the images it learned from. `image_size` overrides the size."""
+    prefix = "observation.images."
+    cameras = tuple(k[len(prefix):] for k in info.cameras if k.startswith(prefix) and k[len(prefix):] in CAMERAS)
+    return LiberoSim(suite, task, init, seed=seed, image_size=image_size or info.image_size,
+                     cameras=cameras or ("image", "image2"), max_steps=max_steps)
+
+
 class LiberoSim:
     """One LIBERO task (suite, task index) at one of its init states, stepped with 7-D actions
     (OSC delta pos, delta axis-angle, gripper -1 open / +1 close)."""
@@ -97,7 +108,7 @@ class LiberoSim:
         cameras = tuple(cameras)
         if not cameras or any(c not in CAMERAS for c in cameras) or len(set(cameras)) != len(cameras):
             raise ValueError(f"cameras={cameras!r} is invalid: expected distinct names from {tuple(CAMERAS)}")
-        self.cameras = cameras
+        self.cameras, self.image_size = cameras, image_size
         num_wait = 10  # LeRobot's settle steps after setting the init state
         limit = ROBOSUITE_HORIZON - num_wait
         self.max_steps = _check_int("max_steps", TASK_SUITE_MAX_STEPS[suite] if max_steps is None else max_steps, 1, limit)

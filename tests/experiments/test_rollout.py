@@ -1,4 +1,4 @@
-"""Closed-loop rollouts with the real embedded model in a real LIBERO env (16 steps = one chunk)."""
+"""Closed-loop rollouts with the real embedded model in a real LIBERO env (8 steps = one chunk)."""
 
 import threading
 
@@ -7,7 +7,7 @@ import pytest
 
 from core.experiments.rollout import rollout_metrics, run_rollout
 
-STEPS = 16  # the embedded model's n_action_steps: one policy chunk per rollout
+STEPS = 8  # the embedded model's n_action_steps: one policy chunk per rollout
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -22,10 +22,10 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def sim():
-    from core.sim.libero import LiberoSim
+def sim(embedded_model):
+    from core.sim.libero import policy_sim
 
-    s = LiberoSim("libero_object", 0, 0, seed=0)
+    s = policy_sim(embedded_model.info, "libero_object", 0, 0, seed=0)  # what the policy reads: one 128 px camera
     yield s
     s.close()
 
@@ -48,6 +48,7 @@ def test_alpha_zero_is_bit_identical(embedded_model, sim, base):
 def test_records_and_metrics(sim, base):
     s = base.steps
     assert len(s) == STEPS and list(s["step"]) == list(range(STEPS))
+    assert sim.cameras == ("image",) and sim.image_size == 128  # rendered as the policy was trained
     assert s["chunk_start"].tolist() == [True] + [False] * (STEPS - 1)
     for c in ["rollout_id", "t", "eef_x", "eef_y", "eef_z", "gripper_open", "gripper_cmd", "success_so_far",
               *[f"action_{i}" for i in range(7)], "qpos_0"]:

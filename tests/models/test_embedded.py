@@ -137,3 +137,32 @@ def test_recorded_observations_feed_the_policy(demo, embedded_model):
     pairs = prompt_pairs("open_close", n=2, bases=[o["task"] for o in obs[:2]])
     zp, zn = prompt_pair_latents(embedded_model, sae, pairs, "vlm.L16.resid_post", observations=obs[:2])
     assert zp.shape == zn.shape == (2, sae.cfg.d_sae) and not torch.equal(zp, zn)
+
+
+def test_cache_builds_take_turns(tmp_path):
+    """Two sweep workers materialising a fresh checkpoint at once must not build into each other's
+    temporary dir (seen: one worker died with a safetensors I/O error)."""
+    import threading
+    import time
+
+    from core.models.embedded.build import exclusive
+
+    order, a_in = [], threading.Event()
+
+    def a():
+        with exclusive(tmp_path / "x.lock"):
+            a_in.set()
+            time.sleep(0.3)
+            order.append("a_out")
+
+    def b():
+        a_in.wait()
+        with exclusive(tmp_path / "x.lock"):
+            order.append("b_in")
+
+    threads = [threading.Thread(target=f) for f in (a, b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert order == ["a_out", "b_in"]

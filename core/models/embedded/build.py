@@ -9,6 +9,7 @@ checkpoint directory in the cache, which then loads through the same code path a
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import shutil
@@ -27,12 +28,14 @@ SPECIAL_TOKENS = {
 }
 
 # Latency-driven choices (benchmarks/bench_models.py): one 128x128 camera -> 16 image tokens, expert
-# width 1/6 (hidden 96: the time embedding needs an even width, the checkpoint must stay under 25 MB), 16-action chunks, 5 denoising steps. The expert keeps one layer per VLM
+# width 1/6 (hidden 96: the time embedding needs an even width, the checkpoint must stay under 25 MB),
+# 16-action chunks of which 8 are executed before replanning (executing all 16 closed the gripper
+# ~4 cm above the can: 4/10 vs 10/10 on the same ten init states), 5 denoising steps. The expert keeps one layer per VLM
 # layer: lerobot 0.4.4 crashes in denoising when an expert layer is missing (get_model_layers gives
 # None and forward_attn_layer concatenates an empty list).
 DEFAULT_POLICY = dict(
     chunk_size=16,
-    n_action_steps=16,
+    n_action_steps=8,
     num_steps=5,
     expert_width_multiplier=0.16667,
     num_vlm_layers=30,
@@ -94,7 +97,6 @@ def build_vlm_dir(out: Path, text_overrides: dict | None = None, vision: dict | 
                      image_seq_len=16).save_pretrained(tmp)
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
-    return out
 
 
 def policy_config(vlm_dir: Path, state_dim: int = STATE_DIM, **overrides):
@@ -165,11 +167,33 @@ def build_policy(state_dim: int = STATE_DIM, seed: int = 0, **overrides):
     return policy.eval()
 
 
+@contextlib.contextmanager
+def exclusive(lock: Path):
+    """Hold an exclusive lock on `lock` (created if missing) for the block: processes that would
+    build the same cache entry (e.g. two sweep workers on a fresh checkpoint) take turns."""
+    import fcntl
+
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def materialize(verbose: bool = True) -> Path:
     """The embedded default as a LeRobot checkpoint dir (config, weights, processors), built once."""
     out = cache_dir() / f"embedded-{_asset_hash()}"
     if (out / "model.safetensors").exists():
         return out
+    with exclusive(out.with_name(out.name + ".lock")):
+        if not (out / "model.safetensors").exists():  # another process may have built it meanwhile
+            _assemble(out, verbose)
+    return out
+
+
+def _assemble(out: Path, verbose: bool) -> None:
     from lerobot.policies.factory import make_pre_post_processors
     from safetensors.torch import load_file
 
@@ -199,4 +223,3 @@ def materialize(verbose: bool = True) -> Path:
                                                   "task": {k: meta[k] for k in ("suite", "task") if k in meta}}))
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
-    return out
