@@ -30,9 +30,9 @@ SPECIAL_TOKENS = {
 # Latency-driven choices (benchmarks/bench_models.py): one 128x128 camera -> 16 image tokens, expert
 # width 1/6 (hidden 96: the time embedding needs an even width, the checkpoint must stay under 25 MB),
 # 16-action chunks of which 8 are executed before replanning (executing all 16 closed the gripper
-# ~4 cm above the can: 4/10 vs 10/10 on the same ten init states), 5 denoising steps. The expert keeps one layer per VLM
-# layer: lerobot 0.4.4 crashes in denoising when an expert layer is missing (get_model_layers gives
-# None and forward_attn_layer concatenates an empty list).
+# ~4 cm above the can: 4/10 vs 10/10 on the same ten init states), 5 denoising steps. The expert
+# keeps one layer per VLM layer: lerobot 0.4.4 crashes in denoising when an expert layer is missing
+# (get_model_layers gives None and forward_attn_layer concatenates an empty list).
 DEFAULT_POLICY = dict(
     chunk_size=16,
     n_action_steps=8,
@@ -97,6 +97,7 @@ def build_vlm_dir(out: Path, text_overrides: dict | None = None, vision: dict | 
                      image_seq_len=16).save_pretrained(tmp)
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
+    return out
 
 
 def policy_config(vlm_dir: Path, state_dim: int = STATE_DIM, **overrides):
