@@ -14,9 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli.train import parse_inits
 from core.experiments.stats import bootstrap_ci, wilson
 from core.experiments.store import ResultStore
 from core.experiments.sweep import run_sweep
+from core.models.embedded import embedded_task
 
 SWEEP = Path(__file__).resolve().parents[1] / "assets" / "sweeps" / "embedded_eval.yaml"
 
@@ -29,7 +31,7 @@ def training_inits() -> set[int]:
     out = set()
     for rec in meta.get("record", {}).get("recorded") or []:
         if rec and rec.get("inits"):
-            out |= set(range(*(int(x) for x in rec["inits"].split(":"))))
+            out |= set(parse_inits(rec["inits"]))
     return out
 
 
@@ -54,7 +56,7 @@ def main() -> None:
               f"max height {height.mean():.3f} m [{h_lo:.3f}, {h_hi:.3f}]")
     seen = training_inits()
     if seen:
-        plain = df[df["instruction"] == df["instruction"].iloc[0]]
+        plain = df[df["instruction"] == embedded_task()["instruction"]]
         for name, part in (("seen in training", plain[plain["init"].isin(seen)]),
                            ("unseen", plain[~plain["init"].isin(seen)])):
             k, n = int(part["success"].sum()), len(part)

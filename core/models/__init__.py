@@ -3,9 +3,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import sys
 from pathlib import Path
 
 EMBEDDED = "embedded"
@@ -22,9 +20,7 @@ def load_model(name_or_dir: str | None = None, device: str | None = None):
         path, name = str(materialize()), EMBEDDED
     else:
         path, name = name_or_dir, name_or_dir
-    # LeRobot prints its loading notes to stdout; keep stdout for results (`--json` output).
-    with contextlib.redirect_stdout(sys.stderr):
-        policy, pre, post = load_smolvla(path, device)
+    policy, pre, post = load_smolvla(path, device)
     extra = Path(path) / "vlalens.json"
     state_keys = json.loads(extra.read_text()).get("state_keys") if extra.exists() else None
     return HookedVLA(policy, pre, post, name=name, device=device, state_keys=state_keys)

@@ -73,8 +73,7 @@ def policy_sim(info, suite: str = "libero_object", task: int = 0, init: int = 0,
     """A LiberoSim that renders exactly what a policy reads (`info`: its ModelInfo): the LIBERO cameras
     among its image features, at the resolution it was trained on. Rendering 256 px for a 128 px policy
     is wasted work and, resized, not the images it learned from. `image_size` overrides the size."""
-    prefix = "observation.images."
-    cameras = tuple(k[len(prefix):] for k in info.cameras if k.startswith(prefix) and k[len(prefix):] in CAMERAS)
+    cameras = tuple(c for c in (k.removeprefix("observation.images.") for k in info.cameras) if c in CAMERAS)
     return LiberoSim(suite, task, init, seed=seed, image_size=image_size or info.image_size,
                      cameras=cameras or ("image", "image2"), max_steps=max_steps)
 

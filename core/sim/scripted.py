@@ -55,7 +55,7 @@ class ScriptedExpert:
         if not 0.15 <= lift_height <= 0.4:
             raise ValueError(f"lift_height={lift_height!r} is invalid: expected metres in [0.15, 0.4]")
         self.sim, self.speed, self.lift_height, self.retries = sim, float(speed), float(lift_height), retries
-        self.obj, self.receptacle = sim.objects_of_interest[:2]
+        self.obj = sim.objects_of_interest[0]  # carried to sim.receptacle_point()
         self.reset()
 
     def reset(self) -> None:

@@ -21,6 +21,15 @@ def test_tiny_checkpoint_loads_through_the_hub_code_path(tiny_model):
     assert a.shape == (7,) and np.isfinite(a).all()
 
 
+def test_loading_leaves_stdout_to_results(tiny_smolvla_dir, capsys):
+    """LeRobot's construction notes go to stderr: `--json` commands print only their JSON."""
+    from core.models import load_model
+
+    load_model(str(tiny_smolvla_dir), device="cpu")
+    out = capsys.readouterr()
+    assert out.out == "" and "VLM layers" in out.err
+
+
 def test_hook_points_fire_where_documented(tiny_model):
     m = tiny_model
     names = m.hook_names()

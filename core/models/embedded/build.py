@@ -13,6 +13,7 @@ import contextlib
 import hashlib
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import torch
@@ -161,9 +162,12 @@ def build_policy(state_dim: int = STATE_DIM, seed: int = 0, **overrides):
     """A fresh SmolVLA-135 (expert and vision tower random with `seed`), SmolLM2 weights loaded."""
     from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
 
+    from core.models.smolvla.load import notes_to_stderr
+
     vlm_dir = build_vlm_dir(cache_dir() / "smolvlm-135-config")
     torch.manual_seed(seed)
-    policy = SmolVLAPolicy(policy_config(vlm_dir, state_dim, **overrides))
+    with notes_to_stderr():
+        policy = SmolVLAPolicy(policy_config(vlm_dir, state_dim, **overrides))
     load_smollm2_into(policy)
     return policy.eval()
 
@@ -200,7 +204,7 @@ def _assemble(out: Path, verbose: bool) -> None:
 
     meta = json.loads((ASSET_DIR / "meta.json").read_text()) if (ASSET_DIR / "meta.json").exists() else {}
     if verbose:
-        print(f"[vlalens] assembling the embedded SmolVLA-135 in {out} (once)", flush=True)
+        print(f"[vlalens] assembling the embedded SmolVLA-135 in {out} (once)", file=sys.stderr, flush=True)
     policy = build_policy(state_dim=meta.get("state_dim", STATE_DIM), **meta.get("policy", {}))
     stats = None
     weights = ASSET_DIR / "expert.safetensors"
@@ -212,7 +216,7 @@ def _assemble(out: Path, verbose: bool) -> None:
         policy.load_state_dict({k: v.float() for k, v in shipped.items()}, strict=False)
         stats = {k: {s: torch.tensor(v) for s, v in d.items()} for k, d in meta.get("stats", {}).items()}
     elif verbose:
-        print("[vlalens] no trained expert in assets/embedded: the action expert is random", flush=True)
+        print("[vlalens] no trained expert in assets/embedded: the action expert is random", file=sys.stderr, flush=True)
     pre, post = make_pre_post_processors(policy.config, dataset_stats=stats)
     tmp = out.with_suffix(".tmp")
     shutil.rmtree(tmp, ignore_errors=True)

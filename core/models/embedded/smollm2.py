@@ -7,6 +7,7 @@ take under a second.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import torch
@@ -53,7 +54,7 @@ def smollm2_dir(verbose: bool = True) -> Path:
 
     src = gguf_path()
     if verbose:
-        print(f"[vlalens] converting {src.name} to safetensors in {out} (once, ~1 min)", flush=True)
+        print(f"[vlalens] converting {src.name} to safetensors in {out} (once, ~1 min)", file=sys.stderr, flush=True)
     model = AutoModelForCausalLM.from_pretrained(str(src.parent), gguf_file=src.name, torch_dtype=torch.float32)
     tok = fix_tokenizer(AutoTokenizer.from_pretrained(str(src.parent), gguf_file=src.name))
     tmp = out.with_suffix(".tmp")

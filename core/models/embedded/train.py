@@ -184,17 +184,17 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
 
     work = Path(work)
     t0 = time.time()
-    if datasets:
-        dss = [LeRobotDataset(f"vlalens/{suite}_{task}", root=Path(d)) for d in datasets]
-        rec = {"datasets": [str(d) for d in datasets],
-               "recorded": [json.loads(f.read_text()) if (f := Path(d) / "vlalens_record.json").exists() else None
-                            for d in datasets]}
-    else:
+    if not datasets:
         bar = tqdm(total=episodes, desc="scripted demos")
-        ds, rec = record(work / "dataset", suite, task, episodes, seed=seed, image_stride=image_stride,
-                         progress=lambda st: bar.update(1) or bar.set_postfix(attempts=st["attempts"]))
+        record(work / "dataset", suite, task, episodes, seed=seed, image_stride=image_stride,
+               progress=lambda st: bar.update(1) or bar.set_postfix(attempts=st["attempts"]))
         bar.close()
-        dss = [ds]
+        datasets = [work / "dataset"]
+    dss = [LeRobotDataset(f"vlalens/{suite}_{task}", root=Path(d)) for d in datasets]
+    # Each dataset's own provenance (vlalens_record.json, written by record()), when it has one.
+    rec = {"datasets": [str(d) for d in datasets],
+           "recorded": [json.loads(f.read_text()) if (f := Path(d) / "vlalens_record.json").exists() else None
+                        for d in datasets]}
     t_record = time.time() - t0
     state_dim = dss[0].meta.features["observation.state"]["shape"][0]
     policy_overrides = {"train_state_proj": False}

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from pathlib import Path
+
+
+def notes_to_stderr():
+    """LeRobot's SmolVLA prints construction notes ("Reducing the number of VLM layers …") to stdout;
+    stdout is for results (`--json` output), so they go to stderr."""
+    return contextlib.redirect_stdout(sys.stderr)
 
 
 def default_device() -> str:
@@ -20,7 +28,8 @@ def load_smolvla(name_or_dir: str, device: str | None = None):
     local = Path(name_or_dir).expanduser()
     if local.exists() and not (local / "config.json").exists():
         raise FileNotFoundError(f"{local} is a directory without config.json: not a LeRobot checkpoint")
-    policy = SmolVLAPolicy.from_pretrained(str(local) if local.exists() else name_or_dir)
+    with notes_to_stderr():
+        policy = SmolVLAPolicy.from_pretrained(str(local) if local.exists() else name_or_dir)
     policy.config.device = device
     policy.to(device).eval()
     overrides = {"device_processor": {"device": device}}
