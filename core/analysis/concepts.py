@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from core.analysis.vocab import SIGNS, VocabProjection
+from core.paths import ASSETS
 
-KEYWORDS_PATH = Path(__file__).resolve().parents[2] / "assets" / "keywords.yaml"
+KEYWORDS_PATH = ASSETS / "keywords.yaml"
 TOP_N = 30  # tokens per side that count, as in the seed paper
 SIGN_CHAR = {"pos": "+", "neg": "-"}
 

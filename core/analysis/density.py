@@ -43,7 +43,7 @@ def minilm_dir() -> Path:
 
 def embed_words(words: list[str], progress: bool = False) -> np.ndarray:
     """Unit-norm MiniLM sentence embeddings (mean pooling), cached per word on disk."""
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
 
     path = cache_dir() / "minilm" / "words.npz"
     known: dict[str, np.ndarray] = {}
@@ -162,7 +162,7 @@ def semantic_density(weights: LanguageWeights, final_norm: bool = True, n_null: 
                      root: Path | None = None) -> list[dict]:
     """Per layer {"layer", "lexical", "embedding", "lexical_null", "embedding_null"} (fractions of
     neurons), cached as JSON under `root or cache_dir()`/density/."""
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
 
     if n_null < 2:
         raise ValueError(f"null size {n_null} invalid: need >= 2 random directions per layer")

@@ -169,7 +169,7 @@ def project_matrix(weights: LanguageWeights, vectors: list[torch.Tensor], k: int
 
 
 def cache_path(fingerprint: str, final_norm: bool, k: int, root: Path | None = None) -> Path:
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
 
     root = Path(root) if root is not None else cache_dir()
     return root / "vocab" / f"{fingerprint}-{'norm' if final_norm else 'raw'}-k{k}.npz"

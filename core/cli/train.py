@@ -68,7 +68,7 @@ def run(args) -> int:
     import torch
 
     from core.models.embedded.build import ASSET_DIR
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
     from core.models.embedded.train import train_embedded
 
     for name in ("episodes", "steps", "batch", "threads", "frame_stride"):

@@ -115,6 +115,16 @@ def run_hooks(fns: list[HookFn], act: torch.Tensor, ctx: HookContext) -> torch.T
     return None if out is act else out
 
 
+def hook_name(module: str, layer: int, kind: str) -> str:
+    """The one spelling of a hook point: hook_name("vlm", 25, "mlp.act") == "vlm.L25.mlp.act"."""
+    return f"{module}.L{layer}.{kind}"
+
+
+def last_token_index(pad_mask: torch.Tensor) -> torch.Tensor:
+    """[B] position of the last valid (True) token of each row of a [B, T] pad mask."""
+    return pad_mask.long().cumsum(1).argmax(1)
+
+
 def parse_hook_name(name: str) -> tuple[str, int, str]:
     module, _, rest = name.partition(".")
     layer, _, kind = rest.partition(".")
@@ -165,7 +175,7 @@ class HookedVLA(HookRegistry):
 
     # ----- hook points -------------------------------------------------------------------------
     def hook_names(self) -> list[str]:
-        return [f"{m}.L{l}.{k}" for m in ("vlm", "expert") for l in range(len(self._layers[m])) for k in KINDS]
+        return [hook_name(m, l, k) for m in ("vlm", "expert") for l in range(len(self._layers[m])) for k in KINDS]
 
     def check_layer(self, module: str, layer: int) -> None:
         n = len(self._layers.get(module, []))
@@ -218,7 +228,7 @@ class HookedVLA(HookRegistry):
         """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
         for module, layers in self._layers.items():
             for l, layer in enumerate(layers):
-                pre, act, post = (f"{module}.L{l}.{k}" for k in KINDS)
+                pre, act, post = (hook_name(module, l, k) for k in KINDS)
 
                 def resid_pre(mod, args, name=pre):
                     new = self._run(name, args[0])

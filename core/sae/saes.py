@@ -7,21 +7,20 @@ An SAE is attached to a hook point by the `hook_name` in its metadata (e.g. `vlm
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import torch
 
-REPO = Path(__file__).resolve().parents[2]
-ASSETS = REPO / "assets" / "sae"
+from core.paths import ASSETS as _ASSETS, REPO, cache_dir
+
+ASSETS = _ASSETS / "sae"
 DEFAULT_SAE = "smolvla135-L16-topk4096"
 
 
 def user_dir() -> Path:
     """Where user-trained SAEs and vectors go (outside the repo, so runs don't dirty the tree)."""
-    root = Path(os.environ.get("VLALENS_CACHE", Path.home() / ".cache" / "vlalens")) / "sae"
-    return root
+    return cache_dir("sae")
 
 
 def _cfg(path: Path) -> dict:

@@ -27,7 +27,7 @@ def libero_root() -> Path:
 
 
 def config_dir() -> Path:
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
 
     return cache_dir() / "libero"
 

@@ -151,7 +151,7 @@ def model_hash(model, geom_ids: list[int], face_budget: int) -> str:
 
 
 def _default_cache() -> Path:
-    from core.models.embedded.smollm2 import cache_dir
+    from core.paths import cache_dir
 
     return cache_dir() / "scene"
 

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-EMBEDDED_TASK = Path(__file__).resolve().parents[3] / "assets" / "embedded_task.json"
+from core.paths import ASSETS
+
+EMBEDDED_TASK = ASSETS / "embedded_task.json"
 
 
 def embedded_task() -> dict:

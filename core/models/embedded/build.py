@@ -18,9 +18,10 @@ from pathlib import Path
 
 import torch
 
-from core.models.embedded.smollm2 import cache_dir, smollm2_dir
+from core.models.embedded.smollm2 import smollm2_dir
+from core.paths import ASSETS, cache_dir
 
-ASSET_DIR = Path(__file__).resolve().parents[3] / "assets" / "embedded"
+ASSET_DIR = ASSETS / "embedded"
 SPECIAL_TOKENS = {
     "fake_image_token": "<fake_token_around_image>",
     "image_token": "<image>",

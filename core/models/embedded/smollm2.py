@@ -6,19 +6,14 @@ take under a second.
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import torch
 
+from core.paths import cache_dir
+
 GGUF_NAME = "SmolLM2-135M-Instruct.Q4_1.gguf"
-
-
-def cache_dir() -> Path:
-    root = Path(os.environ.get("VLALENS_CACHE", Path.home() / ".cache" / "vlalens"))
-    root.mkdir(parents=True, exist_ok=True)
-    return root
 
 
 def gguf_path() -> Path:
