@@ -1,7 +1,11 @@
-"""The control panel: task, instruction, steering (→ one spec string, shown live), action buttons.
+"""The control panel: run buttons, steering (→ one spec string, shown live), task settings.
 
 Widgets live in `server.gui`, so every tab shows and edits the same state (one shared session); the
 `SteeringState` behind them is guarded by a lock because viser runs plain callbacks in a thread pool.
+Assigning a widget's value from Python runs its callbacks synchronously (viser 1.1), so `load_spec`
+sets widgets with `sync` suspended and syncs once at the end: otherwise the first assignment's sync
+would read the other, not yet assigned widgets back into the state (the old "typed SAE-vector spec
+applies as none" bug).
 """
 
 from __future__ import annotations
@@ -11,52 +15,79 @@ import threading
 from app.state import MODES, SteeringState, state_from_spec
 from core.sim.libero import SUITES
 
+NO_VECTOR, DEFAULT_SAE = "–", "default for the layer"
+
+
+def _vector_names() -> list[str]:
+    from core.sae.saes import user_dir
+    from core.sae.vector import VECTOR_DIRS
+
+    dirs = [*VECTOR_DIRS, user_dir() / "vectors"]
+    return sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.safetensors")})
+
+
+def _sae_names() -> list[str]:
+    from core.sae.saes import list_saes
+
+    return [s["name"] for s in list_saes()]
+
 
 class Controls:
     def __init__(self, gui, n_layers: int, suite: str, task: int, init: int, seed: int, steps: int,
-                 on_state_change=None):
+                 on_state_change=None, ids=None):
         self.gui, self.lock = gui, threading.Lock()
         self.state = SteeringState(layer=min(16, n_layers - 1))
-        self.on_state_change = on_state_change
+        self.on_state_change = on_state_change  # on_state_change(spec) after every sync
+        self.ids = ids  # DomIds: stable element ids for tests and the URL bridge
         self._alpha_handles: dict[str, object] = {}
-        with gui.add_folder("Task"):
+        self._loading = False
+        with gui.add_folder("Run"):
+            self.run = gui.add_button("run", color="green")
+            self.stop = gui.add_button("stop", color="red")
+            self.compare = gui.add_button("compare", hint="baseline then steered, same seed and init")
+            self.progress = gui.add_progress_bar(0.0)
+            self.status = gui.add_markdown("loading…")
+        with gui.add_folder("Steering"):
+            self.spec = gui.add_text("spec", initial_value="none", hint="the CLI's grammar; edit and press 'apply spec'")
+            self.apply_spec = gui.add_button("apply spec")
+            self.error = gui.add_markdown("")
+            self.mode = gui.add_dropdown("mode", options=list(MODES), initial_value=self.state.mode)
+            self.vector = gui.add_dropdown("SAE vector", options=[NO_VECTOR, *_vector_names()], initial_value=NO_VECTOR)
+            self.vector_alpha = gui.add_slider("vector α", min=-32.0, max=32.0, step=0.5, initial_value=4.0)
+            self.sae = gui.add_dropdown("SAE", options=[DEFAULT_SAE, *_sae_names()], initial_value=DEFAULT_SAE)
+            self.layer = gui.add_slider("SAE layer", min=0, max=n_layers - 1, step=1, initial_value=self.state.layer)
+            self.feature = gui.add_text("feature", initial_value="L25:1187-",
+                                        hint="L25:1187 (+ side), L25:1187- (− side) or F345 (SAE feature)")
+            self.add_feature = gui.add_button("add feature")
+            self.clear = gui.add_button("clear features")
+            self.alpha_folder = gui.add_folder("α per feature")
+            self.multiplier = gui.add_slider("global ×", min=-3.0, max=3.0, step=0.1, initial_value=1.0)
+            self.prompt = gui.add_text("prompt prefix", initial_value="", hint='prompt steer, e.g. "move fast, "')
+            self.windowed = gui.add_checkbox("temporal window", initial_value=False)
+            self.win = gui.add_vector2("steps a..b", initial_value=(0, 50), step=1)
+        with gui.add_folder("Task", expand_by_default=False):
             self.suite = gui.add_dropdown("suite", options=list(SUITES), initial_value=suite)
             self.task = gui.add_number("task", initial_value=task, min=0, max=99, step=1)
             self.init = gui.add_number("init", initial_value=init, min=0, max=499, step=1)
             self.seed = gui.add_number("seed", initial_value=seed, min=0, max=2**31 - 1, step=1)
             self.steps = gui.add_number("steps", initial_value=steps, min=1, max=990, step=1)
             self.instruction = gui.add_text("instruction", initial_value="", hint="empty = the task's own")
-            self.prompt = gui.add_text("prompt prefix", initial_value="", hint='prompt steer, e.g. "move fast, "')
-        with gui.add_folder("Steering"):
-            self.mode = gui.add_dropdown("mode", options=list(MODES), initial_value=self.state.mode)
-            self.layer = gui.add_slider("SAE layer", min=0, max=n_layers - 1, step=1, initial_value=self.state.layer)
-            self.feature = gui.add_text("feature", initial_value="L25:1187", hint="L25:1187 (neuron) or F345 (SAE)")
-            self.add_feature = gui.add_button("add feature")
-            self.clear = gui.add_button("clear features")
-            self.alpha_folder = gui.add_folder("α per feature")
-            self.vector = gui.add_text("SAE vector", initial_value="", hint="name or path (SAE vector mode)")
-            self.vector_alpha = gui.add_slider("vector α", min=-20.0, max=20.0, step=0.5, initial_value=4.0)
-            self.multiplier = gui.add_slider("global ×", min=-3.0, max=3.0, step=0.1, initial_value=1.0)
-            self.windowed = gui.add_checkbox("temporal window", initial_value=False)
-            self.win = gui.add_vector2("steps a..b", initial_value=(0, 50), step=1)
-            self.spec = gui.add_text("spec", initial_value="none", hint="edit and press 'apply spec'")
-            self.apply_spec = gui.add_button("apply spec")
-            self.error = gui.add_markdown("")
-        with gui.add_folder("Run"):
-            self.run = gui.add_button("run", color="green")
-            self.stop = gui.add_button("stop", color="red")
             self.reset = gui.add_button("reset")
-            self.compare = gui.add_button("compare")
+        with gui.add_folder("Replay, sweep, export", expand_by_default=False):
+            self.replay = gui.add_slider("replay step", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.ghost = gui.add_checkbox("compare as ghost", initial_value=True)
             self.sweep = gui.add_button("sweep")
             self.export = gui.add_button("export")
-            self.progress = gui.add_progress_bar(0.0)
-            self.status = gui.add_markdown("loading…")
-            self.replay = gui.add_slider("replay step", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.report = gui.add_html("")
+        if ids is not None:
+            ids.name(self.spec, "vlalens-spec")
+            ids.name(self.feature, "vlalens-feature")
+            ids.name(self.prompt, "vlalens-prompt")
+            ids.name(self.multiplier, "vlalens-multiplier")
+            ids.name(self.vector_alpha, "vlalens-vector-alpha")
 
-        for h in (self.mode, self.layer, self.vector, self.vector_alpha, self.multiplier, self.windowed, self.win,
-                  self.prompt):
+        for h in (self.mode, self.layer, self.vector, self.vector_alpha, self.sae, self.multiplier, self.windowed,
+                  self.win, self.prompt):
             h.on_update(lambda _: self.sync())
         self.add_feature.on_click(lambda _: self.add(self.feature.value))
         self.clear.on_click(lambda _: self._clear())
@@ -66,26 +97,43 @@ class Controls:
     # -- state ------------------------------------------------------------------------------------
     def sync(self) -> None:
         """Widgets → state → spec string (shown); never raises into viser."""
+        if self._loading:
+            return
         with self.lock:
             st = self.state
             try:
                 st.set_mode(self.mode.value)
             except ValueError as e:
                 self.error.content = f"**{e}**"
-            st.layer, st.vector = int(self.layer.value), self.vector.value.strip()
+            st.layer = int(self.layer.value)
+            st.vector = "" if self.vector.value == NO_VECTOR else self.vector.value
+            st.sae = "" if self.sae.value == DEFAULT_SAE else self.sae.value
             st.vector_alpha, st.multiplier = float(self.vector_alpha.value), float(self.multiplier.value)
             a, b = (int(x) for x in self.win.value)
-            st.window = (a, b) if self.windowed.value and a < b else None
+            st.window = (a, b) if self.windowed.value and a <= b else None
             st.prompt = self.prompt.value
             for key, h in self._alpha_handles.items():
                 if key in st.features:
                     st.features[key] = float(h.value)
+                elif key.startswith("#"):
+                    i = int(key[1:])
+                    if i < len(st.extras):
+                        st.extras[i] = st.extras[i].with_alpha(float(h.value))
             spec = st.spec()
-        if set(self._alpha_handles) != set(self.state.features):
+            keys = self._alpha_keys()
+        if set(self._alpha_handles) != set(keys):
             self._rebuild_alphas()
+        sae_mode = self.mode.value.startswith("SAE")
+        self.vector.visible = self.vector_alpha.visible = self.mode.value == "SAE vector"
+        self.layer.visible = self.sae.visible = sae_mode
         self.spec.value = spec
         if self.on_state_change:
             self.on_state_change(spec)
+
+    def _alpha_keys(self) -> list[str]:
+        """One α slider per feature and per whole extra steer that has an α (`#i` = extras[i])."""
+        st = self.state
+        return list(st.features) + [f"#{i}" for i, s in enumerate(st.extras) if s.alpha is not None]
 
     def current_spec(self) -> str:
         with self.lock:
@@ -108,40 +156,56 @@ class Controls:
     def _clear(self) -> None:
         with self.lock:
             self.state.features.clear()
+            self.state.extras.clear()
         self._rebuild_alphas()
         self.sync()
 
-    def load_spec(self, spec: str) -> None:
-        """A typed spec string → widgets (same grammar as the CLI)."""
+    def load_spec(self, spec: str) -> bool:
+        """A typed spec string → state and widgets (same grammar as the CLI); every kind applies."""
         try:
             st = state_from_spec(spec)
         except ValueError as e:
             self.error.content = f"**{e}**"
-            return
+            return False
         self.error.content = ""
-        with self.lock:
-            st.multiplier = 1.0
-            self.state = st
-        self.mode.value, self.multiplier.value, self.prompt.value = st.mode, 1.0, st.prompt
-        if st.mode.startswith("SAE"):
-            self.layer.value, self.vector.value, self.vector_alpha.value = st.layer, st.vector, st.vector_alpha
-        self.windowed.value = st.window is not None
-        if st.window:
-            self.win.value = st.window
+        vec = st.vector or NO_VECTOR
+        if vec not in self.vector.options:  # a path or a vector saved after start-up
+            self.vector.options = [*self.vector.options, vec]
+        sae = st.sae or DEFAULT_SAE
+        if sae not in self.sae.options:
+            self.sae.options = [*self.sae.options, sae]
+        self._loading = True
+        try:
+            with self.lock:
+                self.state = st
+            self.mode.value, self.multiplier.value, self.prompt.value = st.mode, 1.0, st.prompt
+            self.layer.value, self.vector.value, self.sae.value = st.layer, vec, sae
+            self.vector_alpha.value = st.vector_alpha
+            self.windowed.value = st.window is not None
+            if st.window:
+                self.win.value = st.window
+        finally:
+            self._loading = False
         self._rebuild_alphas()
         self.sync()
+        return True
 
     def _rebuild_alphas(self) -> None:
         for h in self._alpha_handles.values():
             h.remove()
         self._alpha_handles = {}
         with self.lock:
-            items = list(self.state.features.items())
+            st = self.state
+            items = [(k, st.features[k] if k in st.features else st.extras[int(k[1:])].alpha,
+                      k if k in st.features else st.extras[int(k[1:])].format()) for k in self._alpha_keys()]
         with self.alpha_folder:
-            for key, alpha in items:
-                h = self.gui.add_slider(f"α {key}", min=-20.0, max=20.0, step=0.5, initial_value=float(alpha))
+            for key, alpha, label in items:
+                lim = max(20.0, abs(float(alpha)))
+                h = self.gui.add_slider(f"α {label.split('@')[0]}", min=-lim, max=lim, step=0.5, initial_value=float(alpha))
                 h.on_update(lambda _: self.sync())
                 self._alpha_handles[key] = h
+                if self.ids is not None:
+                    self.ids.name(h, "vlalens-alpha-" + "".join(c if c.isalnum() else "-" for c in key.lstrip("#")))
 
     def sim_params(self) -> dict:
         return dict(suite=self.suite.value, task=int(self.task.value), init=int(self.init.value),

@@ -1,7 +1,8 @@
 """MuJoCo → viser bridge: one scene frame per body, its visual geoms as child meshes.
 
-Meshes are sent once per model (decimated, core.sim.scene); each control step only the bodies that
-moved get a new position/wxyz, batched in `server.atomic()` so a browser never draws half a step.
+Meshes are sent once per model (decimated, core.sim.scene): plain-coloured geoms as simple meshes,
+texture-coloured ones (LIBERO's objects, the tiled floor) as small glTF files with their vertex colours
+or image. Each control step only the bodies that moved get a new position/wxyz, batched in `server.atomic()` so a browser never draws half a step.
 A "ghost" is a second, translucent copy of the robot's bodies posed from another rollout (compare).
 Replay poses come from a Rollout's `poses` table (rollout_id, step, body, px..pz, qw..qz).
 """
@@ -12,7 +13,7 @@ import threading
 
 import numpy as np
 
-from core.sim.scene import DEFAULT_FACE_BUDGET, SceneMeshes, extract_scene
+from core.sim.scene import DEFAULT_FACE_BUDGET, SceneMeshes, extract_scene, geom_glb
 
 MOVE_EPS = 1e-5  # metres / quaternion units below which a body counts as still
 
@@ -41,8 +42,13 @@ class SceneView:
             for body in scene.bodies:
                 self.frames[body] = self.server.scene.add_frame(f"{self.root}/{body}", show_axes=False)
             for k, g in enumerate(scene.geoms):
+                name = f"{self.root}/{g.body}/g{k}"
+                if g.colors is not None or g.texture is not None:
+                    self.server.scene.add_glb(name, geom_glb(g), position=g.pos, wxyz=g.wxyz,
+                                              cast_shadow=False, receive_shadow=False)
+                    continue
                 self.server.scene.add_mesh_simple(
-                    f"{self.root}/{g.body}/g{k}", g.vertices, g.faces, color=_rgb(g.rgba),
+                    name, g.vertices, g.faces, color=_rgb(g.rgba),
                     opacity=None if g.rgba[3] >= 0.999 else float(g.rgba[3]),
                     position=g.pos, wxyz=g.wxyz, side="double", cast_shadow=False, receive_shadow=False)
             self.scene = scene

@@ -4,8 +4,17 @@ Threads: viser's event loop + its callback pool (UI), and one `RolloutWorker` th
 every rollout, compare and sweep. UI callbacks only submit jobs; worker callbacks push poses, metrics
 and images back through viser handles (thread-safe message queues).
 
-Tabs: all GUI and scene state lives in `server.gui`/`server.scene`, so every tab sees the same session
-(one robot, one rollout); a new tab gets the current state replayed. Bind 127.0.0.1 unless --host.
+Layout (viser 1.1 panels): the control panel docked left (run, steering: spec, mode, one α slider per
+feature), a "Live" panel docked right (what-if summary, live metrics, co-activation bars, policy camera)
+and an "Analyse" panel below it (vocabulary, effect list, density tabs). So while a rollout runs the
+α sliders, the metrics and the co-activation bars are all in view beside the 3D scene, and analysis is
+one tab click away without covering the controls.
+
+What-if: every spec change (an α moved, a feature added, a spec typed) asks the worker for a preview
+(core.experiments.whatif) at the current observation; the two predicted paths are drawn in 3D.
+
+Browser tabs: all GUI and scene state lives in `server.gui`/`server.scene`, so every tab sees the same
+session (one robot, one rollout); a new tab gets the current state replayed. Bind 127.0.0.1 unless --host.
 """
 
 from __future__ import annotations
@@ -14,39 +23,64 @@ import threading
 import time
 from pathlib import Path
 
+from app.bridge import DomIds
 from app.controls import Controls
 from app.export import export_rollout, sweep_report_html
 from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
+from app.panels.effect import EffectPanel
 from app.panels.metrics import MetricsPanel
 from app.panels.vocab import VocabPanel
+from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
 
 SWEEP_MULTIPLIERS = (0.0, 0.5, 1.0, 2.0)
+SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws
 
 
 class Dashboard:
     def __init__(self, model, suite="libero_object", task=0, init=0, seed=0, steps=100, host="127.0.0.1",
-                 port=8080, face_budget=50_000, sim_factory=None, export_dir="runs/dashboard", load=True):
+                 port=8080, face_budget=50_000, sim_factory=None, export_dir="runs/dashboard", load=True,
+                 scene_period_s=SCENE_PERIOD_S, whatif=True):
         import viser
 
         self.model, self.export_dir = model, Path(export_dir)
+        self.scene_period_s, self.whatif_enabled = scene_period_s, whatif
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.server.gui.configure_theme(control_width="medium", dark_mode=False, show_share_button=False)
         self.view = SceneView(self.server, face_budget=face_budget)
+        self.worker = None
+        self._previewed, self._preview_t = None, {}
+        self._intended: tuple[str, list[int]] = ("", [])
+        self._base_chunk: tuple = (None, None)  # (observation key, unsteered chunk) of the last preview
         gui = self.server.gui
-        tabs = gui.add_tab_group()
-        with tabs.add_tab("Steer"):
-            self.controls = Controls(gui, model.info.n_vlm_layers, suite, task, init, seed, steps)
-        with tabs.add_tab("Observe"):
-            self.camera = CameraPanel(gui)
+        gui.main_panel.dock_left()
+        gui.main_panel.set_width(330)
+        self.ids = DomIds()
+        self.controls = Controls(gui, model.info.n_vlm_layers, suite, task, init, seed, steps,
+                                 on_state_change=self._spec_changed, ids=self.ids)
+        self.ids.attach(gui)
+        live = gui.add_panel()
+        with live.add_tab("Live"):
+            self.whatif = WhatIfView(self.server, gui)
             self.metrics = MetricsPanel(gui)
             self.coact = CoactivationPanel(gui, on_pick=self._pick_sae)
-        with tabs.add_tab("Analyse"):
+            self.camera = CameraPanel(gui)
+        live.dock_right()
+        live.set_width(400)
+        analyse = gui.add_panel()
+        with analyse.add_tab("Vocabulary"):
             self.vocab = VocabPanel(gui, model, on_pick=self.controls.add)
+        with analyse.add_tab("Effect"):
+            self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add)
+        with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
+        analyse.dock_below(live)
+        self.panels = dict(live=live, analyse=analyse)
+        self._last_scene_t = 0.0
+        self.scene_pushes = 0  # scene updates sent during rollouts (benchmark)
         self.worker = RolloutWorker(model, sim_factory)
         self.worker.on_sim.append(self._on_sim)
         self.last = None  # (Rollout, extras) of the latest finished rollout
@@ -81,6 +115,8 @@ class Dashboard:
         self.view.push_data(sim.mj_data)
         self.camera.show(instruction=sim.instruction)
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
+        self._previewed = None
+        self.preview()
 
     def _on_sim(self, sim) -> None:
         self.view.load_model(sim.mj_model, sim.mj_data)
@@ -100,6 +136,7 @@ class Dashboard:
         self.done_event.clear()
         self.metrics.reset()
         self._ghost_steps = poses_by_step(ghost_from.poses) if ghost_from is not None else {}
+        self._step = 0
         self._status(f"running {label}…")
         steps = int(c.steps.value)
 
@@ -119,6 +156,8 @@ class Dashboard:
                 c.replay.value = self._replay.max_step
                 why = "stopped" if ro.stopped else ("success" if ro.metrics["success"] else "done")
                 self._status(f"{label} {why}: {ro.metrics['steps']} steps in {extras['wall_s']:.1f} s · spec `{ro.spec}`")
+                self._previewed = None
+                self.preview()  # the what-if at the observation the rollout ended on
             self.done_event.set()
             if then is not None and not error and not result[0].stopped:
                 then(result)
@@ -127,15 +166,85 @@ class Dashboard:
                             instruction=c.instruction.value.strip() or None, on_step=self._on_step, rollout_id=rid)
 
     def _on_step(self, rec, poses, frame, live) -> None:
-        self.view.push(poses)
-        if self._ghost_steps:
-            g = self._ghost_steps.get(rec["step"]) or self._ghost_steps.get(max(self._ghost_steps))
-            self.view.push(g, ghost=True)
+        # Scene poses at most every scene_period_s (SceneView sends only the bodies that moved since the
+        # last push, so a skipped step loses nothing); the last step of a rollout always goes out.
+        now = time.perf_counter()
+        last = rec["step"] + 1 >= int(self.controls.steps.value) or rec["success_so_far"]
+        if last or now - self._last_scene_t >= self.scene_period_s:
+            self._last_scene_t = now
+            self.scene_pushes += 1
+            self.view.push(poses)
+            if self._ghost_steps:
+                g = self._ghost_steps.get(rec["step"]) or self._ghost_steps.get(max(self._ghost_steps))
+                self.view.push(g, ghost=True)
+            self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
         self.metrics.add(rec)
-        self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
         if frame is not None:
             self.camera.show(frame)
-            self.coact.update(live.latents(), self.controls.state.intended_features())
+            self.coact.update(live.latents(), self.intended(live.spec))
+        self._step = rec["step"] + 1
+
+    def intended(self, spec: str | None) -> list[int]:
+        """The features the spec means to move (a vector's own top features included), cached per spec."""
+        if spec != self._intended[0]:
+            with self.controls.lock:
+                feats = self.controls.state.intended_features()
+            self._intended = (spec or "", feats)
+        return self._intended[1]
+
+    # -- what-if and effect (side jobs in the worker) ----------------------------------------------
+    def _spec_changed(self, spec: str) -> None:
+        self.ids.set_spec(spec)  # the URL follows the spec
+        if self.worker is not None and spec != self._previewed:
+            self.preview(spec)
+
+    def preview(self, spec: str | None = None) -> None:
+        """Steered vs unsteered chunk at the current observation (same noise), drawn as two paths."""
+        if not self.whatif_enabled or self.worker is None:
+            return
+        spec = self.controls.current_spec() if spec is None else spec
+        self._previewed = spec
+        t_asked = time.perf_counter()
+        seed = int(self.controls.seed.value)
+        instruction = self.controls.instruction.value.strip() or None
+
+        def fn(w):
+            from core.experiments.whatif import preview
+
+            if w.sim is None:
+                return None
+            obs = w.observation()
+            if instruction:
+                obs["task"] = [instruction]
+            step = getattr(self, "_step", 0) if w._live is not None else 0
+            # The unsteered chunk depends on the observation and noise only: reuse it while they stay.
+            key = (id(w.sim), w.sim.steps, self._counter, seed, obs["task"][0])
+            base = self._base_chunk[1] if self._base_chunk[0] == key else None
+            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base)
+            self._base_chunk = (key, res.base)
+            return res, step
+
+        def done(result, error):
+            if error:
+                self.whatif.summary.content = f"<div id='vlalens-whatif'><b>what-if failed:</b> {error}</div>"
+            elif result is not None:
+                self.whatif.draw(*result, latency_s=time.perf_counter() - t_asked)
+
+        self.worker.side("whatif", fn, done)
+
+    def _effect(self, metric: str, contrast, done) -> None:
+        seed = int(self.controls.seed.value)
+        instruction = self.controls.instruction.value.strip() or None
+
+        def fn(w):
+            from core.analysis.attribution import attribute
+
+            obs = w.observation()
+            if instruction:
+                obs["task"] = [instruction]
+            return attribute(self.model, metric, [obs], contrast=contrast, noise_seed=seed)
+
+        self.worker.side("effect", fn, done)
 
     def stop(self) -> None:
         self._stop_t = time.perf_counter()
@@ -188,11 +297,8 @@ class Dashboard:
         out = export_rollout(ro, extras, self.export_dir, self.model.info.name)
         self._status(f"exported to `{out}`")
 
-    def _pick_sae(self, feature: str) -> None:
-        if not self.controls.state.mode.startswith("SAE"):
-            self.controls.mode.value = "SAE feature"
-            self.controls.sync()
-        self.controls.add(feature)
+    def _pick_sae(self, feature: str, alpha: float = 5.0) -> None:
+        self.controls.add(feature, alpha)  # outside an SAE mode it joins as its own sae: steer
 
     def _status(self, text: str) -> None:
         self.controls.status.content = text

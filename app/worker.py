@@ -8,6 +8,11 @@ step plus at most one chunk computation).
 Live steering: rollouts run with `steers=()` and the worker attaches the hooks itself (`LiveSteers`),
 re-reading the UI's spec at every action-chunk boundary — so an α moved mid-rollout takes effect at the
 next chunk, and each change is logged as (step, spec).
+
+Side jobs (`side(key, fn, done)`: the what-if preview, the effect list) need the model and the sim too,
+so they run here as well: between jobs when idle, and *between two control steps* of a running rollout
+(with the live hooks taken off meanwhile), so a preview never waits for a rollout to end. Only the
+latest request per key runs: dragging a slider queues one preview, not one per pixel.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import queue
 import threading
 import time
 import traceback
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -35,24 +40,28 @@ class LiveSteers:
     def update(self, spec: str, step: int = 0) -> bool:
         if spec == self.spec:
             return False
-        from core.sae.intervene import sae_hooks
         from core.steering.apply import steer_hooks
-        from core.steering.spec import SaeSteer, parse_spec
+        from core.steering.spec import parse_spec
 
-        steers = parse_spec(spec)
-        hooks, edits = [], []
-        for s in steers:  # build all first: a bad spec raises before the old hooks go
-            if isinstance(s, SaeSteer):
-                h = sae_hooks(self.model, s, record=True)
-                edits += [fn for _, fn in h]
-                hooks += h
-            else:
-                hooks += steer_hooks(self.model, [s])
+        hooks = steer_hooks(self.model, parse_spec(spec), record=True)  # all first: a bad spec raises here
+        edits = [fn for _, fn in hooks if getattr(fn, "record", False)]  # SAE edits keep their latents
         self.close()
         self._stack.enter_context(self.model.hooks(hooks))
-        self.spec, self.sae_edits = spec, edits
+        self.spec, self.sae_edits, self._hooks = spec, edits, hooks
         self.history.append((step, spec))
         return True
+
+    @contextmanager
+    def suspended(self):
+        """The live hooks off inside (a side job sees the bare model), back on after, same fns."""
+        spec, hooks = self.spec, getattr(self, "_hooks", [])
+        self.close()
+        try:
+            yield
+        finally:
+            if spec is not None:
+                self._stack.enter_context(self.model.hooks(hooks))
+                self.spec = spec
 
     def latents(self):
         """(z_steered, z_base) [N, d_sae] at the last token of every recorded fire, or None."""
@@ -71,7 +80,7 @@ class LiveSteers:
 
 @dataclass
 class Job:
-    kind: str  # "load" | "rollout"
+    kind: str  # "load" | "rollout" | "call" | "side"
     params: dict = field(default_factory=dict)  # load: suite/task/init/seed; rollout: see run()
     done: Callable | None = None  # done(result or None, error str or None), called in the worker
 
@@ -87,6 +96,9 @@ class RolloutWorker:
         self.stop_event = threading.Event()
         self.busy = threading.Event()
         self._jobs: queue.Queue = queue.Queue()
+        self._sides: dict[str, tuple[Callable, Callable | None]] = {}  # key -> latest (fn, done)
+        self._sides_lock = threading.Lock()
+        self._live: LiveSteers | None = None  # the running rollout's hooks (side jobs suspend them)
         self.on_sim: list[Callable] = []  # on_sim(sim) after a (re)load
         self.thread = threading.Thread(target=self._main, name="rollout-worker", daemon=True)
         self.thread.start()
@@ -102,13 +114,28 @@ class RolloutWorker:
         self.stop_event.clear()
         self.submit(Job("rollout", params, done))
 
+    def call(self, fn: Callable, done=None) -> None:
+        """Run `fn(worker)` in the worker thread: an experiment of several rollouts (core compare, the
+        multiplier sweep) that must use this thread's sim; `stop()` ends it like a rollout."""
+        self.stop_event.clear()
+        self.submit(Job("call", dict(fn=fn), done))
+
+    def side(self, key: str, fn: Callable, done: Callable | None = None) -> None:
+        """A quick side job: `fn(worker)` in the worker thread (between control steps if a rollout
+        runs), then `done(result, error)`. A newer one with the same key replaces one not yet started."""
+        with self._sides_lock:
+            fresh = key not in self._sides
+            self._sides[key] = (fn, done)
+        if fresh:
+            self.submit(Job("side", {"key": key}))
+
     def stop(self) -> None:
         self.stop_event.set()
         # Drop queued rollouts too: "stop" means stop everything this click started.
         try:
             while True:
                 job = self._jobs.get_nowait()
-                if job.kind == "load":
+                if job.kind in ("load", "side"):
                     self._jobs.put(job)
                     break
         except queue.Empty:
@@ -125,10 +152,16 @@ class RolloutWorker:
             job = self._jobs.get()
             if job is None:
                 break
+            if job.kind == "side":
+                self.run_sides(job.params["key"])
+                continue
             self.busy.set()
             result, error = None, None
             try:
-                result = self._load(**job.params) if job.kind == "load" else self.run(**job.params)
+                if job.kind == "call":
+                    result = job.params["fn"](self)
+                else:
+                    result = self._load(**job.params) if job.kind == "load" else self.run(**job.params)
             except Exception as e:  # the UI shows it; the worker lives on
                 error = f"{type(e).__name__}: {e}"
                 traceback.print_exc()
@@ -141,6 +174,40 @@ class RolloutWorker:
                     traceback.print_exc()
         if self.sim is not None:
             self.sim.close()
+
+    def run_sides(self, key: str | None = None) -> int:
+        """Run the pending side job for `key` (None: all of them) now, in this thread; returns how many."""
+        n = 0
+        for k in [key] if key is not None else list(self._sides):
+            with self._sides_lock:
+                item = self._sides.pop(k, None)
+            if item is None:
+                continue
+            fn, done = item
+            result, error = None, None
+            try:
+                if self._live is not None:
+                    with self._live.suspended():
+                        result = fn(self)
+                else:
+                    result = fn(self)
+            except Exception as e:
+                error = f"{type(e).__name__}: {e}"
+                traceback.print_exc()
+            n += 1
+            if done:
+                try:
+                    done(result, error)
+                except Exception:
+                    traceback.print_exc()
+        return n
+
+    def observation(self) -> dict:
+        """The sim's current observation (state now, images from the last render): what the policy
+        would read if it replanned at this step."""
+        if self.sim is None:
+            raise RuntimeError("no simulator loaded yet")
+        return self.sim.observation(render=False)
 
     def _load(self, **params):
         if self.sim is not None and params == self.sim_params:
@@ -179,14 +246,18 @@ class RolloutWorker:
                     frames.append(frame)
             if on_step:
                 on_step(rec, poses, frame, live)
+            if self._sides:
+                self.run_sides()
             if self.model.needs_new_chunk() and not self.stop_event.is_set():
                 live.update(spec_fn(), rec["step"] + 1)  # next chunk sees the current UI state
 
+        self._live = live
         try:
             ro = run_rollout(self.model, self.sim, (), steps=steps, instruction=steered_instruction(base, spec0),
                              seed=seed, init=init, on_step=step_cb, stop_event=self.stop_event,
                              rollout_id=rollout_id)
         finally:
+            self._live = None
             live.close()
         ro.spec = spec0
         extras = dict(spec_history=live.history, frames=frames, latents=live.latents(),

@@ -8,15 +8,19 @@ import html
 import numpy as np
 
 
-def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", width_px: int = 150, title: str = "") -> str:
-    """A compact horizontal bar list (label, value), bar length ∝ |value|: cheap to resend, unlike plotly."""
+def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", title: str = "", label_em: float = 7.0) -> str:
+    """A compact horizontal bar list (label, value), bar length ∝ |value|: cheap to resend, unlike plotly.
+    A grid with a shrinkable bar column: it fits any panel width, never clipping labels or scores."""
     top = max((abs(v) for _, v in rows), default=1.0) or 1.0
-    out = [f"<div style='font:12px monospace'><b>{html.escape(title)}</b>"] if title else ["<div style='font:12px monospace'>"]
+    out = ["<div style='font:11px monospace;width:100%;box-sizing:border-box'>"]
+    if title:
+        out.append(f"<div style='font-weight:bold;overflow-wrap:anywhere'>{html.escape(title)}</div>")
     for label, v in rows:
-        w = int(width_px * abs(v) / top)
-        out.append(f"<div style='display:flex;align-items:center;gap:4px;white-space:pre'>"
-                   f"<span style='width:90px;overflow:hidden'>{html.escape(repr(label)[1:-1])}</span>"
-                   f"<span style='display:inline-block;height:10px;width:{w}px;background:{color}'></span>"
+        pct = 100.0 * abs(v) / top
+        out.append(f"<div style='display:grid;grid-template-columns:minmax(0,{label_em}em) minmax(0,1fr) auto;"
+                   f"align-items:center;gap:4px'>"
+                   f"<span style='overflow-wrap:anywhere;white-space:pre-wrap'>{html.escape(repr(label)[1:-1])}</span>"
+                   f"<span><span style='display:block;height:9px;width:{pct:.0f}%;background:{color}'></span></span>"
                    f"<span>{v:+.2f}</span></div>")
     return "".join(out) + "</div>"
 

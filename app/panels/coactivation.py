@@ -1,20 +1,24 @@
 """SAE feature co-activation (steered − unsteered latents): intended features highlighted, inadvertent
 ones ranked. Updated once per action chunk during an SAE-steered rollout (latents recorded by the
-worker's SaeEdit hooks); bars are HTML so that an update is a small message."""
+worker's SaeEdit hooks); bars are HTML so that an update is a small message. One click on an
+inadvertent feature adds it to the steering with the sign that cancels it (−α for one the steer
+raised, +α for one it lowered)."""
 
 from __future__ import annotations
 
 from app.panels import bars_html
 
+NOTHING = "–"
+
 
 class CoactivationPanel:
-    def __init__(self, gui, on_pick=None, top: int = 12):
-        self.on_pick, self.top = on_pick, top
-        with gui.add_folder("SAE co-activation", expand_by_default=False):
-            self.out = gui.add_html("<i>run an SAE-steered rollout to see co-activated features</i>")
-            self.pickable = gui.add_dropdown("inadvertent", options=["–"], initial_value="–")
-            self.add = gui.add_button("add feature to steering")
-        self.add.on_click(lambda _: self.pick())
+    def __init__(self, gui, on_pick=None, top: int = 10, alpha: float = 5.0):
+        self.on_pick, self.top, self.alpha = on_pick, top, alpha
+        self.out = gui.add_html("<div id='vlalens-coact'><i>SAE co-activation: run an SAE-steered rollout</i></div>")
+        self.picks = gui.add_button_group("cancel", options=[NOTHING],
+                                          hint="add an inadvertent feature with the sign that cancels it")
+        self._signs: dict[str, float] = {}
+        self.picks.on_click(lambda e: self.pick(e.target.value))
 
     def update(self, latents, intended) -> None:
         if latents is None:
@@ -25,12 +29,18 @@ class CoactivationPanel:
         df = coactivation_table(z_steered, z_base, intended=intended, top=self.top)
         good = [(f"F{r.feature} ✓", r.mean_diff) for r in df.itertuples() if r.intended]
         bad = [(f"#{int(r.rank_inadvertent)} F{r.feature}", r.mean_diff) for r in df.itertuples() if not r.intended]
-        self.out.content = (f"<div id='vlalens-coact'>{bars_html(good, '#2ca02c', 120, 'intended')}"
-                            f"{bars_html(bad, '#d62728', 120, 'inadvertent (ranked)')}</div>")
-        opts = [f"F{r.feature}" for r in df.itertuples() if not r.intended]
-        if opts:
-            self.pickable.options = opts
+        self.out.content = (f"<div id='vlalens-coact'>{bars_html(good, '#2ca02c', 'intended')}"
+                            f"{bars_html(bad, '#d62728', 'inadvertent (ranked)')}</div>")
+        signs = {}
+        for r in df.itertuples():
+            if not r.intended and r.mean_diff != 0:
+                signs[f"{'−' if r.mean_diff > 0 else '+'}F{r.feature}"] = -1.0 if r.mean_diff > 0 else 1.0
+            if len(signs) >= 6:
+                break
+        if signs and list(signs) != list(self._signs):
+            self._signs = signs
+            self.picks.options = list(signs)
 
-    def pick(self) -> None:
-        if self.on_pick and self.pickable.value.startswith("F"):
-            self.on_pick(self.pickable.value)
+    def pick(self, option: str) -> None:
+        if self.on_pick and option in self._signs:
+            self.on_pick(option[1:], self._signs[option] * self.alpha)

@@ -13,18 +13,18 @@ from app.panels import format_metric, metric_delta
 
 
 class MetricsPanel:
-    def __init__(self, gui, period_s: float = 0.2):
+    def __init__(self, gui, period_s: float = 0.2, aspect: float = 2.2):
         self.period_s, self._last_send = period_s, 0.0
-        with gui.add_folder("Live metrics"):
-            self.summary = gui.add_html("<i>no rollout yet</i>")
-            empty = (np.zeros(0),) * 4
-            self.plot = gui.add_uplot(empty, (
-                {"label": "step"},
-                {"label": "speed ×100", "stroke": "#d62728", "width": 2},
-                {"label": "eef z", "stroke": "#1f77b4", "width": 2},
-                {"label": "gripper open", "stroke": "#2ca02c", "width": 2},
-            ), title="rollout", aspect=1.6)
-            self.delta = gui.add_html("")
+        self.summary = gui.add_html("<i>no rollout yet</i>")
+        empty = (np.zeros(0),) * 4
+        # x is the control step, not a time: uPlot's default x scale is UNIX time ("1/1/70 12:00am").
+        self.plot = gui.add_uplot(empty, (
+            {"label": "step"},
+            {"label": "speed ×100", "stroke": "#d62728", "width": 2},
+            {"label": "eef z", "stroke": "#1f77b4", "width": 2},
+            {"label": "gripper open", "stroke": "#2ca02c", "width": 2},
+        ), scales={"x": {"time": False}}, axes=({"label": "control step"}, {}), aspect=aspect)
+        self.delta = gui.add_html("")
         self.reset()
 
     def reset(self) -> None:
@@ -58,7 +58,7 @@ class MetricsPanel:
         self.plot.data = (np.array(self.t, float), np.array(self.speed) * 100, np.array(self.z), np.array(self.grip))
         state = "open" if v["gripper"] > 0.5 else "closed"
         self.summary.content = (
-            f"<div id='vlalens-metrics' style='font:12px monospace'>steps {v['steps']} · speed {v['speed']:.4f} m/step · "
+            f"<div id='vlalens-metrics' style='font:11px monospace;overflow-wrap:anywhere'>steps {v['steps']} · speed {v['speed']:.4f} m/step · "
             f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
             f"success {'yes' if v['success'] else 'no'}</div>")
 

@@ -1,5 +1,6 @@
 """Value-vector vocabulary projection: type `L25:1187` or search a concept; top tokens of both signs.
-Found neurons go to a dropdown; "add to steering" hands the pick on."""
+Found neurons are one click from the steering, with their side: `L25:1187-` is the value vector's
+negative side (a clamp to α writes −α there), the side whose tokens matched."""
 
 from __future__ import annotations
 
@@ -7,31 +8,32 @@ import re
 
 from app.panels import bars_html
 
-_REF = re.compile(r"^\s*L(\d+):(\d+)\s*$")
+_REF = re.compile(r"^\s*L(\d+):(\d+)(-?)\s*$")
+NOTHING = "–"
 
 
-def concept_search(weights, concept: str, top: int = 12) -> list[str]:
-    """Neuron ids ("L25:1187") for a concept (assets/keywords.yaml), best first. The first call on a
-    model projects every value vector (minutes), later ones read the on-disk cache."""
+def concept_search(weights, concept: str, top: int = 8) -> list[str]:
+    """Signed neuron refs ("L25:1187-") for a concept (assets/keywords.yaml), best first. The first call
+    on a model projects every value vector (minutes), later ones read the on-disk cache."""
     from core.analysis.concepts import search
     from core.analysis.vocab import project_all
 
-    return [h.neuron.id for h in search(project_all(weights, progress=False), concept, top=top)]
+    return [h.neuron.id + ("-" if h.neuron.sign == "-" else "")
+            for h in search(project_all(weights, progress=False), concept, top=top)]
 
 
 class VocabPanel:
-    def __init__(self, gui, model, on_pick=None, k: int = 12):
+    def __init__(self, gui, model, on_pick=None, k: int = 10):
         self.model, self.on_pick, self.k = model, on_pick, k
         self._weights = None
-        with gui.add_folder("Vocabulary projection"):
-            self.query = gui.add_text("neuron or concept", initial_value="L25:1187", hint="L25:1187 or a concept, e.g. fast")
-            self.search = gui.add_button("search neurons")
-            self.found = gui.add_dropdown("found", options=["–"], initial_value="–")
-            self.add = gui.add_button("add to steering")
-            self.out = gui.add_html("")
+        self.query = gui.add_text("neuron or concept", initial_value="L25:1187", hint="L25:1187 or a concept, e.g. fast")
+        self.search = gui.add_button("search neurons")
+        self.picks = gui.add_button_group("add", options=[NOTHING], hint="add to steering, with this side")
+        self.found = gui.add_dropdown("show", options=[NOTHING], initial_value=NOTHING)
+        self.out = gui.add_html("")
         self.search.on_click(lambda _: self.run(self.query.value))
         self.found.on_update(lambda _: self.project(self.found.value) if _REF.match(self.found.value) else None)
-        self.add.on_click(lambda _: self.pick())
+        self.picks.on_click(lambda e: self.pick(e.target.value))
 
     def weights(self):
         if self._weights is None:
@@ -40,10 +42,10 @@ class VocabPanel:
 
     def run(self, text: str) -> None:
         text = text.strip()
-        if _REF.match(text):
-            self.found.options = [text]
-            self.found.value = text
-            self.project(text)
+        m = _REF.match(text)
+        if m:
+            ref = f"L{m.group(1)}:{m.group(2)}"
+            self._show([ref, ref + "-"], ref)
             return
         self.out.content = "<i>searching (the first search on a model projects all value vectors: ~2 min)…</i>"
         try:
@@ -54,9 +56,15 @@ class VocabPanel:
         if not refs:
             self.out.content = f"<i>no neurons for {text!r}</i>"
             return
+        self._show(refs, refs[0])
+
+    def _show(self, refs: list[str], first: str) -> None:
+        self.picks.options = refs
         self.found.options = refs
-        self.found.value = refs[0]
-        self.project(refs[0])
+        unchanged = self.found.value == first
+        self.found.value = first  # a change projects it (on_update)
+        if unchanged:
+            self.project(first)
 
     def project(self, ref: str) -> None:
         from core.analysis.vocab import project_neuron
@@ -67,11 +75,12 @@ class VocabPanel:
         except (IndexError, ValueError) as e:
             self.out.content = f"<b>{e}</b>"
             return
+        base = f"L{m.group(1)}:{m.group(2)}"
         pos = [(r["token"], r["score"]) for r in res["pos"]]
         neg = [(r["token"], r["score"]) for r in res["neg"]]
-        self.out.content = (f"<div id='vlalens-vocab' style='display:flex;gap:10px'>"
-                            f"{bars_html(pos, '#2ca02c', 60, ref + ' (+)')}{bars_html(neg, '#d62728', 60, ref + ' (−)')}</div>")
+        self.out.content = (f"<div id='vlalens-vocab'>{bars_html(pos, '#2ca02c', base + ' (+)')}"
+                            f"{bars_html(neg, '#d62728', base + ' (−)')}</div>")
 
-    def pick(self) -> None:
-        if self.on_pick and _REF.match(self.found.value):
-            self.on_pick(self.found.value.strip())
+    def pick(self, ref: str) -> None:
+        if self.on_pick and _REF.match(ref):
+            self.on_pick(ref.strip(), 5.0)

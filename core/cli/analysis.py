@@ -1,5 +1,5 @@
 """`vlalens vocab`, `vlalens neurons`, `vlalens density`: value-vector analysis of the policy's
-language model (see core/analysis/)."""
+language model; `vlalens attribute`: neurons ranked by their effect on the actions (see core/analysis/)."""
 
 from __future__ import annotations
 
@@ -36,6 +36,31 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     _model_args(p)
     p.set_defaults(func=density)
+
+    p = sub.add_parser("attribute", help="rank neurons / SAE latents by their effect on an action metric "
+                       "(attribution patching over a contrast pair)")
+    p.add_argument("--metric", default="speed", help="action metric of the predicted chunk: speed, vertical or gripper")
+    p.add_argument("--frames", type=int, default=64, help="frames to average over (default 64)")
+    p.add_argument("--dataset", nargs="*", default=None,
+                   help="LeRobot dataset dir(s) from `vlalens record-demos` (default: frames of the policy's own "
+                        "rollouts on the embedded task)")
+    p.add_argument("--synthetic", action="store_true", help="synthetic frames instead of rollouts (fast; off-distribution)")
+    p.add_argument("--contrast", nargs=2, metavar=("POS", "NEG"), default=None,
+                   help='the pair: prefixes or {t} templates (default "quickly " "slowly ")')
+    p.add_argument("--rank", choices=["attribution", "actdiff"], default="attribution")
+    p.add_argument("--layers", default=None, help="A-B or a,b,c (default: the steerable VLM layers)")
+    p.add_argument("--sae", nargs="?", const="", default=None,
+                   help="also score the latents of this SAE (name or dir; bare --sae: the default SAE)")
+    p.add_argument("--check", type=int, default=50, help="neurons in the attribution-vs-patching check (0: skip)")
+    p.add_argument("--check-frames", type=int, default=3, help="frames the check patches on (the first ones)")
+    p.add_argument("--top", type=int, default=30, help="rows printed (--out gets all)")
+    p.add_argument("--seed", type=int, default=0, help="frame draw / rollout seed")
+    p.add_argument("--noise-seed", type=int, default=0, help="frame i's denoising noise seed is this + i")
+    p.add_argument("--out", default=None, help="write the full ranking and the check as JSON here")
+    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
+    p.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
+    p.add_argument("--json", action="store_true", help="print JSON ({meta, rows, check}) instead of a table")
+    p.set_defaults(func=attribute)
 
 
 def language_weights(args):
@@ -104,3 +129,78 @@ def density(args) -> int:
         print(f"{r['layer']:>5}  {r['lexical']:6.1%}  ({r['lexical_null']:5.1%})  "
               f"{r['embedding']:8.1%}  ({r['embedding_null']:5.1%})")
     return 0
+
+
+def attribute(args) -> int:
+    """`vlalens attribute`: inputs checked before the model loads; chatter to stderr (clean --json)."""
+    import contextlib
+    import sys
+    import time
+
+    from core.analysis import attribution as A
+
+    A.metric_fn(args.metric)
+    for flag, v, lo in (("--frames", args.frames, 1), ("--check", args.check, 0), ("--check-frames", args.check_frames, 1),
+                        ("--top", args.top, 0)):
+        if v < lo:
+            raise ValueError(f"{flag} {v}: expected an int >= {lo}")
+    if args.check and args.check < 3:
+        raise ValueError(f"--check {args.check}: expected 0 (skip) or >= 3 neurons")
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(sys.stderr):
+        from core.models import load_model
+
+        model = load_model(args.model, args.device)
+        layers = A.parse_layers(args.layers, model)
+        frames = A.gather_frames(model, args.frames, dataset=args.dataset, seed=args.seed, synthetic=args.synthetic,
+                                 log=A.log_stderr)
+        t_frames = time.perf_counter() - t0
+        df = A.attribute(model, args.metric, frames, contrast=args.contrast, rank=args.rank, layers=layers,
+                         sae=args.sae, noise_seed=args.noise_seed, log=A.log_stderr)
+        check = None
+        if args.check and args.rank == "attribution":
+            sample = A.check_sample(df, args.check, seed=args.seed)
+            check = A.patching_check(model, args.metric, frames[: args.check_frames], sample, contrast=args.contrast,
+                                     noise_seed=args.noise_seed, log=A.log_stderr)
+    meta = dict(df.attrs, frames_from=("dataset" if args.dataset else "synthetic" if args.synthetic else "rollouts"),
+                datasets=args.dataset or [], frames_s=round(t_frames, 1), total_s=round(time.perf_counter() - t0, 1))
+    rows = _attr_rows(df)
+    if args.out:
+        from pathlib import Path
+
+        Path(args.out).write_text(json.dumps(dict(meta=meta, rows=rows, check=check)))
+    shown = rows[: args.top] if args.top else rows
+    if args.json:
+        print(json.dumps(dict(meta=meta, rows=shown, check=check)))
+        return 0
+    lang = (f"; language effect {meta['metric_pos']:.4g} (+) vs {meta['metric_neg']:.4g} (-)"
+            if meta.get("metric_pos") is not None else "")
+    print(f"{args.metric} by {args.rank} over {meta['n_frames']} frames ({meta['frames_from']}), "
+          f"contrast {meta['contrast']}{lang}")
+    print(f"{'rank':>4}  {'ref':<16} {'score':>10} {'attribution':>12} {'grad':>10} {'act_diff':>9}")
+    for k, r in enumerate(shown):
+        print(f"{k:>4}  {r['ref']:<16} {r['score']:>10.3g} {_g(r['attribution']):>12} {_g(r['grad']):>10} "
+              f"{r['act_diff']:>9.3g}")
+    if check:
+        print(f"attribution vs patching, {check['n_neurons']} neurons x {check['n_frames']} frames: "
+              f"Pearson {check['pearson']:.3f}, Spearman {check['spearman']:.3f}, "
+              f"sign agreement {check['sign_agreement']:.0%}")
+    print(f"{meta['total_s']:.0f} s ({meta['frames_s']:.0f} s gathering frames)")
+    return 0
+
+
+def _g(v) -> str:
+    return "-" if v is None or v != v else f"{v:.3g}"
+
+
+def _attr_rows(df) -> list[dict]:
+    """JSON rows: neuron rows carry `neuron`, SAE rows `feature`; NaN -> null."""
+    out = []
+    for r in df.to_dict("records"):
+        row = dict(kind=r["kind"], layer=int(r["layer"]), sign=int(r["sign"]), score=float(r["score"]),
+                   attribution=None if r["attribution"] != r["attribution"] else float(r["attribution"]),
+                   grad=None if r["grad"] != r["grad"] else float(r["grad"]), act_diff=float(r["act_diff"]),
+                   ref=r["ref"])
+        row["neuron" if r["kind"] == "neuron" else "feature"] = int(r["neuron"] if r["kind"] == "neuron" else r["feature"])
+        out.append(row)
+    return out

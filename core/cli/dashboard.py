@@ -30,6 +30,7 @@ def dashboard(args) -> int:
         raise ValueError(f"--face-budget {args.face_budget}: expected at least 100")
     if args.steps < 1:
         raise ValueError(f"--steps {args.steps}: expected at least 1")
+    check_port(args.host, args.port)  # before the minute of loading: viser would quietly take the next port
     from app.server import serve
     from core.models import load_model
 
@@ -41,3 +42,18 @@ def dashboard(args) -> int:
     model = load_model(args.model, args.device)
     serve(model, host=args.host, port=args.port, face_budget=args.face_budget, steps=args.steps, **task)
     return 0
+
+
+def check_port(host: str, port: int) -> None:
+    """ValueError naming the address when `port` cannot be served on `host` (in use, or not allowed)."""
+    import socket
+
+    if not 0 < port < 65536:
+        raise ValueError(f"--port {port}: expected 1..65535")
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server binds it
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            raise ValueError(f"--port {port}: cannot serve on {host}:{port} ({e.strerror or e}); "
+                             f"is another dashboard running? pick another port with --port") from None

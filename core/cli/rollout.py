@@ -107,5 +107,8 @@ def cmd_report(args) -> int:
     from core.experiments.report import build_report
 
     paths = build_report(args.dir, args.out, n_boot=args.n_boot, seed=args.seed)
+    print(f"provenance: {paths['provenance']}", file=sys.stderr)
+    for w in paths["warnings"]:
+        print(f"vlalens report: warning: {w}", file=sys.stderr)
     print(json.dumps(paths))
     return 0

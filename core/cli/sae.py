@@ -1,5 +1,6 @@
 """`vlalens sae ...`: train an SAE on the policy's residual stream, build contrastive pairs and
-steering vectors, and measure co-activation. Heavy imports live inside the command functions."""
+steering vectors, and measure co-activation (seed A: the SAE steering study of a Magma-style VLA).
+Heavy imports live inside the command functions."""
 
 from __future__ import annotations
 
@@ -14,10 +15,11 @@ def _emit(args, data: dict, text: str) -> None:
 def cmd_train(args) -> int:
     import torch
 
+    from core.models.hooked import hook_name
     from core.sae.saes import save_sae, user_dir
     from core.sae.train import evaluate, train_topk
 
-    hook = f"vlm.L{args.layer}.{args.where}"
+    hook = hook_name("vlm", args.layer, args.where)
     if args.acts and _exists(args.acts):
         data = torch.load(args.acts)
         if data["hook_name"] != hook:
@@ -82,18 +84,19 @@ def _recorded(args) -> list[dict] | None:
 
 def _pair_latents(args):
     from core.models import load_model
+    from core.models.hooked import hook_name
     from core.sae.pairs import prompt_pair_latents, prompt_pairs
     from core.sae.saes import check_width, hook_name_of, load_sae
 
     model = load_model(args.model)
     sae = load_sae(args.sae or None, layer=args.layer)
-    hook = hook_name_of(sae) or f"vlm.L{args.layer}.resid_post"
+    hook = hook_name_of(sae) or hook_name("vlm", args.layer, "resid_post")
     model.check_hook(hook)
     check_width(sae, model.info.d_model, hook)
     observations = _recorded(args)
     bases = [o["task"] for o in observations] if observations else None
     pairs = prompt_pairs(args.axis, n=args.n, seed=args.seed, bases=bases)
-    zp, zn = prompt_pair_latents(model, sae, pairs, hook, positions=args.positions, seed=args.seed,
+    zp, zn = prompt_pair_latents(model, sae, pairs, hook, pos=args.pos, seed=args.seed,
                                  observations=observations)
     return dict(z_pos=zp, z_neg=zn, pairs=pairs, axis=args.axis, layer=args.layer, sae=sae.source, hook_name=hook,
                 datasets=[str(d) for d in args.dataset or []])
@@ -151,7 +154,7 @@ def cmd_coact(args) -> int:
     df = coactivation_table(z_edit, z, intended_of(v), top=args.top)
     res = dict(spec=args.spec, hook=hook, rows=len(z), table=df.to_dict("records"))
     if args.disentangle:
-        resid = policy_residuals(model, obs, hook, positions="last")
+        resid = policy_residuals(model, obs, hook, pos="last")
         rep = disentangle_report(edit.sae, resid, v, steers[0].alpha, k=args.disentangle)
         rep.pop("vector")
         res["disentangle"] = rep
@@ -211,7 +214,8 @@ def register(subparsers) -> None:
         q.add_argument("--axis", default="open_close", help="open_close | fast_slow | high_low")
         q.add_argument("--sae", default="", help="SAE dir or name (default: the shipped SAE for --layer)")
         q.add_argument("--n", type=int, default=48, help="number of prompt pairs")
-        q.add_argument("--positions", choices=["last", "mean"], default="last", help="latents at the last token or mean")
+        q.add_argument("--pos", choices=["last", "mean"], default="last",
+                       help="latents at the last token or their mean over the tokens")
         q.add_argument("--dataset", nargs="*", default=None,
                        help="pair members share recorded frames (real scene and state; base task = the frame's "
                             "own instruction) instead of synthetic observations")

@@ -77,6 +77,29 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
     return pd.DataFrame(rows)
 
 
+def provenance_summary(df) -> tuple[str, list[str]]:
+    """One header line of what the results were computed with, and a warning per provenance field whose
+    value differs between rows (such rows are not comparable bit for bit). Rows from before provenance
+    was recorded count as unknown."""
+    from core.experiments.provenance import FIELDS, short
+
+    ok = df[df["error"].isna()] if "error" in df else df
+    vals = {}
+    for f in FIELDS:
+        col = ok[f].fillna("").astype(str) if f in ok else None
+        vals[f] = [] if col is None else sorted(set(col))
+    warnings = []
+    for f, vs in vals.items():
+        if f in ("sae_sha256", "vector_sha256"):
+            # Unsteered rows have no SAE: only the steered rows' hashes must agree.
+            vs = [v for v in vs if v]
+        if len(vs) > 1:
+            cut = [(v[:12] if f.endswith("sha256") else v) or "unrecorded" for v in vs]
+            warnings.append(f"rows in this results dir differ in {f}: {', '.join(cut)}")
+    one = {f: next((v for v in vs if v), "") for f, vs in vals.items()}
+    return short(one), warnings
+
+
 def _fmt(x, digits=5) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
@@ -133,7 +156,8 @@ def _ratio_figure(s, base_name):
 
 
 def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot: int = 2000, seed: int = 0) -> dict:
-    """Write the HTML report and summary.csv / open_ratio.csv / failures.csv next to it; returns paths."""
+    """Write the HTML report and summary.csv / open_ratio.csv / failures.csv next to it; returns their paths,
+    the provenance header line and a warning per provenance field that differs between rows."""
     from core.experiments.store import ResultStore
 
     results_dir = Path(results_dir)
@@ -160,11 +184,13 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
 
     ordered = s
     fig = _ratio_figure(s, base)
+    prov, mixed = provenance_summary(df)
     parts = [f"<h1>VLA Lens sweep report</h1><p>{len(df)} rollouts ({len(fails)} failed) from "
              f"<code>{html.escape(str(results_dir))}</code>; models: {html.escape(', '.join(df['model'].unique()))}; "
              f"code: {html.escape(', '.join(df['code_version'].dropna().unique()))}. Displacement = mean end-effector "
              f"distance per control step (m); d = Cohen's d with pooled sd; CIs: seeded percentile bootstrap "
-             f"({n_boot} resamples) and Wilson for success.</p>"]
+             f"({n_boot} resamples) and Wilson for success.</p><p>Provenance: {html.escape(prov)}</p>"]
+    parts += [f"<p><b>Warning:</b> {html.escape(w)}</p>" for w in mixed]
     for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
         parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))
     parts.append(fig.to_html(full_html=False, include_plotlyjs=True))
@@ -178,4 +204,4 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     tmp.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>VLA Lens report</title>{style}</head>"
                    f"<body>{''.join(parts)}</body></html>", encoding="utf-8")
     tmp.replace(out)
-    return {k: str(v) for k, v in paths.items()}
+    return {**{k: str(v) for k, v in paths.items()}, "provenance": prov, "warnings": mixed}

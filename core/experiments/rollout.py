@@ -6,7 +6,9 @@ policy is about to compute a new chunk: renders are 5–15× a physics step and 
 look at them.
 
 Determinism: torch (flow-matching noise) and numpy are seeded from the rollout seed and the env is
-reset with it, so the same seed + init + no steer (or an α = 0 add steer) replays bit for bit.
+reset with it, so the same seed + init + steer replays bit for bit on the same machine at the same
+torch thread count (tested for no steer, α = 0 and an SAE vector steer). Across machines only the
+weights, versions and CPU recorded in `Rollout.provenance` say whether two rollouts can be compared.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ class Rollout:
     spec: str = "none"
     stopped: bool = False  # stop_event ended it early
     timing: dict = field(default_factory=dict)  # seconds in env / policy / total (for the benchmark)
+    provenance: dict = field(default_factory=dict)  # weights hashes, versions, threads, CPU (provenance.py)
+    resolved: str = "none"  # the spec with random draws and concept look-ups replaced by their neurons
 
 
 def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> dict:
@@ -90,6 +94,8 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
     _check_args(steps, seed, on_step, stop_event)
     steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
     spec = format_spec(steers)
+    steers = [s.resolve(model) for s in steers]  # resolved once: what runs is what the row records
+    resolved = format_spec(steers)
 
     own_sim = not hasattr(sim_or_params, "step")
     if own_sim:
@@ -102,8 +108,10 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
         sim = sim_or_params
         sim.reset(init=init, seed=seed)
     try:
-        return _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
-                     rollout_id, apply_steers, steered_instruction, pd, torch)
+        ro = _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
+                   rollout_id, apply_steers, steered_instruction, pd, torch)
+        ro.resolved = resolved
+        return ro
     finally:
         if own_sim:
             sim.close()
@@ -189,5 +197,8 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
     wall = time.perf_counter() - t_start
     metrics["wall_s"] = wall
+    from core.experiments.provenance import provenance
+
     return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), instr, spec, stopped,
-                   timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)))
+                   timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)),
+                   provenance=provenance(model, steers))

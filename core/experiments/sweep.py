@@ -12,10 +12,13 @@ Sweep file (every key checked; see assets/sweeps/*.yaml):
       - {name: baseline}                                   # unsteered
       - {name: prompt_fast, spec: 'prompt:"move fast, "'}  # no alpha: one cell
       - {name: fast, spec: "clamp:L25:1187,L27:188,L24:108@5", alphas: [5]}
-      - {name: random, spec: "random:L25,L27,L24@5#0", draws: 20}   # random seeds 0..19
+      - {name: random, spec: "random:L25-,L27-,L24-@5#0", draws: 20}   # random seeds 0..19
+      - {name: random_paired, spec: "random:L25-,L27-,L24-@5#0", draws: 10, pair_draws: true}
 
-Every (task, init, seed) episode runs once per condition × alpha × draw. Rollout ids hash what defines
-a rollout, so a rerun after SIGKILL skips finished rollouts. Store layout (all writes tmp + rename):
+Every (task, init, seed) episode runs once per condition × alpha × draw. With `pair_draws: true` a
+condition's draws are spread over the episodes instead: episode i (in task, init, seed order) runs
+only draw i mod draws, so 10 draws over 10 inits cost 10 rollouts per alpha, each a different random
+cluster. Rollout ids hash what defines a rollout, so a rerun after SIGKILL skips finished rollouts. Store layout (all writes tmp + rename):
     parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
     parts/steps/<id>.parquet     its per-step table
     poses/<id>.parquet           body poses for replay (a side file, never compacted)
@@ -29,16 +32,17 @@ import json
 import os
 import time
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from core.experiments.provenance import provenance
 from core.experiments.store import ResultStore, code_version  # noqa: F401  (re-exported)
 
 TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
 TASK_KEYS = {"suite", "task", "inits", "instruction"}
-COND_KEYS = {"name", "spec", "alphas", "draws", "control"}
+COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control"}
 class SweepError(ValueError):
     """A sweep file that names a bad key or value."""
 
@@ -94,7 +98,7 @@ def load_sweep(path: str | Path) -> list[Job]:
     import yaml
 
     from core.sim.libero import SUITES
-    from core.steering.spec import PromptSteer, RandomSteer, SpecError, format_spec, parse_spec, with_alpha
+    from core.steering.spec import SpecError, format_spec, parse_spec
 
     path = Path(path)
     if not path.is_file():
@@ -136,7 +140,7 @@ def load_sweep(path: str | Path) -> list[Job]:
     if not isinstance(conds, list) or not conds:
         raise SweepError("conditions: expected a non-empty list of {name, spec, ...}")
     names = [c.get("name") if isinstance(c, dict) else None for c in conds]
-    cells = []  # (condition, spec, alpha, draw, control)
+    cells = []  # (condition, spec, alpha, draw, control, paired draws or None)
     for i, c in enumerate(conds):
         where = f"conditions[{i}]"
         if not isinstance(c, dict) or not isinstance(c.get("name"), str) or not c["name"]:
@@ -152,25 +156,35 @@ def load_sweep(path: str | Path) -> list[Job]:
             steers = parse_spec(c.get("spec") or "none")
         except SpecError as e:
             raise SweepError(f"{where}.spec: {e}") from None
-        has_alpha = any(not isinstance(s, PromptSteer) for s in steers)
+        has_alpha = any(s.alpha is not None for s in steers)
         alphas = (_alpha_list(c["alphas"], f"{where}.alphas") if "alphas" in c else grid) if has_alpha else [None]
         if has_alpha and alphas is None:  # no grid anywhere: the spec's own alpha
-            alphas = [next(s.alpha for s in steers if not isinstance(s, PromptSteer))]
+            alphas = [next(s.alpha for s in steers if s.alpha is not None)]
         draws = c.get("draws")
         if draws is not None:
-            if not any(isinstance(s, RandomSteer) for s in steers):
+            if not any(s.drawable for s in steers):
                 raise SweepError(f"{where}.draws: only a condition with a random:… steer can have draws")
             if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
                 raise SweepError(f"{where}.draws: {draws!r} is invalid: expected an int >= 1")
+        paired = c.get("pair_draws", False)
+        if not isinstance(paired, bool):
+            raise SweepError(f"{where}.pair_draws: {paired!r} is invalid: expected true or false")
+        if paired and draws is None:
+            raise SweepError(f"{where}.pair_draws: needs draws: N (N <= {len(episodes)} episodes)")
+        if paired and draws > len(episodes):
+            raise SweepError(f"{where}.draws: {draws} is invalid with pair_draws: expected at most {len(episodes)} "
+                             f"(one draw per episode = tasks x inits x seeds)")
         for alpha in alphas:
-            at = [with_alpha(s, alpha) for s in steers] if alpha is not None else steers
+            at = [s.with_alpha(alpha) for s in steers] if alpha is not None else steers
             for d in range(draws) if draws else [None]:
-                ds = [replace(s, seed=d) if d is not None and isinstance(s, RandomSteer) else s for s in at]
-                cells.append((name, format_spec(ds), alpha, d, control))
+                ds = [s.with_draw(d) if d is not None and s.drawable else s for s in at]
+                cells.append((name, format_spec(ds), alpha, d, control, draws if paired else None))
 
     jobs = []
-    for suite, task, init, seed, instr in episodes:
-        for name, spec, alpha, draw, control in cells:
+    for e, (suite, task, init, seed, instr) in enumerate(episodes):
+        for name, spec, alpha, draw, control, paired in cells:
+            if paired is not None and draw != e % paired:
+                continue
             rid = rollout_id(model=model, suite=suite, task=task, init=init, seed=seed, spec=spec,
                              condition=name, horizon=horizon, instruction=instr)
             jobs.append(Job(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
@@ -187,7 +201,8 @@ def load_sweep(path: str | Path) -> list[Job]:
 def job_row(job: Job, version: str) -> dict:
     return dict(rollout_id=job.rollout_id, model=job.model, suite=job.suite, task=job.task, init=job.init,
                 seed=job.seed, spec=job.spec, alpha=job.alpha, condition=job.condition, control=job.control,
-                draw=job.draw, code_version=version)
+                draw=job.draw, code_version=version,
+                resolved="")  # the concrete spec that ran (random draws, concept look-ups named), set when it ran
 
 
 # ----- running -------------------------------------------------------------------------------------
@@ -196,6 +211,19 @@ def job_row(job: Job, version: str) -> dict:
 # 4.5-14 s with 2 once other processes compete for the cores; parallelism comes from workers instead. The
 # same thread count in every mode also keeps float reductions, hence trajectories, identical.
 WORKER_THREADS = 1
+
+
+def worker_node() -> str:
+    """Where this process runs, for the results' `node` column: "hostname:<Ray node id>" inside a Ray
+    worker (several nodes can share a hostname, e.g. containers or a test's loopback cluster), else the
+    hostname."""
+    import socket
+    import sys
+
+    ray = sys.modules.get("ray")  # never import Ray just to ask: --workers 0 runs without it
+    if ray is not None and ray.is_initialized():
+        return f"{socket.gethostname()}:{ray.get_runtime_context().get_node_id()}"
+    return socket.gethostname()
 
 
 class Worker:
@@ -216,9 +244,16 @@ class Worker:
 
         torch.set_num_threads(threads)
         self.model = load_model(None if model == "embedded" else model, device=device)
+        self.node = worker_node()
 
     def run(self, job: Job, version: str):
-        return self._pool.submit(self._run, job, version).result()
+        row, steps, poses = self._pool.submit(self._run, job, version).result()
+        row["node"] = self.node
+        return row, steps, poses
+
+    def ready(self) -> str:
+        """Returns once the model is loaded (Ray runs it after __init__): the sweep's start-up ping."""
+        return self.node
 
     def _run(self, job: Job, version: str):
         from core.experiments.rollout import run_rollout
@@ -243,12 +278,13 @@ class Worker:
                 self._sim_key = None
             tb = traceback.format_exc(limit=-3)
             row.update(error=f"{type(e).__name__}: {e}\n{tb}", wall_s=time.perf_counter() - t0,
-                       instruction=job.instruction or "", fired="{}")
+                       instruction=job.instruction or "", fired="{}", **provenance(self.model, job.spec))
             return row, None, None
         m = r.metrics
         row.update({k: m[k] for k in ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
                                       "closed_steps", "wall_s")},
-                   instruction=r.instruction, error=None, fired=json.dumps(r.fired, sort_keys=True))
+                   instruction=r.instruction, error=None, fired=json.dumps(r.fired, sort_keys=True), **r.provenance,
+                   resolved=r.resolved)
         return row, r.steps, r.poses
 
 
@@ -271,31 +307,47 @@ def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: 
     todo = [j for j in jobs if j.rollout_id not in done]
     version = code_version()
     t0 = time.perf_counter()
-    stats = dict(total=len(jobs), skipped=len(jobs) - len(todo), done=0, failed=0)
+    stats = dict(total=len(jobs), skipped=len(jobs) - len(todo), done=0, failed=0, resubmitted=0)
+    # Rate in rollouts/min (tqdm's own would say rollout/s or s/rollout); the ETA is tqdm's.
     bar = tqdm(total=len(jobs), initial=stats["skipped"], desc="rollouts", unit="rollout", disable=not progress,
-               dynamic_ncols=True)
+               dynamic_ncols=True, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]")
 
     def finish(row, steps_df, poses_df):
         store.write(row, steps_df, poses_df)
         stats["done"] += 1
         stats["failed"] += row.get("error") is not None
+        rate = 60 * stats["done"] / max(time.perf_counter() - t0, 1e-9)
+        bar.set_postfix_str(f"{rate:.1f} rollouts/min, failed {stats['failed']}, resubmitted {stats['resubmitted']}",
+                            refresh=False)
         bar.update(1)
-        bar.set_postfix(failed=stats["failed"])
 
     if todo and workers == 0:
         w = Worker(todo[0].model, todo[0].device, threads=WORKER_THREADS)
         for job in todo:
             finish(*w.run(job, version))
     elif todo:
-        _run_ray(todo, workers, ray_address, version, finish)
+        _run_ray(todo, workers, ray_address, version, finish, stats)
     bar.close()
     store.compact()
     stats["wall_s"] = time.perf_counter() - t0
     return stats
 
 
-def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: str, finish) -> None:
+# A job whose worker dies this many times is recorded as failed (it may be what kills the worker, e.g. a
+# segfault in the sim) instead of being resubmitted forever.
+MAX_ATTEMPTS = 3
+# How long the sweep waits with no worker started at all before it gives up (a worker loads its model
+# in 20-40 s; on a cluster without a free CPU, or with an autoscaler still adding nodes, none may start).
+START_TIMEOUT_S = 900
+
+
+def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: str, finish, stats: dict) -> None:
+    """One Ray actor per worker, each fed one job at a time. A job whose actor dies (its node went away,
+    OOM, a segfault) goes back to the queue and runs on another actor, and a replacement actor is asked
+    for; it starts wherever the cluster has a free CPU, and only then gets jobs. Results are written by
+    this process only (`finish`), so every rollout lands in the store exactly once."""
     import ray
+    from ray.exceptions import ObjectLostError, RayActorError, RayError, WorkerCrashedError
 
     started = not ray.is_initialized()
     if started:
@@ -303,30 +355,77 @@ def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: st
         kw = dict(address=ray_address) if ray_address else dict(address="local", num_cpus=workers,
                                                                  include_dashboard=False)
         ray.init(log_to_driver=False, configure_logging=False, **kw)
+    lost = (RayActorError, ObjectLostError, WorkerCrashedError)  # the worker is gone, not the rollout bad
     threads = WORKER_THREADS
     Actor = ray.remote(num_cpus=1, max_restarts=0)(Worker)
     model, device = todo[0].model, todo[0].device
-    try:
-        actors = [Actor.remote(model, device, threads) for _ in range(min(workers, len(todo)))]
-        queue = list(reversed(todo))
-        running = {}
-        for a in actors:
+    queue = list(reversed(todo))
+    attempts: dict[str, int] = {}
+    pending = {}  # object ref -> (actor, job); job None: the actor's start-up ping
+    idle = []  # started actors with nothing to do (kept: a job lost later can run on one at once)
+    replacements = MAX_ATTEMPTS * workers
+
+    def start_actor():
+        a = Actor.remote(model, device, threads)
+        pending[a.ready.remote()] = (a, None)
+
+    def feed(actor):
+        if queue:
             job = queue.pop()
-            running[a.run.remote(job, version)] = (a, job)
-        while running:
-            ready, _ = ray.wait(list(running), num_returns=1)
-            actor, job = running.pop(ready[0])
+            pending[actor.run.remote(job, version)] = (actor, job)
+        else:
+            idle.append(actor)
+
+    def failed_row(job, error):
+        row = job_row(job, version)
+        row.update(error=error[:4000], fired="{}", instruction=job.instruction or "", node="")
+        return row
+
+    try:
+        for _ in range(min(workers, len(todo))):
+            start_actor()
+        while queue or any(job is not None for _, job in pending.values()):
+            if not pending:
+                raise RuntimeError(f"every Ray worker died and {MAX_ATTEMPTS * workers} replacements were used up; "
+                                   f"{len(queue)} rollouts not run (rerun the sweep to resume)")
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=START_TIMEOUT_S)
+            if not ready:
+                if all(job is None for _, job in pending.values()):
+                    raise RuntimeError(f"no Ray worker started within {START_TIMEOUT_S} s: the cluster has no free "
+                                       f"CPU for one (see `ray status`); rerun the sweep to resume")
+                continue
+            actor, job = pending.pop(ready[0])
             try:
-                finish(*ray.get(ready[0]))
-            except ray.exceptions.RayError as e:  # the worker process died (OOM, segfault in the sim)
-                row = job_row(job, version)
-                row.update(error=f"worker died: {type(e).__name__}: {e}"[:4000], fired="{}",
-                           instruction=job.instruction or "")
-                finish(row, None, None)
-                actor = Actor.remote(model, device, threads)
-            if queue:
-                job = queue.pop()
-                running[actor.run.remote(job, version)] = (actor, job)
+                out = ray.get(ready[0])
+            except lost as e:
+                ray.kill(actor, no_restart=True)
+                if job is None and getattr(e, "actor_init_failed", False):  # a bad model path, not a lost node
+                    raise RuntimeError(f"a Ray worker failed to load model {model!r}: {e}") from None
+                if job is not None:
+                    attempts[job.rollout_id] = attempts.get(job.rollout_id, 0) + 1
+                    if attempts[job.rollout_id] >= MAX_ATTEMPTS:
+                        finish(failed_row(job, f"worker died {MAX_ATTEMPTS} times: {type(e).__name__}: {e}"),
+                               None, None)
+                    else:
+                        queue.append(job)  # next out of the queue, on the next free actor
+                        stats["resubmitted"] += 1
+                        if idle:
+                            feed(idle.pop())
+                if replacements > 0 and queue:
+                    replacements -= 1
+                    start_actor()
+                continue
+            except RayError as e:  # an error in Worker.run itself (the rollout's own errors are rows)
+                if job is None:
+                    raise
+                finish(failed_row(job, f"{type(e).__name__}: {e}"), None, None)
+            else:
+                if job is not None:
+                    finish(*out)
+            feed(actor)
     finally:
+        # Idle actors, replacements still waiting for a CPU, an interrupted sweep's: free their CPUs.
+        for a in idle + [a for a, _ in pending.values()]:
+            ray.kill(a, no_restart=True)
         if started:
             ray.shutdown()

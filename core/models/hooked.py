@@ -14,6 +14,9 @@ once per denoising step. The last VLM layer's output never reaches the actions: 
 each layer's K/V, computed from that layer's *input*.
 
 A hook function is `fn(act, ctx) -> Tensor | None`; a returned tensor replaces the activation.
+
+`VLAModel` (below) is what every policy adapter offers — HookedVLA here, LlamaVLA in
+core/models/llama_vla — and all that core/, app/ and the CLI call on a model.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import warnings
 from collections import defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Callable, ContextManager, Iterable, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -50,9 +53,42 @@ HookFn = Callable[[torch.Tensor, HookContext], "torch.Tensor | None"]
 
 
 class HookRegistry:
-    """Temporary named hooks, TransformerLens style. Subclasses fill `self._hooks` (a defaultdict(list))
-    and provide `check_hook(name, editing)`; their torch hooks call the functions registered here."""
+    """Temporary named hooks, TransformerLens style, and the bookkeeping every adapter shares.
 
+    A subclass calls `_init_hooks(layers)` with {"vlm": [decoder layers], "expert": [...]} (layers
+    with `.mlp.down_proj`) and installs torch hooks that call `self._run(name, act)`."""
+
+    def _init_hooks(self, layers: dict[str, list]) -> None:
+        self._layers = layers
+        self._hooks: dict[str, list[HookFn]] = defaultdict(list)
+        self._fired: dict[str, int] = defaultdict(int)
+        self._pad_mask: torch.Tensor | None = None  # [B, T] valid tokens of the current VLM pass
+        self._stop_event = None  # see interruptible()
+        self.control_step: int | None = None
+
+    # ----- names and checks --------------------------------------------------------------------
+    def hook_names(self) -> list[str]:
+        return [hook_name(m, l, k) for m, layers in self._layers.items() for l in range(len(layers)) for k in KINDS]
+
+    def check_layer(self, module: str, layer: int) -> None:
+        if module not in self._layers:
+            raise ValueError(f"module {module!r}: this model's layers are {' and '.join(map(repr, self._layers))}")
+        n = len(self._layers[module])
+        if isinstance(layer, bool) or not isinstance(layer, (int, np.integer)) or not 0 <= layer < n:
+            raise IndexError(f"{module} layer {layer} out of range: valid layers are 0..{n - 1}")
+
+    def check_neuron(self, module: str, layer: int, index: int) -> None:
+        self.check_layer(module, layer)
+        n = self._layers[module][layer].mlp.down_proj.in_features
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+            raise IndexError(f"neuron {index} of {module} layer {layer} out of range: valid indices are 0..{n - 1}")
+
+    def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
+        module, layer, kind = parse_hook_name(name)
+        self.check_layer(module, layer)
+        return module, layer, kind
+
+    # ----- adding hooks ------------------------------------------------------------------------
     @contextmanager
     def hooks(self, fwd_hooks: Iterable[tuple[str, HookFn]], editing: bool = True):
         """Add hooks for the duration of the block; they are removed on exit and on exception."""
@@ -80,6 +116,37 @@ class HookRegistry:
         with self.hooks([(n, save) for n in cache], editing=False):
             yield cache
 
+    # ----- counting and stopping ---------------------------------------------------------------
+    def fired(self) -> dict[str, int]:
+        """How often each hook point with a hook attached fired since the last reset_counts()."""
+        return dict(self._fired)
+
+    def reset_counts(self) -> None:
+        self._fired.clear()
+
+    @contextmanager
+    def interruptible(self, stop_event):
+        """Inside the block, setting `stop_event` aborts a running forward pass at the next layer with
+        RolloutStopped: a new chunk can take seconds on a loaded CPU, and a stop must not wait for it."""
+        previous, self._stop_event = self._stop_event, stop_event
+        try:
+            yield
+        finally:
+            self._stop_event = previous
+
+    def _check_stop(self, name: str) -> None:
+        if self._stop_event is not None and self._stop_event.is_set():
+            raise RolloutStopped(name)
+
+    def _run(self, name: str, act: torch.Tensor) -> torch.Tensor | None:
+        fns = self._hooks.get(name)
+        if not fns:
+            return None
+        self._fired[name] += 1
+        module, layer, kind = parse_hook_name(name)
+        ctx = HookContext(name, module, layer, kind, self.control_step, self._pad_mask if module == "vlm" else None)
+        return run_hooks(fns, act, ctx)
+
 
 @dataclass
 class ModelInfo:
@@ -101,6 +168,45 @@ class ModelInfo:
     @property
     def steerable_vlm_layers(self) -> range:
         return range(self.n_vlm_layers - 1)
+
+
+@runtime_checkable
+class VLAModel(Protocol):
+    """What a policy adapter offers; core/, app/ and the CLI use nothing else. tests/models/test_contract.py
+    runs the same checks on every implementation (HookedVLA, LlamaVLA).
+
+    Observations are LeRobot-format dicts as core.sim.libero returns them (`observation.images.<cam>`
+    [B, 3, H, W] in [0, 1], `observation.state`, `task` a string or list of strings); actions are numpy
+    float64 [action_dim] in the simulator's units (LIBERO: OSC deltas, gripper -1 open / +1 close)."""
+
+    info: ModelInfo
+    device: str
+    state_keys: list[str]  # observation entries concatenated into the policy's state ([] if it reads none)
+    control_step: int | None  # the step passed to the last select_action/predict_chunk/run_prefix
+
+    # hook points: names, checks (IndexError/ValueError naming the valid range), temporary hooks
+    def hook_names(self) -> list[str]: ...
+    def check_layer(self, module: str, layer: int) -> None: ...
+    def check_neuron(self, module: str, layer: int, index: int) -> None: ...
+    def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]: ...
+    def hooks(self, fwd_hooks: Iterable[tuple[str, HookFn]], editing: bool = True) -> ContextManager: ...
+    def run_with_cache(self, names: Iterable[str]) -> ContextManager[dict[str, list[torch.Tensor]]]: ...
+    def fired(self) -> dict[str, int]: ...
+    def reset_counts(self) -> None: ...
+    def interruptible(self, stop_event) -> ContextManager: ...
+
+    # acting
+    def reset(self) -> None: ...
+    def prepare(self, obs: dict) -> dict: ...
+    def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray: ...
+    def needs_new_chunk(self) -> bool: ...
+    def predict_chunk(self, obs: dict, step: int | None = None,
+                      noise: torch.Tensor | None = None) -> np.ndarray: ...
+    def run_prefix(self, obs: dict, step: int | None = None) -> None: ...
+    def example_observation(self, task: str = ..., seed: int = 0) -> dict: ...
+
+    # weights
+    def language_weights(self) -> LanguageWeights: ...
 
 
 def run_hooks(fns: list[HookFn], act: torch.Tensor, ctx: HookContext) -> torch.Tensor | None:
@@ -145,14 +251,9 @@ class HookedVLA(HookRegistry):
         self.preprocessor = preprocessor
         self.postprocessor = postprocessor
         self.device = device
-        self.control_step: int | None = None
-        self._hooks: dict[str, list[HookFn]] = defaultdict(list)
-        self._fired: dict[str, int] = defaultdict(int)
-        self._pad_mask: torch.Tensor | None = None
         self._resid_mid: dict[str, torch.Tensor] = {}
-        self._stop_event = None  # see interruptible()
         wx = policy.model.vlm_with_expert
-        self._layers = {"vlm": list(wx.get_vlm_model().text_model.layers), "expert": list(wx.lm_expert.layers)}
+        self._init_hooks({"vlm": list(wx.get_vlm_model().text_model.layers), "expert": list(wx.lm_expert.layers)})
         cfg = policy.config
         tcfg = wx.config.text_config
         self.info = ModelInfo(
@@ -173,56 +274,13 @@ class HookedVLA(HookRegistry):
         )
         self._install()
 
-    # ----- hook points -------------------------------------------------------------------------
-    def hook_names(self) -> list[str]:
-        return [hook_name(m, l, k) for m in ("vlm", "expert") for l in range(len(self._layers[m])) for k in KINDS]
-
-    def check_layer(self, module: str, layer: int) -> None:
-        n = len(self._layers.get(module, []))
-        if module not in self._layers:
-            raise ValueError(f"module {module!r}: expected 'vlm' or 'expert'")
-        if not isinstance(layer, (int, np.integer)) or not 0 <= layer < n:
-            raise IndexError(f"{module} layer {layer} out of range: valid layers are 0..{n - 1}")
-
-    def check_neuron(self, module: str, layer: int, index: int) -> None:
-        self.check_layer(module, layer)
-        n = self._layers[module][layer].mlp.down_proj.in_features
-        if not isinstance(index, (int, np.integer)) or not 0 <= index < n:
-            raise IndexError(f"neuron {index} of {module} layer {layer} out of range: valid indices are 0..{n - 1}")
-
+    # ----- hook points (names, checks, hooks(), run_with_cache(): HookRegistry) ------------------
     def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
-        module, layer, kind = parse_hook_name(name)
-        self.check_layer(module, layer)
+        module, layer, kind = super().check_hook(name, editing)
         if editing and module == "vlm" and layer == self.info.n_vlm_layers - 1 and kind != "resid_pre":
             warnings.warn(f"{name}: the last VLM layer's output never reaches the actions (the expert reads "
                           f"layer inputs); steering it has no effect", stacklevel=3)
         return module, layer, kind
-
-    @contextmanager
-    def interruptible(self, stop_event):
-        """Inside the block, setting `stop_event` aborts a running forward pass at the next layer with
-        RolloutStopped: a new chunk can take seconds on a loaded CPU, and a stop must not wait for it."""
-        previous, self._stop_event = self._stop_event, stop_event
-        try:
-            yield
-        finally:
-            self._stop_event = previous
-
-    def fired(self) -> dict[str, int]:
-        """How often each hook point with a hook attached fired since the last reset_counts()."""
-        return dict(self._fired)
-
-    def reset_counts(self) -> None:
-        self._fired.clear()
-
-    def _run(self, name: str, act: torch.Tensor) -> torch.Tensor | None:
-        fns = self._hooks.get(name)
-        if not fns:
-            return None
-        self._fired[name] += 1
-        module, layer, kind = parse_hook_name(name)
-        ctx = HookContext(name, module, layer, kind, self.control_step, self._pad_mask if module == "vlm" else None)
-        return run_hooks(fns, act, ctx)
 
     def _install(self) -> None:
         """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
@@ -236,8 +294,7 @@ class HookedVLA(HookRegistry):
                         args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
 
                 def mlp_act(mod, args, name=act):
-                    if self._stop_event is not None and self._stop_event.is_set():
-                        raise RolloutStopped(name)
+                    self._check_stop(name)
                     new = self._run(name, args[0])
                     return None if new is None else (new, *args[1:])
 
@@ -346,7 +403,3 @@ class HookedVLA(HookRegistry):
             tokenizer=wx.processor.tokenizer,
             name=self.info.name,
         )
-
-    def mlp_weights(self, module: str, layer: int):
-        self.check_layer(module, layer)
-        return self._layers[module][layer].mlp

@@ -1,4 +1,5 @@
-"""Co-activation analysis (seed A Fig. 4) and disentangled steering (beyond the seed).
+"""Co-activation analysis (Fig. 4 of seed A, the SAE steering study of a Magma-style VLA) and
+disentangled steering (beyond the seed).
 
 Co-activation: latent differences steered - unsteered, per row (token, step or rollout mean); features
 ranked by mean difference, the intended ones (those the edit writes) marked, the rest inadvertent.

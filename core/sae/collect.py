@@ -16,6 +16,8 @@ from pathlib import Path
 
 import torch
 
+from core.models.hooked import hook_name, last_token_index
+
 OBJECTS = ["black bowl", "plate", "ketchup bottle", "alphabet soup", "cream cheese box", "wine bottle",
            "butter", "mug", "tomato sauce", "orange juice", "milk", "basket", "bbq sauce", "chocolate pudding"]
 PLACES = ["on the plate", "in the basket", "on the stove", "on top of the cabinet", "in the top drawer",
@@ -103,8 +105,7 @@ def last_valid(act: torch.Tensor, pad_mask: torch.Tensor | None) -> torch.Tensor
         return act
     if pad_mask is None:
         return act[:, -1]
-    idx = pad_mask.long().cumsum(1).argmax(1)  # position of the last True
-    return act[torch.arange(act.shape[0]), idx]
+    return act[torch.arange(act.shape[0]), last_token_index(pad_mask)]
 
 
 class _Stop(Exception):
@@ -121,11 +122,12 @@ def stack_observations(observations: list[dict]) -> dict:
 
 
 @torch.no_grad()
-def policy_residuals(model, observations, hook_name: str, positions: str = "all", batch: int = 16,
+def policy_residuals(model, observations, hook_name: str, pos: str = "all", batch: int = 16,
                      stop_early: bool = True) -> torch.Tensor:
     """[N, d] residuals at `hook_name` of the policy's prefix pass over observations.
 
-    positions='all' keeps every valid prefix token; 'last' one row per observation (seed A).
+    pos='all' keeps every valid prefix token; 'last' one row per observation (as seed A, the SAE
+    steering study of a Magma-style VLA, reads its latents).
     Observations go through in batches; with stop_early the pass is cut off right after the hook
     fires (halves the cost at a mid layer)."""
     observations = list(observations)
@@ -148,7 +150,7 @@ def policy_residuals(model, observations, hook_name: str, positions: str = "all"
         act, mask = box["act"], box["mask"]
         if act.ndim == 2:
             act = act[None]
-        if positions == "last":
+        if pos == "last":
             rows.append(last_valid(act, mask))
         else:
             rows.append(act[mask.bool()] if mask is not None else act.reshape(-1, act.shape[-1]))
@@ -207,7 +209,7 @@ def training_set_from_datasets(model, layer: int, roots: list, held_out_roots: l
     """Train / held-out rows from real recorded observations, split by dataset (so by episode)."""
     import time
 
-    hook = f"vlm.L{layer}.{where}"
+    hook = hook_name("vlm", layer, where)
     t0 = time.time()
     train_obs, held_obs = dataset_observations(roots, every=1), dataset_observations(held_out_roots, every=2)
     train = policy_residuals(model, train_obs, hook, batch=batch)
@@ -227,7 +229,7 @@ def training_set(model, layer: int, n_obs: int, n_held_out: int, lm_texts: int =
     the held-out score is on the policy's distribution, the one that gets steered)."""
     import time
 
-    hook = f"vlm.L{layer}.{where}"
+    hook = hook_name("vlm", layer, where)
     t0 = time.time()
     train_obs = observations_for(model, instructions(n_obs, seed), seed=seed)
     held_obs = observations_for(model, instructions(n_held_out, seed + 7919), seed=seed + 7919)

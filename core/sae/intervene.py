@@ -1,4 +1,5 @@
-"""SAE latent steering (seed A, "control edit in latent space") as a hook function.
+"""SAE latent steering (seed A — the SAE steering study of a Magma-style VLA — "control edit in latent
+space") as a hook function.
 
 At the hooked residual R: z = enc(R); z' = z + alpha*v (or chosen features +alpha / set to alpha);
 R' = R + dec(z') - dec(z) by default (keep the reconstruction error, so alpha = 0 leaves R bit-for-bit
@@ -14,6 +15,7 @@ from functools import lru_cache
 
 import torch
 
+from core.models.hooked import hook_name, last_token_index
 from core.sae.saes import check_width, feature_range_check, hook_name_of, load_sae, resolve_sae_dir
 
 
@@ -60,7 +62,7 @@ class SaeEdit:
             return None
         mask = getattr(ctx, "pad_mask", None)
         x3 = act if act.ndim == 3 else act[None]
-        sel = _positions(x3, mask, self.pos)
+        sel = _token_mask(x3, mask, self.pos)
         x = x3[sel]  # [N, d]
         sae_dt = self.sae.W_dec.dtype
         z = self.sae.encode(x.to(sae_dt))
@@ -72,20 +74,20 @@ class SaeEdit:
         out = x3.clone()
         out[sel] = new
         if self.record:
-            last = _positions(x3, mask, "last")
+            last = _token_mask(x3, mask, "last")
             self.records.append(dict(step=step, z=self.sae.encode(x3[last].to(sae_dt)).float().cpu(),
                                      z_edit=self.sae.encode(out[last].to(sae_dt)).float().cpu()))
         return out if act.ndim == 3 else out[0]
 
 
-def _positions(x3: torch.Tensor, mask: torch.Tensor | None, pos: str) -> torch.Tensor:
+def _token_mask(x3: torch.Tensor, mask: torch.Tensor | None, pos: str) -> torch.Tensor:
     """Bool [B, T]: the valid tokens ('all') or the last valid token of each row ('last')."""
     B, T = x3.shape[:2]
     valid = mask.bool().to(x3.device) if mask is not None else torch.ones(B, T, dtype=torch.bool, device=x3.device)
     if pos == "all":
         return valid
     last = torch.zeros_like(valid)
-    last[torch.arange(B), valid.long().cumsum(1).argmax(1)] = True
+    last[torch.arange(B), last_token_index(valid)] = True
     return last
 
 
@@ -110,7 +112,7 @@ def sae_hooks(model, steer, record: bool = False) -> list[tuple[str, SaeEdit]]:
     sae = steer_sae(steer)
     kind = hook_name_of(sae).rpartition(".")[2] if hook_name_of(sae).startswith("vlm.") else "resid_post"
     kind = kind if kind in ("resid_pre", "resid_post") else "resid_post"
-    hook = f"vlm.L{steer.layer}.{kind}"
+    hook = hook_name("vlm", steer.layer, kind)
     if hook_name_of(sae) and hook_name_of(sae) != hook:
         warnings.warn(f"{sae.source}: trained on {hook_name_of(sae)}, attached at {hook}", stacklevel=2)
     check_width(sae, model.info.d_model, hook)

@@ -3,7 +3,8 @@
 (a) prompt pairs: one observation, two instructions ("open the gripper and ..." vs "close ...");
 (b) frame pairs: rows of a recorded per-step table just before the gripper command flips to open
     vs to closed (any table with a command column and a latents column/array works).
-Latents are read at the last valid prefix token (seed A) or averaged over all valid tokens.
+Latents are read at the last valid prefix token (as seed A, the SAE steering study of a Magma-style
+VLA, does) or averaged over all valid tokens.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from core.sae.collect import OBJECTS, PLACES, last_valid, observations_for, policy_residuals
+from core.sae.collect import OBJECTS, PLACES, observations_for, policy_residuals
 
 # axis -> (positive phrasing, negative phrasing) templates; {t} is a base task.
 AXES = {
@@ -48,11 +49,12 @@ def latents(sae, acts: torch.Tensor) -> torch.Tensor:
     return sae.encode(acts.to(sae.W_dec.dtype)).float().cpu()
 
 
-def prompt_pair_latents(model, sae, pairs: list[tuple[str, str]], hook_name: str, positions: str = "last",
+def prompt_pair_latents(model, sae, pairs: list[tuple[str, str]], hook_name: str, pos: str = "last",
                         seed: int = 0, observations: list[dict] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(z_pos, z_neg) [N, d_sae]: the two members of a pair share one observation (image, state) —
     pair i the i-th of `observations` (e.g. recorded frames: the scenes the policy really sees), else
-    a synthetic one."""
+    a synthetic one. `pos` is the token positions read, as the spec's `pos=` option: "last" (the last
+    valid token) or "mean" (the mean over the valid tokens)."""
     if observations:
         obs = [observations[i % len(observations)] for i in range(len(pairs))]
         obs_pos = [{**o, "task": p} for o, (p, _) in zip(obs, pairs)]
@@ -60,35 +62,15 @@ def prompt_pair_latents(model, sae, pairs: list[tuple[str, str]], hook_name: str
     else:
         obs_pos = observations_for(model, [p for p, _ in pairs], seed=seed)
         obs_neg = observations_for(model, [q for _, q in pairs], seed=seed)  # same seeds -> same image/state
-    return (_obs_latents(model, sae, obs_pos, hook_name, positions),
-            _obs_latents(model, sae, obs_neg, hook_name, positions))
+    return (_obs_latents(model, sae, obs_pos, hook_name, pos),
+            _obs_latents(model, sae, obs_neg, hook_name, pos))
 
 
-def _obs_latents(model, sae, observations, hook_name, positions):
-    if positions == "last":
-        return latents(sae, policy_residuals(model, observations, hook_name, positions="last"))
+def _obs_latents(model, sae, observations, hook_name, pos):
+    if pos == "last":
+        return latents(sae, policy_residuals(model, observations, hook_name, pos="last"))
     # Mean latent over each prefix's valid tokens: one batch-1 pass per observation.
     return torch.stack([latents(sae, policy_residuals(model, [o], hook_name, batch=1)).mean(0) for o in observations])
-
-
-class LatentRecorder:
-    """Hook fn recording SAE latents at the last valid prefix token each time the VLM fires (once per
-    new action chunk), keyed by control step: join with a rollout's per-step table for frame pairs."""
-
-    def __init__(self, sae):
-        self.sae, self.rows = sae, []
-
-    @torch.no_grad()
-    def __call__(self, act, ctx):
-        x = last_valid(act if act.ndim == 3 else act[None], getattr(ctx, "pad_mask", None))
-        for z in latents(self.sae, x):
-            self.rows.append(dict(step=getattr(ctx, "step", None), z=z.numpy()))
-        return None
-
-    def table(self):
-        import pandas as pd
-
-        return pd.DataFrame(self.rows, columns=["step", "z"])
 
 
 def frame_pairs(table, cmd_col: str = "gripper_cmd", group_col: str = "rollout_id", lead: int = 1,
@@ -122,4 +104,4 @@ def pair_latents(latents_rows, pairs: list[tuple[int, int]]) -> tuple[torch.Tens
     return z[list(a)].float(), z[list(b)].float()
 
 
-__all__ = ["AXES", "LatentRecorder", "prompt_pairs", "prompt_pair_latents", "frame_pairs", "pair_latents", "latents"]
+__all__ = ["AXES", "prompt_pairs", "prompt_pair_latents", "frame_pairs", "pair_latents", "latents"]

@@ -6,13 +6,15 @@ An SAE is attached to a hook point by the `hook_name` in its metadata (e.g. `vlm
 
 from __future__ import annotations
 
-import json
 import re
+import warnings
 from pathlib import Path
 
 import torch
 
-from core.paths import ASSETS as _ASSETS, REPO, cache_dir
+from core.files import LoadError, check_safetensors, read_json
+from core.models.hooked import hook_name
+from core.paths import ASSETS as _ASSETS, cache_dir
 
 ASSETS = _ASSETS / "sae"
 DEFAULT_SAE = "smolvla135-L16-topk4096"
@@ -23,15 +25,23 @@ def user_dir() -> Path:
     return cache_dir("sae")
 
 
+WEIGHTS = "sae_weights.safetensors"
+
+
 def _cfg(path: Path) -> dict:
-    return json.loads((path / "cfg.json").read_text())
+    """cfg.json of an SAE dir, checked: LoadError naming the file when it is corrupt or lacks d_in/d_sae."""
+    cfg = read_json(path / "cfg.json", "SAE config")
+    for key in ("d_in", "d_sae"):
+        if not isinstance(cfg.get(key), int) or cfg[key] < 1:
+            raise LoadError(f"corrupt SAE config {path / 'cfg.json'}: {key}={cfg.get(key)!r}, expected an int >= 1")
+    return cfg
 
 
 def canonical_hook(name: str) -> str:
     """Our hook name for an SAE Lens / TransformerLens one: blocks.{l}.hook_resid_post -> vlm.L{l}.resid_post
     (what pretrained LLaMA SAEs record; in a LLaMA-decoder VLA that is the output of model.layers.{l})."""
     m = re.fullmatch(r"blocks\.(\d+)\.hook_(resid_pre|resid_post)", name or "")
-    return f"vlm.L{m.group(1)}.{m.group(2)}" if m else (name or "")
+    return hook_name("vlm", int(m.group(1)), m.group(2)) if m else (name or "")
 
 
 def hook_name_of(cfg_or_sae) -> str:
@@ -48,7 +58,11 @@ def list_saes() -> list[dict]:
             continue
         for d in sorted(root.iterdir()):
             if (d / "cfg.json").exists():
-                c = _cfg(d)
+                try:
+                    c = _cfg(d)
+                except LoadError as e:  # one bad dir must not hide the others
+                    warnings.warn(f"skipped: {e}", stacklevel=2)
+                    continue
                 out.append(dict(name=d.name, path=str(d), hook_name=hook_name_of(c), d_in=c["d_in"], d_sae=c["d_sae"]))
     return out
 
@@ -66,7 +80,7 @@ def resolve_sae_dir(name_or_dir: str | None = None, layer: int | None = None) ->
         )
     saes = list_saes()
     if layer is not None:
-        for want in (f"vlm.L{layer}.resid_post", f"vlm.L{layer}.resid_pre"):
+        for want in (hook_name("vlm", layer, "resid_post"), hook_name("vlm", layer, "resid_pre")):
             hits = [s for s in saes if s["hook_name"] == want]
             if hits:
                 # Prefer the shipped default, then the first shipped one.
@@ -90,7 +104,12 @@ def load_sae(name_or_dir: str | None = None, layer: int | None = None, device: s
         _, release, sae_id = name_or_dir.split(":", 2)
         return load_pretrained(release, sae_id, device)
     path = resolve_sae_dir(name_or_dir, layer)
-    sae = SAE.load_from_disk(str(path), device=device)
+    _cfg(path)
+    check_safetensors(path / WEIGHTS, "SAE weights file")
+    try:
+        sae = SAE.load_from_disk(str(path), device=device)
+    except (KeyError, ValueError, TypeError, RuntimeError) as e:  # cfg.json and weights that do not fit SAE Lens
+        raise LoadError(f"corrupt SAE dir {path}: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
     sae.eval()
     sae.source = str(path)  # remembered for vector metadata
     return sae

@@ -1,4 +1,5 @@
-"""Seed A eq. 1: a steering vector in SAE latent space from contrastive pairs, plus its storage.
+"""Seed A (the SAE steering study of a Magma-style VLA) eq. 1: a steering vector in SAE latent space
+from contrastive pairs, plus its storage.
 
     v = mean_i [ z(x_i+) - z(x_i-) ]   over features that survive two filters:
       - rarely active:   activation frequency over all 2N inputs below `min_freq`
@@ -86,12 +87,20 @@ def resolve_vector(name_or_path: str) -> Path:
 def load_vector(name_or_path: str) -> SteeringVector:
     from safetensors import safe_open
 
+    from core.files import LoadError, check_safetensors
+
     p = resolve_vector(name_or_path)
+    check_safetensors(p, "steering vector file", keys=("v",))
     with safe_open(str(p), framework="pt") as f:
         v = f.get_tensor("v")
         md = f.metadata() or {}
-    table = json.loads(md.pop("table", "[]"))
-    layer = json.loads(md.pop("layer", "null"))
-    sae = md.pop("sae", "")
-    meta = {k: json.loads(x) for k, x in md.items()}
+    if v.ndim != 1:
+        raise LoadError(f"corrupt steering vector file {p}: 'v' has shape {tuple(v.shape)}, expected [d_sae]")
+    try:
+        table = json.loads(md.pop("table", "[]"))
+        layer = json.loads(md.pop("layer", "null"))
+        sae = md.pop("sae", "")
+        meta = {k: json.loads(x) for k, x in md.items()}
+    except json.JSONDecodeError as e:
+        raise LoadError(f"corrupt steering vector file {p}: metadata is not JSON ({e})") from None
     return SteeringVector(v=v, layer=layer, sae=sae, table=table, meta=dict(meta, path=str(p)))

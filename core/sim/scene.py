@@ -9,8 +9,13 @@ Why decimate: LIBERO's scene is ~400k triangles and a software-WebGL browser (Sw
 per geom so small parts keep their shape) and cache the result on disk by model hash, since
 fast-simplification on the full scene costs seconds and LIBERO rebuilds its model on every reset.
 
-Colour: geom rgba, or the material's rgba when the geom keeps MuJoCo's default grey; a textured
-material is tinted with its texture's mean colour (we ship no textures to the browser).
+Colour: geom rgba, or the material's rgba when the geom keeps MuJoCo's default grey. Textures matter:
+LIBERO's objects are plain white meshes whose look (soup can vs ketchup) is all texture, and their
+texture atlases are mostly black padding, so a texture's mean colour is near black. A textured mesh
+therefore gets per-vertex colours sampled from its texture at the mesh's own UVs (each decimated face
+takes the colour of the nearest original face, so decimation cannot smear UV seams); a textured plane
+(the floor) keeps its tiled texture image, downsampled; other textured primitives (walls, cube-mapped
+tables) take the texture's mean colour.
 """
 
 from __future__ import annotations
@@ -21,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-CACHE_VERSION = 3  # bump when the extraction changes
+CACHE_VERSION = 4  # bump when the extraction changes
 DEFAULT_FACE_BUDGET = 50_000
 MIN_FACES = 24  # per decimated geom: below this, shapes collapse
 _DEFAULT_RGBA = (0.5, 0.5, 0.5, 1.0)
+MAX_TEXTURE_PX = 256  # a tiled floor image sent to the browser: enough for its pattern
 
 
 @dataclass
@@ -36,6 +42,9 @@ class GeomMesh:
     rgba: tuple[float, float, float, float]
     pos: np.ndarray  # (3,) geom position in its body frame
     wxyz: np.ndarray  # (4,) geom orientation in its body frame
+    colors: np.ndarray | None = None  # (V, 3) uint8 per-vertex colours sampled from the texture
+    uv: np.ndarray | None = None  # (V, 2) texture coordinates (textured planes), with `texture`
+    texture: np.ndarray | None = None  # (H, W, 3) uint8 image, repeated over the uv range
 
 
 @dataclass
@@ -64,28 +73,106 @@ def visual_geom_ids(model, groups: tuple[int, ...] | None = None) -> list[int]:
     return [i for i in range(model.ngeom) if g[i] in groups and model.geom_rgba[i][3] > 0]
 
 
-def _texture_mean(model, matid: int) -> np.ndarray | None:
+def _texture_id(model, matid: int) -> int:
+    """The material's colour (RGB role) texture, -1 if none."""
     if matid < 0 or not hasattr(model, "mat_texid"):
-        return None
-    texids = np.atleast_1d(model.mat_texid[matid])
-    tex = next((int(t) for t in texids if t >= 0), -1)
-    if tex < 0:
-        return None
+        return -1
+    return next((int(t) for t in np.atleast_1d(model.mat_texid[matid]) if t >= 0), -1)
+
+
+def texture_image(model, tex: int) -> np.ndarray | None:
+    """Texture `tex` as (H, W, 3) uint8 (a cube texture: its faces stacked vertically), None if not RGB."""
     adr, w, h, c = (int(x[tex]) for x in (model.tex_adr, model.tex_width, model.tex_height, model.tex_nchannel))
-    data = np.asarray(model.tex_data[adr: adr + w * h * c]).reshape(-1, c)
-    if c < 3 or len(data) == 0:
+    if c < 3 or w * h == 0:
         return None
-    return data[::max(1, len(data) // 4096), :3].mean(axis=0) / 255.0  # a subsample is enough
+    return np.asarray(model.tex_data[adr: adr + w * h * c]).reshape(h, w, c)[..., :3]
+
+
+def _texture_mean(model, matid: int) -> np.ndarray | None:
+    tex = _texture_id(model, matid)
+    img = texture_image(model, tex) if tex >= 0 else None
+    if img is None:
+        return None
+    px = img.reshape(-1, 3)
+    return px[::max(1, len(px) // 4096)].mean(axis=0) / 255.0  # a subsample is enough
+
+
+def _sample(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Nearest-texel colours (N, 3) at uv (N, 2), wrapping (MuJoCo's v runs along the image rows)."""
+    h, w = img.shape[:2]
+    u, v = np.mod(uv[:, 0], 1.0), np.mod(uv[:, 1], 1.0)
+    return img[np.minimum((v * h).astype(int), h - 1), np.minimum((u * w).astype(int), w - 1)]
+
+
+def _face_colors(model, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(face centroids (F, 3), colours (F, 3) uint8) of a textured mesh geom at full resolution."""
+    matid, mid = int(model.geom_matid[i]), int(model.geom_dataid[i])
+    tex = _texture_id(model, matid)
+    if tex < 0 or int(model.tex_type[tex]) != 0 or int(model.mesh_texcoordnum[mid]) == 0:
+        return None  # only 2D textures map through mesh UVs
+    img = texture_image(model, tex)
+    if img is None:
+        return None
+    v, f = _mesh(model, i)
+    fa, fn = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
+    ta, tn = int(model.mesh_texcoordadr[mid]), int(model.mesh_texcoordnum[mid])
+    tc = np.asarray(model.mesh_texcoord[ta: ta + tn], float)
+    ftc = np.asarray(model.mesh_facetexcoord[fa: fa + fn])
+    uv = tc[ftc].mean(axis=1)  # a face's corners share one UV chart: its centroid UV is on the chart
+    tint = np.asarray(model.mat_rgba[matid][:3], float)
+    return v[f].mean(axis=1), np.clip(_sample(img, uv) * tint, 0, 255).astype(np.uint8)
+
+
+def _vertex_colors(v: np.ndarray, f: np.ndarray, src: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Per-vertex colours of a (decimated) mesh: each face takes its nearest source face's colour,
+    each vertex the mean of its faces'."""
+    from scipy.spatial import cKDTree
+
+    centroids, colors = src
+    _, nearest = cKDTree(centroids).query(np.asarray(v, float)[f].mean(axis=1))
+    fc = colors[nearest].astype(float)
+    acc, n = np.zeros((len(v), 3)), np.zeros(len(v))
+    for k in range(3):
+        np.add.at(acc, f[:, k], fc)
+        np.add.at(n, f[:, k], 1)
+    return np.round(acc / np.maximum(n, 1)[:, None]).astype(np.uint8)
+
+
+def _plane_texture(model, i: int, half: tuple[float, float]):
+    """(uv (4, 2), image) for a plane geom with a 2D texture, tiled like MuJoCo (texrepeat per metre
+    when texuniform, else over the plane)."""
+    matid = int(model.geom_matid[i])
+    tex = _texture_id(model, matid)
+    if tex < 0 or int(model.tex_type[tex]) != 0:
+        return None
+    img = texture_image(model, tex)
+    if img is None:
+        return None
+    rep = np.asarray(model.mat_texrepeat[matid], float)
+    reps = rep * 2 * np.asarray(half) if model.mat_texuniform[matid] else rep
+    uv = np.array([[0, 0], [reps[0], 0], [reps[0], reps[1]], [0, reps[1]]], float)
+    step = max(1, max(img.shape[:2]) // MAX_TEXTURE_PX)
+    tint = np.asarray(model.mat_rgba[matid][:3], float)
+    return uv, np.clip(img[::step, ::step] * tint, 0, 255).astype(np.uint8)
+
+
+_MESH = 7  # mujoco.mjtGeom.mjGEOM_MESH
 
 
 def geom_rgba(model, i: int) -> tuple[float, float, float, float]:
+    """One colour per geom (the ghost, viewers without vertex colours): for a textured mesh the mean of
+    what its texture shows on it, not the atlas' black padding."""
     rgba = np.array(model.geom_rgba[i], dtype=float)
     matid = int(model.geom_matid[i])
     if matid >= 0 and np.allclose(rgba, _DEFAULT_RGBA):
         rgba = np.array(model.mat_rgba[matid], dtype=float)
-        mean = _texture_mean(model, matid)
-        if mean is not None:
-            rgba[:3] *= mean
+        src = _face_colors(model, i) if model.geom_type[i] == _MESH else None
+        if src is not None:  # already tinted by mat_rgba
+            rgba[:3] = src[1].mean(axis=0) / 255.0
+        else:
+            mean = _texture_mean(model, matid)
+            if mean is not None:
+                rgba[:3] *= mean
     return tuple(float(x) for x in np.clip(rgba, 0, 1))
 
 
@@ -145,7 +232,7 @@ def model_hash(model, geom_ids: list[int], face_budget: int) -> str:
     h = hashlib.sha1(f"v{CACHE_VERSION}:{face_budget}:{geom_ids}".encode())
     for arr in (model.geom_type, model.geom_size, model.geom_dataid, model.geom_rgba, model.geom_pos,
                 model.geom_quat, model.geom_bodyid, model.mesh_vertadr, model.mesh_faceadr, model.mesh_vert,
-                model.mesh_face, model.mat_rgba):
+                model.mesh_face, model.mat_rgba, model.geom_matid, model.mat_texid, model.tex_adr):
         h.update(np.ascontiguousarray(arr).tobytes())
     return h.hexdigest()[:20]
 
@@ -179,11 +266,19 @@ def extract_scene(model, face_budget: int = DEFAULT_FACE_BUDGET, groups: tuple[i
     geoms = []
     for i, v, f in raw:
         v, f = _decimate(v, f, max(MIN_FACES, int(len(f) * scale)))
-        geoms.append(GeomMesh(
+        g = GeomMesh(
             name=mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) or f"geom{i}",
             body=_body_name(model, int(model.geom_bodyid[i])) if model.geom_bodyid[i] else "world",
             vertices=np.asarray(v, np.float32), faces=np.asarray(f, np.uint32), rgba=geom_rgba(model, i),
-            pos=np.array(model.geom_pos[i], float), wxyz=np.array(model.geom_quat[i], float)))
+            pos=np.array(model.geom_pos[i], float), wxyz=np.array(model.geom_quat[i], float))
+        if model.geom_type[i] == _MESH and (src := _face_colors(model, i)) is not None:
+            g.colors = _vertex_colors(g.vertices, g.faces, src)
+        elif model.geom_type[i] == mujoco.mjtGeom.mjGEOM_PLANE:
+            half = tuple(float(x) for x in g.vertices.max(axis=0)[:2])
+            if (tiled := _plane_texture(model, i, half)) is not None:
+                g.uv, g.texture = tiled
+                g.rgba = (1.0, 1.0, 1.0, g.rgba[3])  # the image carries the colour
+        geoms.append(g)
     body_ids = sorted({int(model.geom_bodyid[i]) for i, _, _ in raw})
     scene = SceneMeshes(geoms, [_body_name(model, b) if b else "world" for b in body_ids],
                         np.array(body_ids, int), total)
@@ -202,7 +297,13 @@ def save_scene(scene: SceneMeshes, path: Path) -> None:
         faces=np.concatenate([x.faces for x in g]) if g else np.zeros((0, 3), np.uint32),
         rgba=np.array([x.rgba for x in g]).reshape(-1, 4), pos=np.array([x.pos for x in g]).reshape(-1, 3),
         wxyz=np.array([x.wxyz for x in g]).reshape(-1, 4), body_names=np.array(scene.bodies),
-        body_ids=scene.body_ids, source_faces=np.array(scene.source_faces))
+        body_ids=scene.body_ids, source_faces=np.array(scene.source_faces),
+        has_colors=np.array([x.colors is not None for x in g], bool),
+        colors=np.concatenate([x.colors if x.colors is not None else np.zeros((len(x.vertices), 3), np.uint8)
+                               for x in g]) if g else np.zeros((0, 3), np.uint8))
+    for k, x in enumerate(g):  # few geoms (the floor) carry a texture: one entry each
+        if x.texture is not None:
+            arrays[f"uv{k}"], arrays[f"texture{k}"] = x.uv, x.texture
     tmp = path.with_name(path.stem + ".tmp.npz")  # atomic: several processes may share the cache
     np.savez(tmp, **arrays)
     tmp.replace(path)
@@ -212,7 +313,9 @@ def load_scene(path: Path) -> SceneMeshes:
     z = np.load(path)
     vo, fo = np.concatenate([[0], np.cumsum(z["nv"])]), np.concatenate([[0], np.cumsum(z["nf"])])
     geoms = [GeomMesh(str(z["names"][k]), str(z["bodies"][k]), z["vertices"][vo[k]:vo[k + 1]],
-                      z["faces"][fo[k]:fo[k + 1]], tuple(float(x) for x in z["rgba"][k]), z["pos"][k], z["wxyz"][k])
+                      z["faces"][fo[k]:fo[k + 1]], tuple(float(x) for x in z["rgba"][k]), z["pos"][k], z["wxyz"][k],
+                      colors=z["colors"][vo[k]:vo[k + 1]] if z["has_colors"][k] else None,
+                      uv=z[f"uv{k}"] if f"uv{k}" in z else None, texture=z[f"texture{k}"] if f"texture{k}" in z else None)
              for k in range(len(z["nv"]))]
     return SceneMeshes(geoms, [str(b) for b in z["body_names"]], z["body_ids"], int(z["source_faces"]))
 
@@ -220,3 +323,69 @@ def load_scene(path: Path) -> SceneMeshes:
 def body_poses(data, scene: SceneMeshes) -> tuple[np.ndarray, np.ndarray]:
     """World poses of the scene's bodies: positions (B, 3) and quaternions wxyz (B, 4), copies."""
     return np.array(data.xpos[scene.body_ids]), np.array(data.xquat[scene.body_ids])
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def geom_glb(g: GeomMesh) -> bytes:
+    """A coloured or textured geom as a binary glTF (one mesh, one material) for web viewers.
+
+    Written by hand rather than through trimesh: trimesh's export gives vertex-coloured meshes no
+    material, and glTF's default material is fully metallic (near black without an environment map)
+    and single-sided (decimation leaves some faces flipped). Vertex colours are stored linear, as glTF
+    defines them; a texture image stays sRGB."""
+    import io
+    import json
+    import struct
+
+    from PIL import Image
+
+    v = np.ascontiguousarray(g.vertices, np.float32)
+    f = np.ascontiguousarray(g.faces, np.uint32)
+    blobs, views, accessors = [], [], []
+
+    def add(data: bytes, target: int | None = None) -> int:
+        offset = sum(len(b) for b in blobs)
+        blobs.append(data + b"\0" * (-len(data) % 4))
+        views.append({"buffer": 0, "byteOffset": offset, "byteLength": len(data), **({"target": target} if target else {})})
+        return len(views) - 1
+
+    def accessor(arr: np.ndarray, kind: str, ctype: int, target: int, minmax: bool = False) -> int:
+        acc = {"bufferView": add(arr.tobytes(), target), "componentType": ctype, "count": len(arr), "type": kind}
+        if minmax:
+            acc.update(min=arr.min(axis=0).tolist(), max=arr.max(axis=0).tolist())
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    attrs = {"POSITION": accessor(v, "VEC3", 5126, 34962, minmax=True)}
+    if g.colors is not None:
+        col = np.concatenate([_srgb_to_linear(g.colors), np.ones((len(v), 1))], axis=1).astype(np.float32)
+        attrs["COLOR_0"] = accessor(col, "VEC4", 5126, 34962)
+    pbr = {"baseColorFactor": [1.0, 1.0, 1.0, float(g.rgba[3])] if g.colors is not None or g.texture is not None
+           else [*_srgb_to_linear(np.array(g.rgba[:3]) * 255).tolist(), float(g.rgba[3])],
+           "metallicFactor": 0.0, "roughnessFactor": 0.9}
+    extra: dict = {}
+    if g.texture is not None and g.uv is not None:
+        attrs["TEXCOORD_0"] = accessor(np.ascontiguousarray(g.uv, np.float32), "VEC2", 5126, 34962)
+        png = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(g.texture, np.uint8)).save(png, format="PNG")
+        extra = {"images": [{"bufferView": add(png.getvalue()), "mimeType": "image/png"}],
+                 "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}],
+                 "textures": [{"source": 0, "sampler": 0}]}
+        pbr["baseColorTexture"] = {"index": 0}
+    indices = accessor(f.reshape(-1), "SCALAR", 5125, 34963)
+    material = {"pbrMetallicRoughness": pbr, "doubleSided": True,
+                **({"alphaMode": "BLEND"} if g.rgba[3] < 0.999 else {})}
+    bin_chunk = b"".join(blobs)
+    doc = {"asset": {"version": "2.0", "generator": "vlalens"}, "scene": 0, "scenes": [{"nodes": [0]}],
+           "nodes": [{"mesh": 0}], "meshes": [{"primitives": [{"attributes": attrs, "indices": indices, "material": 0}]}],
+           "materials": [material], "accessors": accessors, "bufferViews": views,
+           "buffers": [{"byteLength": len(bin_chunk)}], **extra}
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)
+    total = 12 + 8 + len(js) + 8 + len(bin_chunk)
+    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
+            + struct.pack("<II", len(bin_chunk), 0x004E4942) + bin_chunk)

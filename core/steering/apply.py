@@ -4,22 +4,12 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 
-from core.steering.spec import NeuronSteer, PromptSteer, RandomSteer, SaeSteer, Steer, parse_spec
+from core.steering.spec import Steer, parse_spec
 
 
-def steer_hooks(model, steers: list[Steer]) -> list[tuple[str, callable]]:
+def steer_hooks(model, steers: list[Steer], record: bool = False) -> list[tuple[str, callable]]:
     """All hooks for the steers, validated up front: a bad index fails before anything runs."""
-    from core.steering.neurons import neuron_hooks
-
-    hooks = []
-    for s in steers:
-        if isinstance(s, (NeuronSteer, RandomSteer)):
-            hooks += neuron_hooks(model, s)
-        elif isinstance(s, SaeSteer):
-            from core.sae.intervene import sae_hooks
-
-            hooks += sae_hooks(model, s)
-    return hooks
+    return [h for s in steers for h in s.hooks(model, record)]
 
 
 @contextmanager
@@ -35,5 +25,4 @@ def steered_instruction(instruction: str, steers: list[Steer] | str | None) -> s
     """Prompt steers prepend their text: prompt:"move fast, " + "put the bowl…"."""
     if steers is None or isinstance(steers, str):
         steers = parse_spec(steers)
-    prefix = "".join(s.text for s in steers if isinstance(s, PromptSteer))
-    return prefix + instruction
+    return "".join(s.instruction_prefix for s in steers) + instruction

@@ -28,6 +28,8 @@ def test_modes_prompt_and_disabled():
     assert st.spec() == "sae:L16:F345@8" and st.intended_features() == [345]
     st.set_mode("SAE vector")
     st.vector, st.vector_alpha = "open_close", 4
+    assert st.spec() == "sae:L16:v=open_close@4;sae:L16:F345@8"  # features add to the vector
+    st.features.clear()
     assert st.spec() == "sae:L16:v=open_close@4"
     assert SteeringState().spec() == "none"
 
@@ -44,10 +46,49 @@ def test_bad_feature_names_the_text(bad):
     with pytest.raises(ValueError, match="neuron"):
         SteeringState().add_feature(bad)
     with pytest.raises(ValueError, match="F<index>"):
-        SteeringState(mode="SAE feature").add_feature("L3:4")
+        SteeringState(mode="SAE feature").add_feature(bad)
 
 
 @pytest.mark.parametrize("spec", ["clamp:L25:1187@5", "add:L19:1207@-3[steps=0-20]", "sae:L16:F3@8",
                                   "sae:L16:v=open_close@4", 'prompt:"go fast, ";clamp:L25:1187@5'])
 def test_spec_round_trips_through_the_state(spec):
     assert state_from_spec(spec).spec() == spec
+
+
+@pytest.mark.parametrize("spec", [
+    "clamp:L25:1187-@10",                                   # signed neuron (negative side)
+    "add:L25:1187-@-3[steps=0-20]",
+    "concept:fast/3@10",                                    # kept whole, with its own α
+    "random:5/L21-26@5#3",
+    "sae:L16:v=open_close@8",
+    "sae:L16:F3@8[mode=set]",
+    "clamp:L25:1187@5;sae:L16:F3@8",                        # two modes at once: the second is kept whole
+    'prompt:"go fast, ";concept:slow/2@-4',
+])
+def test_every_spec_kind_applies_fully(spec):
+    st = state_from_spec(spec)
+    assert st.spec() == spec
+
+
+def test_sae_vector_spec_fills_the_vector_and_its_intended_features():
+    st = state_from_spec("sae:L16:v=open_close@8")
+    assert (st.mode, st.vector, st.vector_alpha, st.layer) == ("SAE vector", "open_close", 8, 16)
+    from core.sae.vector import load_vector
+
+    top = load_vector("open_close").top(10)
+    assert top and st.intended_features() == top  # seed A Fig. 4: the vector's own features are intended
+
+
+def test_multiplier_scales_extras_and_picks_from_other_lists_join_as_steers():
+    st = state_from_spec("concept:fast/3@10")
+    st.multiplier = 0.5
+    assert st.spec() == "concept:fast/3@5"
+    st = SteeringState(mode="SAE vector", vector="open_close", vector_alpha=4)
+    assert st.add_feature("F77", -5) == "F77"
+    assert st.add_feature("L25:1187-", 5) == "clamp:L25:1187-@5"  # a neuron in an SAE mode: its own steer
+    assert st.spec() == "sae:L16:v=open_close@4;sae:L16:F77@-5;clamp:L25:1187-@5"
+    assert state_from_spec(st.spec()).spec() == st.spec()
+    st = SteeringState()
+    assert st.add_feature("F9", 2) == "sae:L16:F9@2"  # an SAE feature in a neuron mode
+    assert st.add_feature("L25:1187-") == "L25:1187-"
+    assert st.spec() == "clamp:L25:1187-@5;sae:L16:F9@2"

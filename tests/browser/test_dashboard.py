@@ -1,16 +1,15 @@
 """The dashboard in a real (headless, software-WebGL) browser: load, 3D view, search, run, stop, tabs."""
 
 import re
-import shutil
 import time
 
 import numpy as np
 
 from pathlib import Path
 
+# Screenshots go only to the ignored tests/artifacts/: tests never write tracked files. The README's
+# screenshot is refreshed on purpose with `make screenshot` (scripts/screenshot.py).
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
-
-ASSET_SHOT = ARTIFACTS.parents[1] / "assets" / "screenshots" / "dashboard.png"
 
 
 def _wait(pred, timeout=60.0, what="", got=None):
@@ -39,8 +38,6 @@ def test_page_loads_and_3d_canvas_is_drawn(page, dashboard):
     img = np.asarray(Image.open(shot).convert("L"), float)
     view = img[:, : int(img.shape[1] * 0.55)]  # the 3D area left of the control panel
     assert view.std() > 5, "3D view looks uniform (nothing drawn)"
-    ASSET_SHOT.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copy(shot, ASSET_SHOT)
 
 
 def test_neuron_search_shows_tokens(page):

@@ -63,6 +63,10 @@ def test_resume_after_sigkill(swept):
     assert (out / "rollouts.parquet").exists() and not list((out / "parts" / "rollouts").glob("*"))
     assert len(list((out / "poses").glob("*.parquet"))) == len(ok)
     assert sorted(df["draw"].dropna().astype(int)) == [0, 1]
+    # Each random draw's row names the neuron that was clamped; a concrete spec resolves to itself.
+    rand = df[df["condition"] == "random"]
+    assert rand["resolved"].str.fullmatch(r"clamp:L25:\d+@5").all() and rand["resolved"].nunique() == 2
+    assert (df.loc[df["condition"] == "baseline", "resolved"] == "none").all()
 
 
 def test_failed_rollout_recorded(swept):

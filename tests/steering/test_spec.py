@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from core.steering.spec import (NeuronRef, NeuronSteer, PromptSteer, RandomSteer, SaeSteer, SpecError, Window,
+from core.steering.spec import (ConceptSteer, NeuronRef, NeuronSteer, PromptSteer, RandomSteer, SaeSteer, SpecError, Window,
                                 format_spec, parse_spec, with_alpha)
 
 CANONICAL = [
@@ -19,6 +19,13 @@ CANONICAL = [
     "sae:L12:v=vectors/oc.safetensors@-2",
     "sae:L12:F1,F2@0.5[pos=last,mode=set,err=drop]",
     "clamp:expert.L3:40@1[pos=last,steps=0-20]",
+    "clamp:L25:1187-,L27:188-,L24:108-@10",
+    "add:L25:1187-,L27:188@-2.5[steps=3-3]",
+    "random:L25-,L27-,L24-@10#3",
+    "random:L25,L27-@5#0",
+    "concept:fast/3@10",
+    "concept:slow/2/L21-26@-5[pos=last,op=add]",
+    "clamp:expert.L1:4-@2",
     'clamp:L1:2@5;prompt:"a; b"',
     "add:L2:3@0.1",
 ]
@@ -35,12 +42,36 @@ def test_parsed_values():
     (s,) = parse_spec("clamp:L25:1187,expert.L3:7@5[steps=2-9]")
     assert s == NeuronSteer("clamp", (NeuronRef(25, 1187), NeuronRef(3, 7, "expert")), 5.0, Window("all", (2, 9)))
     assert s.neurons[1].hook_name == "expert.L3.mlp.act"
-    assert s.window.active(2) and not s.window.active(9)
+    assert s.window.active(2) and s.window.active(9) and not s.window.active(10)  # inclusive
+    assert not s.window.active(1)
     assert parse_spec("random:L21,L21,L24@5#2") == [RandomSteer(alpha=5.0, seed=2, layers=(21, 21, 24))]
     assert parse_spec('prompt:"move fast, "') == [PromptSteer("move fast, ")]
     assert parse_spec("none") == [] and parse_spec("") == [] and format_spec([]) == "none"
     assert parse_spec(["clamp:L1:1@1", "sae:L2:F3@4"])[1] == SaeSteer(layer=2, alpha=4.0, features=(3,))
     assert with_alpha(parse_spec("clamp:L1:1@1")[0], 7).alpha == 7.0
+
+
+def test_signed_refs():
+    (s,) = parse_spec("clamp:L25:1187-,L27:188,expert.L3:7-@10")
+    assert [r.sign for r in s.neurons] == [-1, 1, -1]
+    assert s.neurons[0] == NeuronRef(25, 1187, "vlm", -1) and s.neurons[2].hook_name == "expert.L3.mlp.act"
+    # An explicit '+' is the unsigned default; the canonical form drops it.
+    assert parse_spec("clamp:L25:1187+@10") == parse_spec("clamp:L25:1187@10")
+    assert format_spec(parse_spec("clamp:L25:1187+@10")) == "clamp:L25:1187@10"
+    # Old unsigned specs keep their meaning: every sign +1, random layers without signs.
+    assert parse_spec("random:L25,L27@5#0") == [RandomSteer(alpha=5.0, seed=0, layers=(25, 27))]
+    assert parse_spec("random:L25-,L27@5#0")[0].signs == (-1, 1)
+    assert with_alpha(s, -3).neurons == s.neurons and with_alpha(s, -3).alpha == -3.0
+
+
+def test_concept_and_ranges_parse():
+    (c,) = parse_spec("concept:fast/3/L21-26@10")
+    assert c == ConceptSteer("fast", 3, 10.0, layer_range=(21, 26))
+    assert c.alpha == 10.0 and with_alpha(c, -5).alpha == -5.0
+    (r,) = parse_spec("random:5/L21-21@5#3")  # one layer: a == b is a valid inclusive range
+    assert r.layer_range == (21, 21)
+    (n,) = parse_spec("clamp:L1:1@1[steps=4-4]")
+    assert n.window.active(4) and not n.window.active(3) and not n.window.active(5)
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -50,12 +81,20 @@ def test_parsed_values():
     ("clamp:L25:1", "needs '@alpha'"),
     ("random:5@5", "needs '#seed'"),
     ("random:0@5#1", "count 0"),
-    ("random:5/L26-21@5#1", "layer range"),
+    ("random:5/L26-21@5#1", "layer range '26-21'"),
+    ("random:5/L26-21@5#1", "a <= b (inclusive"),
+    ("random:L25x@5#1", "layer 'L25x'"),
+    ("clamp:L25:1187--@5", "neuron 'L25:1187--'"),
+    ("concept:fast@5", "concept:<name>/<k>"),
+    ("concept:nosuch/3@5", "concept 'nosuch'.*expected one of .*fast"),
+    ("concept:fast/0@5", "count 0"),
+    ("concept:fast/3/L9-2@5", "layer range '9-2'"),
+    ("concept:fast/3@5[op=mul]", "op='mul'"),
     ("sae:L1:G3@1", "feature 'G3'"),
     ("sae:L1:v=x@1[mode=set]", "mode=set applies to features"),
-    ("foo:bar", "steer kind 'foo'"),
+    ("foo:bar", "steer kind 'foo'.*expected one of clamp, add, concept, prompt, random, sae, none"),
     ("clamp:L1:1@1[pos=mid]", "pos='mid'"),
-    ("clamp:L1:1@1[steps=5-5]", "steps='5-5'"),
+    ("clamp:L1:1@1[steps=5-4]", "steps '5-4'.*a <= b"),
     ("clamp:L1:1@1[color=red]", "option 'color=red'"),
     ("prompt:abc", "double quotes"),
     ('prompt:"abc', "unterminated quote"),

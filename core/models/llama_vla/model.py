@@ -1,31 +1,42 @@
-"""LlamaVLA: a generic Magma/OpenVLA-style policy around any transformers LLaMA decoder.
+"""LlamaVLA: a Magma/OpenVLA-style policy around a transformers LLaMA decoder — the model family of
+seed A (the SAE latent steering study of a Magma-style VLA: ConvNeXt vision encoder + LLaMA-3 decoder
+emitting action tokens; see core/__init__.py).
 
-    image --ConvStem--> n_img tokens --+
-    instruction --tokenizer--> tokens --+--> LLaMA decoder --> logits at action_dim query tokens
-                                                               restricted to the last n_bins vocab ids
-                                                               --> bin centres in [-1, 1]
-Magma/OpenVLA decode the action tokens one by one; we read all of them from one pass over
-`action_dim` appended query tokens (parallel decoding) so that, as in HookedVLA, VLM hooks fire once
-per action. Weights are whatever the LLaMA carries (a real checkpoint or a tiny random config).
+    image --vision--> n_img tokens --+
+    prompt --tokenizer--> tokens ----+--> LLaMA decoder --> 7 action tokens, greedy, one at a time
+                                                            --> ActionBins --> 7-D action
+
+As OpenVLA and Magma do, the action is decoded autoregressively with the KV cache, one token per
+dimension, the argmax restricted to the action token ids. VLM hook points fire once per decoding pass:
+the prefix pass (all tokens; `ctx.pad_mask` marks the valid ones) and then one pass per further action
+token (one token each). The layout is [image tokens][left padding][prompt tokens], so every row's last
+token is the last position. There are no expert layers, and every layer's output reaches the actions.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections import defaultdict
 
 import numpy as np
 import torch
 from torch import nn
 
-from core.models.hooked import KINDS, HookContext, HookRegistry, ModelInfo, parse_hook_name, run_hooks
+from core.models.hooked import KINDS, HookRegistry, ModelInfo, hook_name
+from core.models.llama_vla.actions import ActionBins
+from core.models.weights import LanguageWeights, from_causal_lm
+
+CAMERA = "observation.images.image"
+# OpenVLA's prompt; Magma's SimplerEnv agent asks the same question.
+PROMPT = "In: What action should the robot take to {task}?\nOut:"
 
 
 class ConvStem(nn.Module):
-    """A small ConvNeXt-like stem (patchify conv + depthwise conv) -> [B, n_patches, d_model]."""
+    """A small ConvNeXt-like stem (patchify conv + depthwise conv) -> [B, n_patches, d_model]; stands in
+    for Magma's ConvNeXt tower (pass any module with the same in/out shapes as `vision`)."""
 
     def __init__(self, d_model: int, patch: int = 16, width: int = 64):
         super().__init__()
+        self.patch, self.width = patch, width
         self.patchify = nn.Conv2d(3, width, patch, stride=patch)
         self.dw = nn.Conv2d(width, width, 7, padding=3, groups=width)
         self.proj = nn.Linear(width, d_model)
@@ -37,49 +48,32 @@ class ConvStem(nn.Module):
 
 
 class LlamaVLA(HookRegistry):
-    def __init__(self, lm, tokenizer=None, vision: nn.Module | None = None, image_size: int = 64,
-                 action_dim: int = 7, n_bins: int = 256, name: str = "llama_vla"):
-        self.lm = lm.eval()
+    """A LLaMA decoder VLA with HookedVLA's hook points (`vlm.L{l}.resid_pre|mlp.act|resid_post`): resid_pre
+    is the decoder layer's input (so the skip path sees an edit), mlp.act the input of down_proj,
+    resid_post the layer's output — SAE Lens' `blocks.{l}.hook_resid_post`."""
+
+    def __init__(self, lm, tokenizer, bins: ActionBins, vision: nn.Module | None = None, image_size: int = 224,
+                 camera: str = CAMERA, prompt: str = PROMPT, name: str = "llama_vla", device: str = "cpu"):
         cfg = lm.config
+        if bins.vocab_size > cfg.vocab_size:
+            raise ValueError(f"action bins use token ids below {bins.vocab_size}, the LM has {cfg.vocab_size}")
+        self.device = device
+        self.lm = lm.to(device).eval()
         self.tokenizer = tokenizer
-        self.vision = (vision or ConvStem(cfg.hidden_size)).eval()
-        self.image_size, self.n_bins = image_size, min(n_bins, cfg.vocab_size)
-        self.layers = list(lm.model.layers)
-        self.control_step: int | None = None
-        self._hooks: dict[str, list] = defaultdict(list)
-        self._pad_mask: torch.Tensor | None = None
-        self.info = ModelInfo(name=name, n_vlm_layers=len(self.layers), n_expert_layers=0, d_model=cfg.hidden_size,
-                              d_mlp=cfg.intermediate_size, d_expert=0, d_expert_mlp=0, vocab_size=cfg.vocab_size,
-                              chunk_size=1, n_action_steps=1, cameras=("observation.images.image",), state_dim=0,
-                              action_dim=action_dim)
+        self.bins = bins
+        self.vision = (vision or ConvStem(cfg.hidden_size)).to(device).eval()
+        self.image_size, self.camera, self.prompt = image_size, camera, prompt
+        self.state_keys: list[str] = []  # reads no robot state, as OpenVLA and Magma
+        self._init_hooks({"vlm": list(lm.model.layers)})
+        self.info = ModelInfo(name=name, n_vlm_layers=len(self._layers["vlm"]), n_expert_layers=0,
+                              d_model=cfg.hidden_size, d_mlp=cfg.intermediate_size, d_expert=0, d_expert_mlp=0,
+                              vocab_size=cfg.vocab_size, chunk_size=1, n_action_steps=1, cameras=(camera,),
+                              state_dim=0, action_dim=bins.action_dim, image_size=image_size)
         self._install()
 
-    # ----- hooks (same contract as HookedVLA) --------------------------------------------------
-    def hook_names(self) -> list[str]:
-        return [f"vlm.L{l}.{k}" for l in range(len(self.layers)) for k in KINDS]
-
-    def check_layer(self, module: str, layer: int) -> None:
-        if module != "vlm":
-            raise ValueError(f"module {module!r}: a LlamaVLA has only 'vlm' layers")
-        if not 0 <= int(layer) < len(self.layers):
-            raise IndexError(f"vlm layer {layer} out of range: valid layers are 0..{len(self.layers) - 1}")
-
-    def check_hook(self, name: str, editing: bool = True):
-        module, layer, kind = parse_hook_name(name)
-        self.check_layer(module, layer)
-        return module, layer, kind
-
-    def _run(self, name: str, act: torch.Tensor):
-        fns = self._hooks.get(name)
-        if not fns:
-            return None
-        _, layer, kind = parse_hook_name(name)
-        ctx = HookContext(name, "vlm", layer, kind, self.control_step, self._pad_mask)
-        return run_hooks(fns, act, ctx)
-
     def _install(self) -> None:
-        for l, layer in enumerate(self.layers):
-            pre, act, post = (f"vlm.L{l}.{k}" for k in KINDS)
+        for l, layer in enumerate(self._layers["vlm"]):
+            pre, act, post = (hook_name("vlm", l, k) for k in KINDS)
 
             def resid_pre(mod, args, kwargs, name=pre):
                 h = args[0] if args else kwargs["hidden_states"]
@@ -89,10 +83,11 @@ class LlamaVLA(HookRegistry):
                 return ((new, *args[1:]), kwargs) if args else (args, {**kwargs, "hidden_states": new})
 
             def mlp_act(mod, args, name=act):
+                self._check_stop(name)
                 new = self._run(name, args[0])
                 return None if new is None else (new, *args[1:])
 
-            def resid_post(mod, args, output, name=post):
+            def resid_post(mod, args, kwargs, output, name=post):
                 h = output[0] if isinstance(output, tuple) else output
                 new = self._run(name, h)
                 if new is None:
@@ -101,50 +96,109 @@ class LlamaVLA(HookRegistry):
 
             layer.register_forward_pre_hook(resid_pre, with_kwargs=True)
             layer.mlp.down_proj.register_forward_pre_hook(mlp_act)
-            layer.register_forward_hook(resid_post)
+            layer.register_forward_hook(resid_post, with_kwargs=True)
+
+    # ----- inputs ------------------------------------------------------------------------------
+    def prepare(self, obs: dict) -> dict:
+        """Camera image resized to the model's size, prompt tokens left-padded: {pixel_values, input_ids,
+        attention_mask}, batched."""
+        if self.camera not in obs:
+            raise KeyError(f"this model reads {self.camera!r}; the observation has {sorted(obs)}")
+        img = torch.as_tensor(obs[self.camera]).float()
+        img = img[None] if img.ndim == 3 else img
+        if tuple(img.shape[-2:]) != (self.image_size, self.image_size):
+            img = nn.functional.interpolate(img, size=(self.image_size, self.image_size), mode="bilinear",
+                                            align_corners=False)
+        tasks = [obs["task"]] if isinstance(obs["task"], str) else list(obs["task"])
+        if len(tasks) != img.shape[0]:
+            raise ValueError(f"{len(tasks)} task strings for {img.shape[0]} images")
+        rows = [self.tokenizer(self.prompt.format(task=t))["input_ids"] for t in tasks]
+        n = max(len(r) for r in rows)
+        ids = torch.zeros(len(rows), n, dtype=torch.long)
+        mask = torch.zeros(len(rows), n, dtype=torch.bool)
+        for i, r in enumerate(rows):
+            ids[i, n - len(r):] = torch.tensor(r)
+            mask[i, n - len(r):] = True
+        return {"pixel_values": img.to(self.device), "input_ids": ids.to(self.device),
+                "attention_mask": mask.to(self.device)}
+
+    def _prefix(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        img = self.vision(batch["pixel_values"])
+        text = self.lm.get_input_embeddings()(batch["input_ids"])
+        mask = torch.cat([torch.ones(img.shape[:2], dtype=torch.bool, device=img.device), batch["attention_mask"]], 1)
+        return torch.cat([img.to(text.dtype), text], 1), mask
 
     # ----- acting ------------------------------------------------------------------------------
-    def _tokens(self, text: str) -> list[int]:
-        if self.tokenizer is not None:
-            return self.tokenizer(text, add_special_tokens=False)["input_ids"]
-        vocab = self.info.vocab_size - self.n_bins - self.info.action_dim  # below the query ids and action bins
-        return [b % vocab for b in text.encode()]
+    @torch.no_grad()
+    def _decode(self, batch: dict) -> torch.Tensor:
+        """[B, action_dim] action token ids, greedy over the action tokens, with the KV cache."""
+        x, mask = self._prefix(batch)
+        pos = (mask.long().cumsum(1) - 1).clamp(min=0)
+        lo, hi = self.bins.token_range
+        self._pad_mask = mask
+        out = self.lm(inputs_embeds=x, attention_mask=mask.long(), position_ids=pos, use_cache=True, logits_to_keep=1)
+        ids = []
+        for d in range(self.info.action_dim):
+            tok = out.logits[:, -1, lo:hi].argmax(-1) + lo
+            ids.append(tok)
+            if d + 1 == self.info.action_dim:
+                break
+            mask = torch.cat([mask, torch.ones_like(mask[:, :1])], 1)
+            pos = pos[:, -1:] + 1
+            self._pad_mask = torch.ones_like(mask[:, :1])  # this pass holds one (valid) token per row
+            out = self.lm(input_ids=tok[:, None], attention_mask=mask.long(), position_ids=pos,
+                          past_key_values=out.past_key_values, use_cache=True, logits_to_keep=1)
+        return torch.stack(ids, 1)
 
-    def _embed(self, obs: dict) -> torch.Tensor:
-        img = torch.as_tensor(obs["observation.images.image"]).float()
-        img = img[None] if img.ndim == 3 else img
-        img = nn.functional.interpolate(img, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
-        emb = self.lm.model.embed_tokens
-        text = torch.tensor([self._tokens(obs["task"])])
-        # One query token id per action dimension, just below the action-bin ids.
-        query = (self.info.vocab_size - self.n_bins - 1 - torch.arange(self.info.action_dim))[None]
-        return torch.cat([self.vision(img), emb(text), emb(query)], dim=1)
+    def predict_chunk(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+        """[1, action_dim]: a chunk of one action. `noise` is ignored (greedy decoding is deterministic)."""
+        self.control_step = step
+        chunk = self.bins.decode(self._decode(self.prepare(obs)).cpu().numpy())[:, None]  # [B, 1, action_dim]
+        return chunk[0] if len(chunk) == 1 else chunk
+
+    def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
+        return self.predict_chunk(obs, step, noise)[0]
+
+    def needs_new_chunk(self) -> bool:
+        return True  # every action is decoded from a fresh observation
 
     @torch.no_grad()
-    def _forward(self, obs: dict, step: int | None):
-        self.control_step = step
-        x = self._embed(obs)
-        self._pad_mask = torch.ones(x.shape[:2], dtype=torch.bool)
-        return self.lm(inputs_embeds=x).logits
-
     def run_prefix(self, obs: dict, step: int | None = None) -> None:
-        self._forward(obs, step)
-
-    def select_action(self, obs: dict, step: int | None = None) -> np.ndarray:
-        logits = self._forward(obs, step)[0, -self.info.action_dim:, -self.n_bins:]
-        bins = logits.argmax(-1).float()
-        return (bins / (self.n_bins - 1) * 2 - 1).numpy().astype(np.float64)
+        """Only the prefix pass through the decoder (no action tokens): the residual stream of the inputs."""
+        self.control_step = step
+        x, mask = self._prefix(self.prepare(obs))
+        self._pad_mask = mask
+        self.lm.model(inputs_embeds=x, attention_mask=mask.long(), position_ids=(mask.long().cumsum(1) - 1).clamp(min=0))
 
     def reset(self) -> None:
         self.control_step = None
 
     def example_observation(self, task: str = "pick up the object and place it in the basket", seed: int = 0) -> dict:
+        """A valid synthetic observation (random image), for tests and prompt pairs."""
         g = torch.Generator().manual_seed(seed)
-        return {"task": task, "observation.images.image": torch.rand(3, self.image_size, self.image_size, generator=g)}
+        return {"task": task, self.camera: torch.rand(3, self.image_size, self.image_size, generator=g)}
+
+    # ----- weights -----------------------------------------------------------------------------
+    def language_weights(self) -> LanguageWeights:
+        return from_causal_lm(self.lm, self.tokenizer, name=self.info.name)
 
 
-def tiny_llama_vla(hidden: int = 64, layers: int = 4, vocab: int = 512, seed: int = 0) -> LlamaVLA:
-    """A random tiny LLaMA VLA for tests (no weights needed)."""
+def byte_tokenizer():
+    """A real byte-level tokenizer with no merges (ids 0..255 are the bytes): small enough for a tiny
+    model, saved and reloaded with the usual transformers files."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+    from transformers.models.gpt2.tokenization_gpt2 import bytes_to_unicode
+
+    to_char = bytes_to_unicode()
+    tok = Tokenizer(models.BPE(vocab={to_char[b]: b for b in range(256)}, merges=[]))
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tok.decoder = decoders.ByteLevel()
+    return PreTrainedTokenizerFast(tokenizer_object=tok)
+
+
+def tiny_llama_vla(hidden: int = 64, layers: int = 4, vocab: int = 512, seed: int = 0, image_size: int = 32) -> LlamaVLA:
+    """A random tiny LLaMA VLA for tests: byte tokens 0..255, action tokens the last 256 ids."""
     from transformers import LlamaConfig, LlamaForCausalLM
 
     torch.manual_seed(seed)
@@ -153,4 +207,7 @@ def tiny_llama_vla(hidden: int = 64, layers: int = 4, vocab: int = 512, seed: in
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         lm = LlamaForCausalLM(cfg)
-    return LlamaVLA(lm, image_size=32, name="tiny-llama-vla")
+    # Small deltas (0.02 of the LIBERO action range per step), so a random policy's rollout stays sane.
+    bins = ActionBins.uniform(vocab, scale=0.02)
+    return LlamaVLA(lm, byte_tokenizer(), bins, ConvStem(hidden, patch=16, width=32), image_size=image_size,
+                    name="tiny-llama-vla")

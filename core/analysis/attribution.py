@@ -1,0 +1,463 @@
+"""Causal feature ranking: which VLM neurons (and SAE latents) move an action metric, by attribution patching.
+
+A contrast pair is one frame (image, state) under two instructions that differ only in a manner word
+(default "quickly …" vs "slowly …", core.sae.pairs' fast_slow pair). With the flow-matching noise
+fixed per frame, the predicted chunk is a deterministic, differentiable function of every activation,
+and for neuron i of layer l
+
+    attribution = mean over frames of  Σ_t  ∂m/∂a[t, i] (on "−")  ·  (a⁺[t, i] − a⁻[t, i])
+
+is the first-order estimate of how much the metric m changes when that neuron alone is patched from
+its "−" value to its "+" value on the "−" prompt (attribution patching: one backward pass scores
+every neuron). `patching_check` measures the real patch for a sample and reports the correlation.
+
+Positions: the sum runs over every prefix token (image, language, state). A neuron steer edits all
+positions too, and with SmolVLA's bidirectional prefix the image and state tokens read the manner
+word, so its effect need not sit on the word's own token; padding tokens are masked out of attention
+and get zero gradient. Two prompts must tokenise to the same length (positions pair one to one):
+"quickly"/"slowly" are two tokens each.
+
+Sign: the direction that raises the metric for a steer, sign(Σ_t ∂m/∂a[t, i]) averaged over frames
+and over both prompts: `add` of sign·α at all positions changes m by ≈ α·|Σ_t ∂m/∂a| > 0, and a
+clamp to sign·α raises it as long as α exceeds the neuron's usual value. The score is |attribution|
+(how much of the contrast's effect runs through the neuron), so a top neuron's attribution and
+sign can disagree: its "+" value may lower the metric. With rank="actdiff" (seed A's eq. 1 on
+neurons) the score is |mean over frames and valid tokens of a⁺ − a⁻| and the sign is that of the
+difference (the direction the "+" prompt moves the neuron); no gradient is taken.
+
+SAE latents (sae=…): at the SAE's hook point R, ∂m/∂z = J_decᵀ ∂m/∂R at z⁻ = enc(R⁻), times
+Δz = enc(R⁺) − enc(R⁻), summed over valid tokens — the linear effect of an SAE feature edit that keeps
+the reconstruction error (core.sae.intervene's default), so `sign` matches an add-feature steer.
+
+The metric is in real action units: the chunk goes through the policy's own post-processor
+(LeRobot's Unnormalizer, plain differentiable tensor ops).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+
+from core.models.hooked import hook_name
+from core.paths import ASSETS
+from core.sae.pairs import AXES
+
+# Metric of a real-unit chunk [..., chunk, action_dim] -> scalar (LIBERO: OSC delta xyz, delta axis-angle, gripper).
+METRICS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
+    "speed": lambda chunk: chunk[..., :3].norm(dim=-1).mean(),  # mean translation step size
+    "vertical": lambda chunk: chunk[..., 2].mean(),  # up (+) / down (−) motion
+    "gripper": lambda chunk: chunk[..., -1].mean(),  # LIBERO: −1 open, +1 close
+}
+RANKS = ("attribution", "actdiff")
+DEFAULT_CONTRAST = AXES["fast_slow"][0]  # ("quickly {t}", "slowly {t}")
+FRAME_EVERY = 16  # rollout frames: one every 2 chunks of the embedded policy (n_action_steps 8)
+FRAMES_PER_ROLLOUT = 8
+
+
+# ----- inputs ----------------------------------------------------------------------------------
+
+def metric_fn(metric: str | Callable) -> Callable:
+    if callable(metric):
+        return metric
+    if metric not in METRICS:
+        raise ValueError(f"metric {metric!r}: expected one of {', '.join(sorted(METRICS))}")
+    return METRICS[metric]
+
+
+def parse_layers(layers, model) -> list[int]:
+    """None -> the steerable VLM layers; 'A-B', 'a,b,c', an int or a list -> checked layer list."""
+    steerable = list(model.info.steerable_vlm_layers)
+    if layers is None or layers == "":
+        return steerable
+    if isinstance(layers, str):
+        out = []
+        for part in layers.split(","):
+            a, _, b = part.strip().partition("-")
+            try:
+                out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+            except ValueError:
+                raise ValueError(f"layers {layers!r}: expected A-B or a comma list of ints") from None
+        layers = out
+    layers = [layers] if isinstance(layers, (int, np.integer)) else list(layers)
+    bad = [l for l in layers if l not in steerable]
+    if bad or not layers:
+        raise ValueError(f"layers {bad or layers}: out of range: steerable VLM layers are "
+                         f"{steerable[0]}..{steerable[-1]}")
+    return sorted(set(int(l) for l in layers))
+
+
+def _manners() -> tuple[list[str], list[str]]:
+    """Known manner phrases: prefixes (core.sae.collect) and suffixes (the embedded task's height words)."""
+    from core.sae.collect import MANNERS
+
+    task = json.loads((ASSETS / "embedded_task.json").read_text())
+    suffixes = list(task.get("manner_words", {}).get("height", []))
+    return sorted([m for m in MANNERS if m], key=len, reverse=True), sorted(suffixes, key=len, reverse=True)
+
+
+def base_instruction(task: str) -> str:
+    """The instruction without a recorded manner phrase ("quickly pick up …, lifting it high" -> "pick up …")."""
+    text = task.strip()
+    prefixes, suffixes = _manners()
+    for p in prefixes:
+        if text.startswith(p):
+            text = text[len(p):]
+            break
+    for s in suffixes:
+        if text.endswith(s):
+            text = text[: -len(s)]
+            break
+    return text
+
+
+def contrast_prompts(task: str, contrast=None) -> tuple[str, str]:
+    """(+, −) instructions: templates with {t} (AXES style) or plain prefixes ("quickly ", "slowly ")."""
+    pos, neg = contrast or DEFAULT_CONTRAST
+    base = base_instruction(task)
+    return tuple(t.format(t=base) if "{t}" in t else t + base for t in (pos, neg))
+
+
+def _task_of(obs: dict) -> str:
+    t = obs["task"]
+    return t[0] if isinstance(t, (list, tuple)) else t
+
+
+def _with_task(obs: dict, text: str) -> dict:
+    return {**obs, "task": [text] if isinstance(obs["task"], (list, tuple)) else text}
+
+
+def frame_noise(model, seed: int) -> torch.Tensor:
+    """The fixed flow-matching noise of one frame: [1, chunk, max_action_dim] from a seeded generator."""
+    cfg = model.policy.config
+    g = torch.Generator().manual_seed(int(seed))
+    return torch.randn(1, cfg.chunk_size, cfg.max_action_dim, generator=g).to(model.device)
+
+
+# ----- frames ----------------------------------------------------------------------------------
+
+def gather_frames(model, n: int, dataset=None, seed: int = 0, synthetic: bool = False, log=None) -> list[dict]:
+    """n observations to attribute on: recorded frames from LeRobot datasets (`dataset`: a dir or a
+    list, shuffled with `seed`), else frames of the policy's own closed-loop rollouts on the embedded
+    task (one every FRAME_EVERY steps, FRAMES_PER_ROLLOUT per rollout, one init state per rollout),
+    or with `synthetic` the model's synthetic observations (fast, off-distribution: for tests)."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"frames={n!r}: expected an int >= 1")
+    task = json.loads((ASSETS / "embedded_task.json").read_text())
+    if dataset:
+        from core.sae.collect import dataset_observations
+
+        roots = [dataset] if isinstance(dataset, (str, bytes)) or not hasattr(dataset, "__iter__") else list(dataset)
+        obs = dataset_observations(roots)
+        if len(obs) < n:
+            raise ValueError(f"frames={n}: the dataset(s) {[str(r) for r in roots]} hold only {len(obs)} usable frames")
+        random.Random(seed).shuffle(obs)
+        return obs[:n]
+    if synthetic:
+        from core.sae.collect import observations_for
+
+        return observations_for(model, [task["instruction"]] * n, seed=seed)
+    return _rollout_frames(model, n, task, seed, log or (lambda s: None))
+
+
+def _rollout_frames(model, n: int, task: dict, seed: int, log) -> list[dict]:
+    from core.experiments.rollout import run_rollout
+    from core.sim.libero import policy_sim
+
+    import threading
+
+    steps = FRAME_EVERY * FRAMES_PER_ROLLOUT
+    frames: list[dict] = []
+    done = threading.Event()  # ends the last rollout as soon as it has given its frames
+    sim = policy_sim(model.info, task["suite"], task["task"], init=0, seed=seed, max_steps=steps)
+    try:
+        k = 0
+        while len(frames) < n:
+            t0 = time.perf_counter()
+
+            def grab(rec, _poses):
+                if (rec["step"] + 1) % FRAME_EVERY == 0 and len(frames) < n and not rec["success_so_far"]:
+                    frames.append(sim.observation(render=True))
+                    if len(frames) >= n:
+                        done.set()
+
+            r = run_rollout(model, sim, steps=steps, seed=seed + k, record_poses=False, on_step=grab,
+                            stop_event=done, init=k % sim.n_inits)
+            log(f"[attribute] rollout {k} (init {k % sim.n_inits}): {r.metrics['steps']} steps, "
+                f"{len(frames)}/{n} frames ({time.perf_counter() - t0:.0f} s)")
+            k += 1
+            if k > 4 * n:  # every rollout ended before its first frame
+                raise RuntimeError(f"rollouts keep ending before step {FRAME_EVERY}: no frames to attribute on")
+    finally:
+        sim.close()
+    return frames
+
+
+# ----- the differentiable chunk ----------------------------------------------------------------
+
+def action_chunk(model, obs: dict, noise: torch.Tensor) -> torch.Tensor:
+    """[chunk, action_dim] in real action units, differentiable (lerobot's predict_action_chunk is
+    no_grad): the same calls as its _get_action_chunk, then the policy's post-processor."""
+    p = model.policy
+    batch = p._prepare_batch(model.prepare(obs))
+    images, img_masks = p.prepare_images(batch)
+    state = p.prepare_state(batch)
+    actions = p.model.sample_actions(images, img_masks, batch["observation.language.tokens"],
+                                     batch["observation.language.attention_mask"], state, noise=noise)
+    actions = actions[:, :, : p.config.action_feature.shape[0]]
+    if p.config.adapt_to_pi_aloha:
+        actions = p._pi_aloha_encode_actions(actions)
+    return model.postprocessor(actions)[0]
+
+
+class _Tap:
+    """Hook fn recording an activation and adding a zero leaf to it, so autograd yields ∂m/∂act."""
+
+    def __init__(self):
+        self.acts, self.leaves, self.mask = [], [], None
+
+    def __call__(self, act, ctx):
+        leaf = torch.zeros_like(act, requires_grad=True)
+        self.acts.append(act.detach()[0])
+        self.leaves.append(leaf)
+        self.mask = ctx.pad_mask[0].bool() if ctx.pad_mask is not None else None
+        return act + leaf
+
+
+def _pass(model, obs, metric, noise, names) -> tuple[float, dict]:
+    """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], valid mask [T])."""
+    taps = {n: _Tap() for n in names}
+    with torch.enable_grad(), model.hooks(list(taps.items()), editing=False):
+        m = metric(action_chunk(model, obs, noise))
+        leaves = [leaf for t in taps.values() for leaf in t.leaves]
+        grads = iter(torch.autograd.grad(m, leaves, allow_unused=True))
+    out = {}
+    for n, t in taps.items():
+        if not t.acts:
+            raise RuntimeError(f"hook point {n} never fired during the chunk")
+        # A point that fires more than once (use_cache off) sees one edit per fire: gradients add up.
+        g = sum((gi[0] if gi is not None else torch.zeros_like(t.acts[0])) for gi in (next(grads) for _ in t.leaves))
+        out[n] = (t.acts[0].float(), g.float(), t.mask)
+    return float(m.detach()), out
+
+
+@torch.no_grad()
+def _prefix_acts(model, obs, names) -> dict:
+    """Activations only (the prefix pass: VLM points do not depend on the noise)."""
+    with model.run_with_cache(names) as cache:
+        model.run_prefix(obs)
+    return {n: cache[n][0][0].float() for n in names}
+
+
+def _check_aligned(m_pos, m_neg, task):
+    if m_pos is not None and m_neg is not None and m_pos.shape != m_neg.shape:
+        raise ValueError(f"contrast prompts for {task!r} tokenise to {int(m_pos.sum())} vs {int(m_neg.sum())} "
+                         f"tokens: attribution patching pairs positions one to one; use words of equal length")
+
+
+# ----- ranking ---------------------------------------------------------------------------------
+
+def _load_sae(sae, model):
+    if sae is None:
+        return None, None
+    from core.sae.saes import check_width, hook_name_of, load_sae
+
+    if isinstance(sae, str):
+        sae = load_sae(sae or None)
+    hook = hook_name_of(sae)
+    if not hook:
+        raise ValueError(f"{getattr(sae, 'source', 'SAE')}: its metadata names no hook point")
+    model.check_hook(hook, editing=False)
+    check_width(sae, model.info.d_model, hook)
+    return sae, hook
+
+
+def _sae_terms(sae, neg, pos):
+    """(attribution, gradient sum, mean Δz) [d_sae] of one frame from the SAE hook's taps."""
+    (r_neg, g_neg, mask), (r_pos, g_pos, _) = neg, pos
+    valid = mask if mask is not None else torch.ones(len(r_neg), dtype=torch.bool)
+    dt = sae.W_dec.dtype
+    with torch.enable_grad():
+        z_neg = sae.encode(r_neg[valid].to(dt)).detach().requires_grad_(True)
+        recon = sae.decode(z_neg)
+        gz_neg, = torch.autograd.grad(recon, z_neg, grad_outputs=g_neg[valid].to(recon.dtype))
+        z_pos = sae.encode(r_pos[valid].to(dt)).detach().requires_grad_(True)
+        recon = sae.decode(z_pos)
+        gz_pos, = torch.autograd.grad(recon, z_pos, grad_outputs=g_pos[valid].to(recon.dtype))
+    dz = (z_pos - z_neg).detach().float()
+    return (gz_neg.float() * dz).sum(0), (gz_neg.float() + gz_pos.float()).sum(0) / 2, dz.mean(0)
+
+
+def attribute(model, metric, frames, contrast=None, rank: str = "attribution", layers=None, sae=None,
+              noise_seed: int = 0, log=None):
+    """Score every `vlm.L{l}.mlp.act` neuron of `layers` (default: the steerable ones) and every latent
+    of `sae` (an SAE, a name/dir, "" for the default SAE; None: none) for `metric` on `frames`.
+
+    Returns a DataFrame sorted by score (desc): kind (neuron|sae), layer, neuron, feature, sign (±1,
+    the direction that raises the metric; for rank="actdiff" the "+" prompt's direction), score,
+    attribution, grad (mean Σ_t ∂m/∂a), act_diff (mean over valid tokens of a⁺ − a⁻), ref. `df.attrs`
+    holds the run's settings and the mean metric on the "+" and "−" prompts (the language effect)."""
+    import pandas as pd
+
+    if rank not in RANKS:
+        raise ValueError(f"rank {rank!r}: expected one of {', '.join(RANKS)}")
+    fn = metric_fn(metric)
+    layers = parse_layers(layers, model)
+    frames = list(frames)
+    if not frames:
+        raise ValueError("no frames to attribute on")
+    sae, sae_hook = _load_sae(sae, model)
+    names = [hook_name("vlm", l, "mlp.act") for l in layers]
+    all_names = names + ([sae_hook] if sae_hook and sae_hook not in names else [])
+    d = model.info.d_mlp
+    acc = {n: torch.zeros(3, d) for n in names}  # attribution, grad sum, act diff
+    sae_acc = torch.zeros(3, sae.cfg.d_sae) if sae is not None else None
+    m_pos, m_neg = [], []
+    t0 = time.perf_counter()
+    for i, obs in enumerate(frames):
+        p_text, n_text = contrast_prompts(_task_of(obs), contrast)
+        o_pos, o_neg = _with_task(obs, p_text), _with_task(obs, n_text)
+        if rank == "actdiff":
+            a_pos, a_neg = _prefix_acts(model, o_pos, names), _prefix_acts(model, o_neg, names)
+            mask = model._pad_mask[0].bool()
+            for n in names:
+                _check_aligned(a_pos[n], a_neg[n], _task_of(obs))
+                acc[n][2] += (a_pos[n] - a_neg[n])[mask].mean(0)
+            continue
+        noise = frame_noise(model, noise_seed + i)
+        mn, neg = _pass(model, o_neg, fn, noise, all_names)
+        mp, pos = _pass(model, o_pos, fn, noise, all_names)
+        m_neg.append(mn)
+        m_pos.append(mp)
+        for n in names:
+            (an, gn, mask), (ap, gp, mask_p) = neg[n], pos[n]
+            _check_aligned(mask_p, mask, _task_of(obs))
+            delta = ap - an
+            valid = mask if mask is not None else torch.ones(len(an), dtype=torch.bool)
+            acc[n] += torch.stack([(gn * delta).sum(0), (gn + gp).sum(0) / 2, delta[valid].mean(0)])
+        if sae is not None:
+            sae_acc += torch.stack(_sae_terms(sae, neg[sae_hook], pos[sae_hook]))
+        if log and (i + 1) % 8 == 0:
+            log(f"[attribute] {i + 1}/{len(frames)} frames ({time.perf_counter() - t0:.0f} s)")
+    nf = len(frames)
+    rows = []
+    for l, n in zip(layers, names):
+        rows.append(_frame_rows(acc[n] / nf, rank, kind="neuron", layer=l))
+    if sae is not None:
+        rows.append(_frame_rows(sae_acc / nf, rank, kind="sae", layer=int(sae_hook.split(".")[1][1:])))
+    df = pd.concat(rows, ignore_index=True).sort_values("score", ascending=False, kind="stable").reset_index(drop=True)
+    df.attrs.update(metric=metric if isinstance(metric, str) else getattr(metric, "__name__", "custom"),
+                    rank=rank, contrast=list(contrast or DEFAULT_CONTRAST), n_frames=nf, layers=layers,
+                    sae=getattr(sae, "source", None), sae_hook=sae_hook, noise_seed=noise_seed,
+                    positions="sum over all prefix tokens (see core/analysis/attribution.py)",
+                    metric_pos=float(np.mean(m_pos)) if m_pos else None,
+                    metric_neg=float(np.mean(m_neg)) if m_neg else None,
+                    wall_s=round(time.perf_counter() - t0, 2))
+    return df
+
+
+def _frame_rows(acc: torch.Tensor, rank: str, kind: str, layer: int):
+    import pandas as pd
+
+    attr, grad, diff = (acc[k].numpy().astype(np.float64) for k in range(3))
+    steer_dir = grad if rank == "attribution" else diff
+    sign = np.where(steer_dir < 0, -1, 1)
+    score = np.abs(attr) if rank == "attribution" else np.abs(diff)
+    idx = np.arange(len(attr))
+    sym = np.where(sign > 0, "+", "-")
+    if kind == "neuron":
+        ref = [f"L{layer}:{i}{s}" for i, s in zip(idx, sym)]
+    else:
+        ref = [f"sae:L{layer}/{i}{s}" for i, s in zip(idx, sym)]
+    return pd.DataFrame(dict(kind=kind, layer=layer, neuron=idx if kind == "neuron" else None,
+                             feature=idx if kind == "sae" else None, sign=sign, score=score,
+                             attribution=attr if rank == "attribution" else np.nan,
+                             grad=grad if rank == "attribution" else np.nan, act_diff=diff, ref=ref))
+
+
+# ----- checking the linear estimate ------------------------------------------------------------
+
+def check_sample(df, n: int, seed: int = 0) -> list[dict]:
+    """n neuron rows: the top n//2 by score plus n - n//2 drawn at random from the rest."""
+    neurons = df[df["kind"] == "neuron"]
+    top = neurons.head(n // 2)
+    rest = neurons.iloc[n // 2:]
+    rnd = rest.sample(min(n - len(top), len(rest)), random_state=seed) if len(rest) else rest
+    return [dict(layer=int(r.layer), neuron=int(r.neuron), top=i < len(top))
+            for i, r in enumerate(list(top.itertuples()) + list(rnd.itertuples()))]
+
+
+def _patch(index: int, value: torch.Tensor):
+    def fn(act, ctx):
+        out = act.clone()
+        out[0, :, index] = value.to(act.dtype)
+        return out
+
+    return fn
+
+
+def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int = 0, log=None) -> dict:
+    """Linear estimate Σ_t ∂m/∂a·Δa vs real activation patching (the neuron's "−" activation replaced
+    by its "+" one at every position, chunk recomputed, metric difference) for each neuron row
+    (dicts or a DataFrame with layer, neuron), on each frame. Frame i uses noise seed noise_seed + i,
+    as in `attribute`, so the estimate is the one attribute averaged. Correlations over neurons of the
+    per-neuron means across frames; `pairs` over every (neuron, frame)."""
+    from scipy import stats
+
+    fn = metric_fn(metric)
+    rows = rows.to_dict("records") if hasattr(rows, "to_dict") else list(rows)
+    rows = [r for r in rows if r.get("kind", "neuron") == "neuron"]
+    if len(rows) < 3:
+        raise ValueError(f"patching check needs at least 3 neuron rows, got {len(rows)}")
+    names = sorted({hook_name("vlm", int(r["layer"]), "mlp.act") for r in rows})
+    est = np.zeros((len(rows), len(frames)))
+    real = np.zeros_like(est)
+    t0 = time.perf_counter()
+    for f, obs in enumerate(frames):
+        p_text, n_text = contrast_prompts(_task_of(obs), contrast)
+        o_pos, o_neg = _with_task(obs, p_text), _with_task(obs, n_text)
+        noise = frame_noise(model, noise_seed + f)
+        _, neg = _pass(model, o_neg, fn, noise, names)
+        pos = _prefix_acts(model, o_pos, names)
+        with torch.no_grad():
+            base = float(fn(action_chunk(model, o_neg, noise)))
+        for k, r in enumerate(rows):
+            name, i = hook_name("vlm", int(r["layer"]), "mlp.act"), int(r["neuron"])
+            act, grad, _ = neg[name]
+            _check_aligned(pos[name], act, _task_of(obs))
+            est[k, f] = float((grad[:, i] * (pos[name][:, i] - act[:, i])).sum())
+            with torch.no_grad(), model.hooks([(name, _patch(i, pos[name][:, i]))]):
+                real[k, f] = float(fn(action_chunk(model, o_neg, noise))) - base
+        if log:
+            log(f"[check] frame {f + 1}/{len(frames)}: {len(rows)} patches ({time.perf_counter() - t0:.0f} s)")
+    e, r_ = est.mean(1), real.mean(1)
+
+    def corr(a, b):
+        if np.std(a) == 0 or np.std(b) == 0:
+            return dict(pearson=float("nan"), spearman=float("nan"))
+        return dict(pearson=float(stats.pearsonr(a, b)[0]), spearman=float(stats.spearmanr(a, b)[0]))
+
+    top = np.array([bool(r.get("top", False)) for r in rows])
+    out = dict(n_neurons=len(rows), n_frames=len(frames), **corr(e, r_),
+               pairs=corr(est.ravel(), real.ravel()),
+               sign_agreement=float(np.mean(np.sign(e) == np.sign(r_))),
+               slope=float(np.polyfit(e, r_, 1)[0]) if np.std(e) > 0 else float("nan"),
+               wall_s=round(time.perf_counter() - t0, 1),
+               rows=[dict(layer=int(r["layer"]), neuron=int(r["neuron"]), top=bool(t), estimate=float(a), actual=float(b))
+                     for r, t, a, b in zip(rows, top, e, r_)])
+    if top.any() and (~top).any():
+        out["top_only"] = corr(e[top], r_[top])
+    return out
+
+
+def log_stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+__all__ = ["METRICS", "RANKS", "DEFAULT_CONTRAST", "attribute", "gather_frames", "patching_check", "check_sample",
+           "action_chunk", "frame_noise", "contrast_prompts", "base_instruction", "metric_fn", "parse_layers"]

@@ -1,0 +1,141 @@
+"""What a result was computed with: the exact weights (SHA-256 of the files loaded), library versions,
+torch's thread count and the CPU. Stored in every results row and export manifest, because a steered
+closed-loop rollout is bit-identical only when all of these match (see README, "What is deterministic").
+
+    provenance(model, steers) -> {policy_sha256, sae_sha256, vector_sha256, torch_version, lerobot_version,
+                                  sae_lens_version, mujoco_version, torch_threads, cpu_model}
+
+sae_sha256 / vector_sha256 are "" when no steer uses an SAE / a vector; several SAE steers give the
+hashes joined with ";" in spec order. Hashes are cached per (path, mtime, size): a sweep hashes each
+file once per worker, not once per row.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from functools import lru_cache
+from pathlib import Path
+
+FIELDS = ("policy_sha256", "sae_sha256", "vector_sha256", "torch_version", "lerobot_version", "sae_lens_version",
+          "mujoco_version", "torch_threads", "cpu_model")
+# Fields that must agree for two results to be comparable bit for bit (the report warns on a mix).
+PACKAGES = {"torch_version": "torch", "lerobot_version": "lerobot", "sae_lens_version": "sae-lens",
+            "mujoco_version": "mujoco"}
+
+
+@lru_cache(maxsize=64)
+def _sha256_cached(path: str, mtime_ns: int, size: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_file(path: str | Path) -> str:
+    """SHA-256 of a file, recomputed only when its mtime or size changes."""
+    st = Path(path).stat()
+    return _sha256_cached(str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=1)
+def cpu_model() -> str:
+    """/proc/cpuinfo's model name (platform.processor() where there is no /proc)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+@lru_cache(maxsize=1)
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for key, pkg in PACKAGES.items():
+        try:
+            out[key] = version(pkg)
+        except PackageNotFoundError:
+            out[key] = ""
+    return out
+
+
+def policy_weights(model) -> Path | None:
+    """The weights file the model was loaded from: the assembled embedded checkpoint (its dir name carries
+    the hash of assets/embedded), a checkpoint dir's model.safetensors, or the hub cache's copy."""
+    name = getattr(getattr(model, "info", None), "name", "") or getattr(model, "name", "")
+    if not name:
+        return None
+    if name == "embedded":
+        from core.models.embedded.build import materialize
+
+        return materialize(verbose=False) / "model.safetensors"
+    p = Path(str(name)).expanduser()
+    if p.is_dir():
+        return p / "model.safetensors" if (p / "model.safetensors").exists() else None
+    if p.is_file():
+        return p
+    try:
+        from huggingface_hub import try_to_load_from_cache
+
+        hit = try_to_load_from_cache(str(name), "model.safetensors")
+        return Path(hit) if isinstance(hit, str) else None
+    except Exception:  # not a hub id, or no cached copy: the hash stays empty
+        return None
+
+
+def steer_files(steers) -> tuple[list[Path], list[Path]]:
+    """(SAE weight files, vector files) the SAE steers of a spec use, in spec order."""
+    from core.sae.saes import resolve_sae_dir
+    from core.sae.vector import resolve_vector
+    from core.steering.spec import SaeSteer, parse_spec
+
+    steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
+    saes, vectors = [], []
+    for s in steers:
+        if not isinstance(s, SaeSteer):
+            continue
+        saes.append(resolve_sae_dir(s.sae or None, layer=None if s.sae else s.layer) / "sae_weights.safetensors")
+        if s.vector:
+            vectors.append(resolve_vector(s.vector))
+    return saes, vectors
+
+
+def provenance(model, steers=(), threads: int | None = None) -> dict[str, str]:
+    """The provenance fields (all strings) of a result computed by `model` under `steers` (spec or list).
+    A file that cannot be resolved (a bad spec, a hub model never cached) leaves its hash empty: the
+    row records the failure elsewhere and must still be written."""
+    import torch
+
+    out = dict.fromkeys(FIELDS, "")
+    try:
+        w = policy_weights(model)
+        out["policy_sha256"] = sha256_file(w) if w is not None and w.exists() else ""
+    except (OSError, RuntimeError, ValueError):
+        pass
+    try:
+        saes, vectors = steer_files(steers)
+        out["sae_sha256"] = ";".join(sha256_file(p) for p in saes)
+        out["vector_sha256"] = ";".join(sha256_file(p) for p in vectors)
+    except (OSError, ValueError, KeyError, IndexError):
+        pass
+    out.update(versions())
+    out["torch_threads"] = str(threads if threads is not None else torch.get_num_threads())
+    out["cpu_model"] = cpu_model()
+    return out
+
+
+def short(prov: dict) -> str:
+    """One line for headers: hashes cut to 12 hex digits."""
+    def cut(v):
+        return ";".join(x[:12] for x in str(v).split(";")) if v else "—"
+
+    return (f"policy {cut(prov.get('policy_sha256'))}, SAE {cut(prov.get('sae_sha256'))}, vector "
+            f"{cut(prov.get('vector_sha256'))}; torch {prov.get('torch_version')}, lerobot {prov.get('lerobot_version')}, "
+            f"sae-lens {prov.get('sae_lens_version')}, mujoco {prov.get('mujoco_version')}; "
+            f"{prov.get('torch_threads')} torch thread(s); CPU {prov.get('cpu_model')}")

@@ -1,0 +1,245 @@
+"""`vlalens reproduce`: rerun the quick version of every measured table in the README and check each
+claimed figure against the 95 % CI measured now.
+
+The claims live in one file, assets/claims.yaml (the README quotes the same numbers), so the two
+cannot drift silently. Per table:
+
+    fig3:
+      sweep: assets/sweeps/seed_a_gripper_quick.yaml   # what to run (resumable, into OUT/<table>)
+      inits: 5                                         # optional: only the first N init states of each task
+      metric: open_ratio                               # default metric of the cells
+      cells:
+        - {cell: "α=16", condition: sae_open_close, alpha: 16, claimed: 2.80}
+
+Cell selectors: condition (default: the baseline), alpha (absent = no alpha), instruction (exact).
+Metrics and their interval: `open_ratio` (pooled Σ open / Σ closed, bootstrap over rollouts),
+`success` (Wilson), `mean:COL`, `ratio:COL` and `diff:COL` (mean of COL over the cell, over the cell
+divided by / minus the `over:` cell; percentile bootstrap). A table without cells prints every cell of
+its sweep for its metric, measured only (no claim yet). Benchmark cells run `command` once and read
+one number with `pattern`; a one-run ratio has no CI, so it is checked against the README's `target`
+(e.g. ">= 1.7"). A claim passes when it lies inside the measured interval (or meets its target).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import re
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from core.paths import ASSETS, REPO
+
+CLAIMS = ASSETS / "claims.yaml"
+CELL_KEYS = {"cell", "condition", "alpha", "instruction", "over", "metric", "claimed", "target", "command", "pattern",
+             "note"}
+TABLE_KEYS = {"title", "readme", "sweep", "inits", "horizon", "metric", "cells", "note"}
+_OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
+
+
+@dataclass
+class Check:
+    table: str
+    cell: str
+    claimed: float | None
+    measured: float
+    lo: float
+    hi: float
+    n: int
+    ok: bool | None  # None: nothing claimed (measured only)
+    how: str = ""  # the interval's kind, or the target checked
+
+    def line(self) -> str:
+        claimed = "—" if self.claimed is None else _num(self.claimed)
+        ci = "" if math.isnan(self.lo) else f" [{_num(self.lo)}, {_num(self.hi)}]"
+        verdict = {True: "ok", False: "OUTSIDE", None: "measured only"}[self.ok]
+        return f"{self.cell:<34} {claimed:>10}  {_num(self.measured) + ci:<30} {self.n:>4}  {verdict} {self.how}"
+
+
+def _num(x: float) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    if math.isinf(x):
+        return "inf"
+    a = abs(x)
+    return f"{x:.0f}" if a >= 100 else f"{x:.3g}" if a >= 1 else f"{x:.3f}" if a >= 0.01 else f"{x:.2e}"
+
+
+def load_claims(path: str | Path = CLAIMS) -> dict:
+    """The claims file, checked key by key (a typo must not silently drop a claim)."""
+    import yaml
+
+    path = Path(path)
+    cfg = yaml.safe_load(path.read_text()) or {}
+    tables = cfg.get("tables")
+    if not isinstance(tables, dict) or not tables:
+        raise ValueError(f"{path}: expected a 'tables:' mapping of table name -> {{sweep, cells}}")
+    for name, t in tables.items():
+        bad = sorted(set(t) - TABLE_KEYS)
+        if bad:
+            raise ValueError(f"{path}: table {name!r}: unknown key {bad[0]!r} (allowed: {', '.join(sorted(TABLE_KEYS))})")
+        for i, c in enumerate(t.get("cells") or []):
+            bad = sorted(set(c) - CELL_KEYS)
+            if bad:
+                raise ValueError(f"{path}: {name}.cells[{i}]: unknown key {bad[0]!r} "
+                                 f"(allowed: {', '.join(sorted(CELL_KEYS))})")
+            if "target" in c and not re.fullmatch(r"(>=|<=|>|<)\s*-?[0-9.]+", str(c["target"])):
+                raise ValueError(f"{path}: {name}.cells[{i}].target: {c['target']!r} is invalid: expected e.g. '>= 1.7'")
+    return tables
+
+
+# ----- measuring a cell from a results table ---------------------------------------------------------
+
+def _select(df, cell: dict, prefix: str = ""):
+    import pandas as pd
+
+    cond = cell.get(prefix + "condition")
+    if cond is None:
+        names = df.loc[df["spec"] == "none", "condition"].unique().tolist()
+        cond = "baseline" if "baseline" in names else (names[0] if names else None)
+    sel = df[(df["condition"] == cond) & df["error"].isna()]
+    alpha = cell.get(prefix + "alpha")
+    sel = sel[sel["alpha"].isna()] if alpha is None else sel[(sel["alpha"] - float(alpha)).abs() < 1e-9]
+    instr = cell.get(prefix + "instruction")
+    if instr is not None:
+        sel = sel[sel["instruction"] == instr]
+    return sel if isinstance(sel, pd.DataFrame) else sel.to_frame()
+
+
+def measure(df, cell: dict, metric: str, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float, int, str]:
+    """(value, lo, hi, n, interval kind) of one cell of a results table."""
+    import numpy as np
+
+    from core.experiments.stats import bootstrap_ci, ratio_with_ci, wilson
+
+    a = _select(df, cell)
+    n = len(a)
+    if metric == "open_ratio":
+        v, lo, hi = ratio_with_ci(a["open_steps"], a["closed_steps"], n_boot=n_boot, seed=seed)
+        return v, lo, hi, n, "bootstrap 95 %"
+    if metric == "success":
+        k = int(a["success"].sum())
+        lo, hi = wilson(k, n)
+        return (k / n if n else math.nan), lo, hi, n, "Wilson 95 %"
+    kind, _, col = metric.partition(":")
+    if kind not in ("mean", "ratio", "diff") or not col:
+        raise ValueError(f"metric {metric!r} is invalid: expected open_ratio, success, mean:COL, ratio:COL or diff:COL")
+    x = a[col].to_numpy(dtype=float)
+    if kind == "mean":
+        lo, hi = bootstrap_ci(np.mean, [x], n_boot=n_boot, seed=seed)
+        return (float(np.mean(x)) if n else math.nan), lo, hi, n, "bootstrap 95 %"
+    over = cell.get("over")
+    if not isinstance(over, dict):
+        raise ValueError(f"cell {cell.get('cell')!r}: metric {metric} needs 'over:' (the cell it is compared with)")
+    b = _select(df, {k: over.get(k) for k in ("condition", "alpha", "instruction")}).loc[:, col].to_numpy(dtype=float)
+    f = (lambda p, q: np.mean(p) / np.mean(q)) if kind == "ratio" else (lambda p, q: np.mean(p) - np.mean(q))
+    v = float(f(x, b)) if len(x) and len(b) else math.nan
+    lo, hi = bootstrap_ci(f, [x, b], n_boot=n_boot, seed=seed)
+    return v, lo, hi, min(n, len(b)), "bootstrap 95 %"
+
+
+def check_cell(df, table: str, cell: dict, metric: str, n_boot: int = 2000) -> Check:
+    v, lo, hi, n, how = measure(df, cell, cell.get("metric", metric), n_boot=n_boot)
+    claimed = cell.get("claimed")
+    ok = None
+    if claimed is not None:
+        claimed = float(claimed)
+        ok = bool(lo <= claimed <= hi) if math.isfinite(lo) and math.isfinite(hi) else (
+            bool(math.isinf(v) and math.isinf(claimed)) or (n > 0 and v == claimed))
+    return Check(table, str(cell.get("cell")), claimed, v, lo, hi, n, ok, how)
+
+
+def check_table(df, name: str, table: dict, n_boot: int = 2000) -> list[Check]:
+    """Every claimed cell of a table; with no cells, every (condition, α) cell measured only."""
+    metric = table.get("metric", "open_ratio")
+    cells = [c for c in table.get("cells") or [] if "command" not in c]
+    if not table.get("cells"):
+        keys = df[["condition", "alpha"]].drop_duplicates().itertuples(index=False)
+        cells = [{"cell": c if math.isnan(a) else f"{c} α={a:g}", "condition": c,
+                  "alpha": None if math.isnan(a) else a} for c, a in keys]
+    return [check_cell(df, name, c, metric, n_boot=n_boot) for c in cells]
+
+
+# ----- running -----------------------------------------------------------------------------------------
+
+def _quick_sweep(table: dict, out: Path) -> Path:
+    """The table's sweep file, cut to its first `inits` init states (and `horizon`) when the table says so."""
+    import yaml
+
+    src = REPO / table["sweep"]
+    if not src.is_file():
+        raise FileNotFoundError(f"sweep file {table['sweep']!r} of this table does not exist (yet)")
+    if "inits" not in table and "horizon" not in table:
+        return src
+    cfg = yaml.safe_load(src.read_text())
+    for t in cfg["tasks"]:
+        inits = t.get("inits", [0])
+        inits = list(range(inits)) if isinstance(inits, int) else list(inits)
+        t["inits"] = inits[: int(table.get("inits", len(inits)))]
+    if "horizon" in table:
+        cfg["horizon"] = int(table["horizon"])
+    out.mkdir(parents=True, exist_ok=True)
+    quick = out / "quick.yaml"
+    quick.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
+    return quick
+
+
+def _bench(table: str, cell: dict) -> Check:
+    cmd = cell["command"]
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, *cmd.split()], capture_output=True, text=True, cwd=REPO)
+    m = re.search(cell["pattern"], r.stdout)
+    v = float(m.group(1)) if m else math.nan
+    ok = None
+    if "target" in cell:
+        op, bound = re.fullmatch(r"(>=|<=|>|<)\s*(-?[0-9.]+)", str(cell["target"])).groups()
+        ok = bool(m) and _OPS[op](v, float(bound))
+    how = f"one run, target {cell.get('target', '—')} ({time.perf_counter() - t0:.0f} s)"
+    if not m:
+        how += f"; no match for {cell['pattern']!r} (exit {r.returncode}): {r.stderr.strip()[-200:]}"
+    claimed = cell.get("claimed")
+    return Check(table, str(cell["cell"]), None if claimed is None else float(claimed), v, math.nan, math.nan, 1, ok,
+                 how)
+
+
+def reproduce(only: list[str] | None = None, out: str | Path = "runs/reproduce", workers: int = 2,
+              claims: str | Path = CLAIMS, n_boot: int = 2000, log=print) -> list[Check]:
+    """Run each selected table's quick sweep (resumable, into OUT/<table>) and check its claims."""
+    from core.experiments.report import provenance_summary
+    from core.experiments.store import ResultStore
+    from core.experiments.sweep import run_sweep
+
+    tables = load_claims(claims)
+    names = list(tables) if not only else only
+    unknown = [n for n in names if n not in tables]
+    if unknown:
+        raise ValueError(f"--only {unknown[0]!r}: no such table; known: {', '.join(tables)}")
+    out = Path(out)
+    checks: list[Check] = []
+    for name in names:
+        t = tables[name]
+        t0 = time.perf_counter()
+        got: list[Check] = []
+        if t.get("sweep"):
+            d = out / name
+            # Failed rollouts (a worker killed for memory, say) are retried: a claim is checked on whole cells.
+            stats = run_sweep(_quick_sweep(t, d), d, workers=workers, retry_failed=True, progress=False)
+            df = ResultStore(d).rollouts()
+            got += check_table(df, name, t, n_boot=n_boot)
+            prov, mixed = provenance_summary(df)
+            extra = f"; {stats['skipped']} of {stats['total']} rollouts reused from {d}" if stats["skipped"] else ""
+            log(f"\n== {name}: {t.get('title', '')}\n   {stats['total']} rollouts in {d}{extra}; {prov}")
+            for w in mixed:
+                log(f"   warning: {w}")
+        else:
+            log(f"\n== {name}: {t.get('title', '')}")
+        got += [_bench(name, c) for c in t.get("cells") or [] if "command" in c]
+        log(f"   {'cell':<34} {'claimed':>10}  {'measured [95 % CI]':<30} {'n':>4}  verdict")
+        for c in got:
+            log("   " + c.line())
+        log(f"   ({time.perf_counter() - t0:.0f} s)")
+        checks += got
+    return checks

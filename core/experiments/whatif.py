@@ -1,0 +1,79 @@
+"""What-if preview: the steered and the unsteered action chunk at one observation, same noise, as two
+predicted end-effector paths. The quickest way to see what an α does — no rollout.
+
+Paths integrate the OSC delta-position actions from the current eef position: robosuite's OSC_POSE
+controller clips each action to [-1, 1] and scales it to ±0.05 m per control step (`output_max`,
+the same `POS_SCALE` the scripted expert uses). The result is the *commanded* path; the arm tracks it
+with some lag, so the real motion is shorter, but steered vs unsteered compares like with like.
+The gripper command (action[6]: −1 open, +1 close) comes with each path point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.sim.scripted import POS_SCALE
+
+
+@dataclass
+class WhatIf:
+    spec: str
+    steered: np.ndarray  # [chunk, action_dim] actions with the spec applied
+    base: np.ndarray  # [chunk, action_dim] unsteered, same noise
+    steered_path: np.ndarray  # [chunk + 1, 3] eef positions, the first is the current one
+    base_path: np.ndarray
+    wall_s: float  # both chunks, seconds
+
+    @property
+    def steered_gripper(self) -> np.ndarray:
+        return self.steered[:, 6]
+
+    @property
+    def base_gripper(self) -> np.ndarray:
+        return self.base[:, 6]
+
+    def divergence(self) -> float:
+        """Metres between the two paths' end points (0 = the steer changes nothing here)."""
+        return float(np.linalg.norm(self.steered_path[-1] - self.base_path[-1]))
+
+
+def eef_path(actions: np.ndarray, eef_pos, scale: float = POS_SCALE) -> np.ndarray:
+    """[chunk + 1, 3] commanded eef positions from OSC delta actions [chunk, ≥3]."""
+    d = np.clip(np.asarray(actions, float)[:, :3], -1.0, 1.0) * scale
+    return np.vstack([np.asarray(eef_pos, float)[None], np.asarray(eef_pos, float) + np.cumsum(d, axis=0)])
+
+
+def chunk_noise(model, noise_seed: int):
+    """The flow-matching start noise for one chunk, from its own generator (global RNG untouched)."""
+    import torch
+
+    cfg = model.policy.config
+    g = torch.Generator().manual_seed(int(noise_seed))
+    return torch.randn((1, cfg.chunk_size, cfg.max_action_dim), generator=g)
+
+
+def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int | None = None,
+            base: np.ndarray | None = None) -> WhatIf:
+    """Both chunks at `obs` (a LeRobot observation from core.sim) under the same noise. `step` is the
+    control step the steer's window sees (None = inside every window). A prompt steer changes the
+    instruction of the steered chunk only. `base`: the unsteered chunk of an earlier preview at the
+    same observation and noise seed (it does not depend on the spec), so moving an α costs one chunk."""
+    import time
+
+    from core.steering.apply import apply_steers, steered_instruction
+    from core.steering.spec import format_spec, parse_spec
+
+    steers = parse_spec(spec)
+    spec = format_spec(steers)
+    noise = chunk_noise(model, noise_seed)
+    task = obs["task"][0] if isinstance(obs.get("task"), (list, tuple)) else obs.get("task", "")
+    t0 = time.perf_counter()
+    if base is None:
+        base = model.predict_chunk(dict(obs), step=step, noise=noise.clone())
+    with apply_steers(model, steers):
+        steered = model.predict_chunk(dict(obs, task=[steered_instruction(task, steers)]), step=step,
+                                      noise=noise.clone())
+    wall = time.perf_counter() - t0
+    return WhatIf(spec, steered, base, eef_path(steered, eef_pos), eef_path(base, eef_pos), wall)

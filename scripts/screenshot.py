@@ -1,0 +1,91 @@
+"""Refresh the README's dashboard screenshot (assets/screenshots/dashboard.png) on purpose: `make screenshot`.
+
+Starts the dashboard in-process on the embedded model, opens it in Debian's headless Chromium, runs a
+steered rollout from the UI (a VLM neuron added from the Steer tab) and screenshots the Observe tab
+mid-rollout. Tests never write this tracked file; they keep their screenshots in tests/artifacts/.
+    .venv/bin/python scripts/screenshot.py [--out assets/screenshots/dashboard.png] [--steps 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from core.paths import ASSETS, cache_dir  # noqa: E402
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--enable-unsafe-swiftshader"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _steps_shown(page) -> int:
+    el = page.locator("#vlalens-metrics")
+    m = re.search(r"steps (\d+)", el.first.inner_text()) if el.count() else None
+    return int(m.group(1)) if m else 0
+
+
+def _wait(pred, timeout: float, what: str) -> None:
+    t0 = time.time()
+    while not pred():
+        if time.time() - t0 > timeout:
+            raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.25)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=str(ASSETS / "screenshots" / "dashboard.png"))
+    ap.add_argument("--steps", type=int, default=100, help="rollout length; the shot is taken at about half")
+    ap.add_argument("--face-budget", type=int, default=8000)
+    args = ap.parse_args()
+
+    import torch
+    from playwright.sync_api import sync_playwright
+
+    from app.server import Dashboard
+    from core.models import load_model
+
+    torch.set_num_threads(1)
+    model = load_model(None, device="cpu")
+    app = Dashboard(model, port=_free_port(), steps=args.steps, face_budget=args.face_budget,
+                    export_dir=cache_dir("screenshot-export"))
+    try:
+        _wait(lambda: "ready" in app.controls.status.content, 300, "the dashboard to be ready")
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            page = browser.new_page(viewport={"width": 1100, "height": 720})
+            page.set_default_timeout(90_000)
+            page.goto(f"http://127.0.0.1:{app.server.get_port()}")
+            page.get_by_role("tab", name="Steer").wait_for()
+            page.locator("canvas").first.wait_for()
+            time.sleep(6)  # SwiftShader: the first frames take seconds
+            page.get_by_role("button", name="clear features").click()
+            page.get_by_role("button", name="add feature").click()
+            _wait(lambda: "clamp:" in app.controls.spec.value, 30, "a steered spec")
+            page.get_by_role("button", name="run", exact=True).click()
+            page.get_by_role("tab", name="Observe").click()
+            _wait(lambda: _steps_shown(page) >= args.steps // 2, 300, "the rollout's midpoint")
+            out = Path(args.out)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(out))
+            app.done_event.wait(300)
+            browser.close()
+        print(f"wrote {out} (spec {app.controls.spec.value}, shot at step {args.steps // 2} of {args.steps})")
+    finally:
+        app.close()
+
+
+if __name__ == "__main__":
+    main()

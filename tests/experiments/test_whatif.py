@@ -1,0 +1,35 @@
+"""What-if preview: steered vs unsteered chunk at one observation, same noise, as eef paths."""
+
+import numpy as np
+
+from core.experiments.whatif import eef_path, preview
+
+
+def test_path_integrates_clipped_osc_deltas():
+    a = np.zeros((3, 7))
+    a[0, 0], a[1, 2], a[2, 1] = 1.0, -0.5, 4.0  # the last one is clipped to 1
+    p = eef_path(a, [0.1, 0.2, 0.3])
+    assert p.shape == (4, 3)
+    np.testing.assert_allclose(p[0], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(p[-1], [0.15, 0.25, 0.275])
+
+
+def test_same_noise_gives_identical_chunks_without_a_steer_and_different_with_one(tiny_model):
+    obs = tiny_model.example_observation(seed=1)
+    eef = [0.0, 0.1, 1.0]
+    same = preview(tiny_model, obs, eef, "none", noise_seed=3)
+    np.testing.assert_array_equal(same.steered, same.base)
+    assert same.divergence() == 0.0 and same.steered_path.shape == (tiny_model.info.chunk_size + 1, 3)
+    again = preview(tiny_model, obs, eef, "clamp:L1:3@50", noise_seed=3)
+    np.testing.assert_array_equal(again.base, same.base)  # the unsteered chunk does not depend on the spec
+    assert np.abs(again.steered - again.base).max() > 1e-4
+    assert again.spec == "clamp:L1:3@50" and again.steered_gripper.shape == (tiny_model.info.chunk_size,)
+    reused = preview(tiny_model, obs, eef, "clamp:L1:3@50", noise_seed=3, base=same.base)
+    np.testing.assert_array_equal(reused.steered, again.steered)
+    other = preview(tiny_model, obs, eef, "none", noise_seed=4)
+    assert np.abs(other.base - same.base).max() > 0  # the noise seed matters
+    # The steer's hooks are gone after the call: a plain chunk with the same noise is the base one.
+    from core.experiments.whatif import chunk_noise
+
+    plain = tiny_model.predict_chunk(obs, noise=chunk_noise(tiny_model, 3))
+    np.testing.assert_array_equal(plain, same.base)

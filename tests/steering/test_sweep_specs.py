@@ -1,0 +1,96 @@
+"""The spec side of sweep files: every shipped sweep loads, paired draws spread a random control over
+the episodes, and bad pair_draws values fail with one line naming them."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import pytest
+
+from core.experiments.sweep import SweepError, load_sweep
+from core.paths import ASSETS
+from core.steering.spec import parse_spec
+
+SWEEPS = sorted((ASSETS / "sweeps").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.stem)
+def test_shipped_sweeps_load(path):
+    jobs = load_sweep(path)
+    assert jobs and len({j.rollout_id for j in jobs}) == len(jobs)
+
+
+def test_speed_study_cells():
+    jobs = load_sweep(ASSETS / "sweeps" / "embedded_speed_study.yaml")
+    assert {(j.suite, j.task, j.horizon) for j in jobs} == {("libero_object", 0, 400)}
+    cells = Counter(j.condition for j in jobs)
+    assert cells == {"baseline": 10, "prompt_quickly": 10, "prompt_slowly": 10, "keyword_fast": 40,
+                     "attributed_fast": 40, "sae_fast_slow": 20, "random_fast": 40}
+    assert {j.spec for j in jobs if j.condition == "prompt_quickly"} == {'prompt:"quickly "'}
+    assert {j.alpha for j in jobs if j.condition == "keyword_fast"} == {-10, -5, 5, 10}
+    rand = [j for j in jobs if j.condition == "random_fast"]
+    # Paired: at each alpha, init i runs draw i, so the 10 inits see 10 different random clusters.
+    for alpha in (-10, -5, 5, 10):
+        at = sorted((j.init, j.draw) for j in rand if j.alpha == alpha)
+        assert at == [(i, i) for i in range(10)]
+    assert {j.spec for j in rand if j.alpha == 5 and j.draw == 3} == {"random:~fast/3@5#3"}
+    assert {j.spec for j in jobs if j.condition == "keyword_fast"} == {f"concept:fast/3@{a}" for a in (-10, -5, 5, 10)}
+    assert {j.spec for j in jobs if j.condition == "attributed_fast" and j.alpha == -5} == {"clamp:L0:0-,L0:1-,L0:2-@-5"}
+
+
+def test_seed_b_clusters_are_signed():
+    jobs = load_sweep(ASSETS / "sweeps" / "seed_b_cluster.yaml")
+    fast = {j.spec for j in jobs if j.condition == "fast_cluster"}
+    assert fast and all(s.startswith("clamp:L25:1187-,L27:188-") for s in fast)
+    lean = {j.spec for j in load_sweep(ASSETS / "sweeps" / "seed_b_lean.yaml") if j.condition == "fast_L25_1187"}
+    assert lean == {"clamp:L25:1187-@10"}
+
+
+BASE = """\
+tasks: [{suite: libero_object, task: 0, inits: 4}]
+seeds: [0, 1]
+alphas: [5, -5]
+conditions:
+  - {name: baseline}
+"""
+
+
+def _load(tmp_path, cond: str):
+    p = tmp_path / "s.yaml"
+    p.write_text(BASE + f"  - {cond}\n")
+    return load_sweep(p)
+
+
+def test_pair_draws_spread_over_episodes(tmp_path):
+    jobs = [j for j in _load(tmp_path, "{name: r, spec: 'random:L1-,L2@5#0', draws: 3, pair_draws: true}")
+            if j.condition == "r"]
+    # 8 episodes (4 inits x 2 seeds, in init-then-seed order): episode e runs draw e mod 3, at each alpha.
+    assert len(jobs) == 2 * 8
+    assert [(j.init, j.seed, j.draw) for j in jobs if j.alpha == 5] == \
+        [(0, 0, 0), (0, 1, 1), (1, 0, 2), (1, 1, 0), (2, 0, 1), (2, 1, 2), (3, 0, 0), (3, 1, 1)]
+    assert {j.spec for j in jobs if j.draw == 2 and j.alpha == -5} == {"random:L1-,L2@-5#2"}
+    unpaired = [j for j in _load(tmp_path, "{name: r, spec: 'random:L1@5#0', draws: 3}") if j.condition == "r"]
+    assert len(unpaired) == 2 * 8 * 3
+
+
+@pytest.mark.parametrize("cond, message", [
+    ("{name: r, spec: 'random:L1@5#0', draws: 9, pair_draws: true}",
+     "conditions[1].draws: 9 is invalid with pair_draws: expected at most 8"),
+    ("{name: r, spec: 'random:L1@5#0', pair_draws: true}", "conditions[1].pair_draws: needs draws: N"),
+    ("{name: r, spec: 'random:L1@5#0', draws: 2, pair_draws: 'yes'}",
+     "conditions[1].pair_draws: 'yes' is invalid: expected true or false"),
+    ("{name: r, spec: 'concept:fast/3@5', draws: 2, pair_draws: true}",
+     "only a condition with a random:… steer can have draws"),
+    ("{name: r, spec: 'concept:quick/3@5'}", "concept 'quick'"),
+])
+def test_bad_pair_draws_name_the_value(tmp_path, cond, message):
+    with pytest.raises(SweepError, match=message.replace("[", r"\[").replace("]", r"\]")) as e:
+        _load(tmp_path, cond)
+    assert "\n" not in str(e.value)
+
+
+def test_ranges_are_inclusive_everywhere():
+    (r,) = parse_spec("random:5/L21-26@5#0")
+    (n,) = parse_spec("clamp:L1:1@1[steps=0-20]")
+    assert r.layer_range == (21, 26) and n.window.steps == (0, 20)
+    assert n.window.active(20) and not n.window.active(21)
