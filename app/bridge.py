@@ -1,6 +1,7 @@
 """The little browser-side glue viser 1.1 has no API for: stable element ids and the spec in the URL.
 
-viser renders `add_html` content with innerHTML, so an `<img onerror>` runs a script in every tab,
+viser renders `add_html` content with innerHTML, so an `<img onerror>` runs a script in every tab
+(an inline handler: globals go through `window.`, since `URL` there is `document.URL`),
 replayed to tabs that open later and re-run whenever the content changes. The script
 - gives inputs stable ids (`#vlalens-spec`, `#vlalens-alpha-L25-1187-`, …): viser's inputs carry no
   id, only a `<label for=UUID>` beside them, so we map UUID → id (tests and users select by these);
@@ -33,7 +34,7 @@ if(!W.__vl_obs){
   W.__vl_obs.observe(document.body,{childList:true,subtree:true});
 }
 tag();
-var u=new URL(W.location.href), want=u.searchParams.get('spec');
+var u=new W.URL(W.location.href), want=u.searchParams.get('spec');
 if(!W.__vl_url){
   W.__vl_url=true;
   if(want!==null && want!==cur){
@@ -44,7 +45,7 @@ if(!W.__vl_url){
       var btn=Array.from(document.querySelectorAll('button')).find(function(b){return b.textContent.trim()==='apply spec';});
       if(!el||!btn){ if(++tries<400) setTimeout(apply,250); return; }
       Object.getOwnPropertyDescriptor(HTMLInputElement.prototype,'value').set.call(el,want);
-      el.dispatchEvent(new Event('input',{bubbles:true}));
+      el.dispatchEvent(new W.Event('input',{bubbles:true}));
       setTimeout(function(){ btn.click(); },400);
     })();
     return;

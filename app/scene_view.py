@@ -2,7 +2,8 @@
 
 Meshes are sent once per model (decimated, core.sim.scene): plain-coloured geoms as simple meshes,
 texture-coloured ones (LIBERO's objects, the tiled floor) as small glTF files with their vertex colours
-or image. Each control step only the bodies that moved get a new position/wxyz, batched in `server.atomic()` so a browser never draws half a step.
+or image. Each control step only the bodies that moved get a new position/wxyz, batched in
+`server.atomic()` so a browser never draws half a step.
 A "ghost" is a second, translucent copy of the robot's bodies posed from another rollout (compare).
 Replay poses come from a Rollout's `poses` table (rollout_id, step, body, px..pz, qw..qz).
 """
@@ -13,7 +14,8 @@ import threading
 
 import numpy as np
 
-from core.sim.scene import DEFAULT_FACE_BUDGET, SceneMeshes, extract_scene, geom_glb
+from core.sim.gltf import geom_glb
+from core.sim.scene import DEFAULT_FACE_BUDGET, SceneMeshes, extract_scene
 
 MOVE_EPS = 1e-5  # metres / quaternion units below which a body counts as still
 
@@ -31,6 +33,25 @@ class SceneView:
         self._last: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._lock = threading.Lock()  # worker thread pushes poses, UI threads build/replay
         self.last_push_s = 0.0
+        self._light()
+
+    def _light(self) -> None:
+        """Lights close to what the policy camera sees. LIBERO lights its scene dimly (a headlight of
+        ambient 0.1 / diffuse 0.4 and two spot lights), and viser's default lights plus its environment
+        map show the same textures far brighter (floor ≈ 222/255 against the policy image's ≈ 103).
+        These settings were chosen by rendering the agentview pose in headless Chromium: floor and
+        objects then come out at ≈ 120 against 103 (tests/browser/test_scene_colour.py)."""
+        sc = self.server.scene
+        sc.add_light_ambient("/lights/ambient", intensity=1.0)
+        sc.add_light_directional("/lights/sun", intensity=2.0)
+
+        def dim(scene) -> None:
+            scene.configure_environment_map(environment_intensity=0.3)
+            scene.configure_default_lights(enabled=False)
+
+        dim(sc)
+        # Measured: a tab that connects later still got viser's defaults, so each tab is told again.
+        self.server.on_client_connect(lambda client: dim(client.scene))
 
     # -- building ---------------------------------------------------------------------------------
     def load_model(self, mj_model, mj_data=None) -> SceneMeshes:

@@ -25,7 +25,6 @@ from pathlib import Path
 
 from app.bridge import DomIds
 from app.controls import Controls
-from app.export import export_rollout, sweep_report_html
 from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
@@ -36,7 +35,6 @@ from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
 
-SWEEP_MULTIPLIERS = (0.0, 0.5, 1.0, 2.0)
 SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws
 
 
@@ -77,13 +75,17 @@ class Dashboard:
             self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add)
         with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
-        analyse.dock_below(live)
+        analyse.dock_right()  # its own column between the 3D view and Live, folded to a rail until opened
+        analyse.minimize()
         self.panels = dict(live=live, analyse=analyse)
         self._last_scene_t = 0.0
         self.scene_pushes = 0  # scene updates sent during rollouts (benchmark)
         self.worker = RolloutWorker(model, sim_factory)
         self.worker.on_sim.append(self._on_sim)
         self.last = None  # (Rollout, extras) of the latest finished rollout
+        self.last_compare = None  # core Comparison of the latest compare (export writes the pair)
+        self._frames: dict[str, list] = {}  # policy frames of the current experiment's rollouts, by id
+        self.results_dir = self.export_dir / "results"  # compares and sweeps: a ResultStore (vlalens report/export)
         self._ghost_steps: dict = {}
         self._replay: Replay | None = None
         self._counter = 0
@@ -116,6 +118,7 @@ class Dashboard:
         self.camera.show(instruction=sim.instruction)
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
         self._previewed = None
+        self.worker.side("warm-sae", _warm_sae)  # the first SAE load takes seconds: not on the first α move
         self.preview()
 
     def _on_sim(self, sim) -> None:
@@ -252,50 +255,126 @@ class Dashboard:
         self._status("stopping…")
 
     def compare(self) -> None:
-        """Baseline (no steering) then steered, same seed and init; the steered run shows the baseline
-        as a translucent ghost, and the metric deltas appear under the live metrics."""
+        """Baseline then steered from one seed and init: core.experiments.compare (what `vlalens compare`
+        runs) in the worker, each rollout live in the 3D view; the steered one shows the baseline as a
+        translucent ghost, the deltas appear under the live metrics, and both rollouts go into the
+        dashboard's results dir (export writes the pair as one side-by-side video)."""
+        from core.experiments.compare import compare
+
+        spec = self.controls.current_spec()
+        if spec == "none":
+            self._status("compare needs a steer: add a feature or type a spec first")
+            return
         ghost = bool(self.controls.ghost.value)
-
-        def steered(base_result):
-            base = base_result[0]
-            if ghost:
-                self.view.add_ghost()
-            self.run(label="steered", ghost_from=base if ghost else None,
-                     then=lambda res: self.metrics.show_delta(base.metrics, res[0].metrics))
-
         self.view.remove_ghost()
-        self.run(spec_fn=self.controls.baseline_spec, label="baseline", then=steered)
+
+        def fn(w):
+            c = self.controls
+            cmp = compare(self.model, w.sim, spec, seed=int(c.seed.value), steps=int(c.steps.value),
+                          instruction=self._instruction(), out=self.results_dir, run=self._live_runner(w, ghost))
+            self.last_compare = cmp
+            return cmp
+
+        def done(cmp, error):
+            self._ghost_steps = {}
+            if cmp is not None:
+                self.metrics.show_delta(cmp.base_metrics, cmp.steered_metrics)
+            self._experiment_done("compare", error, 2)
+
+        self._experiment_start("compare")
+        self.worker.call(fn, done)
 
     def sweep(self) -> None:
-        """A small α sweep (global multiplier × the current features), one rollout each, then a report."""
-        import copy
+        """The α-multiplier sweep of the current spec (core.experiments.compare.multiplier_sweep, through
+        the ResultStore like `vlalens sweep`: `vlalens report` reads the dashboard's results dir)."""
+        from app.export import sweep_report_html
+        from core.experiments.compare import MULTIPLIERS, multiplier_sweep
 
-        with self.controls.lock:
-            base_state = copy.deepcopy(self.controls.state)
-        rows, todo = [], list(SWEEP_MULTIPLIERS)
+        spec = self.controls.current_spec()
 
-        def next_one(result=None):
-            if result is not None:
-                rows.append(dict(multiplier=todo.pop(0), spec=result[0].spec, metrics=result[0].metrics))
-                self.controls.report.content = sweep_report_html(rows)
-            if not todo:
-                self._status(f"sweep done: {len(rows)} rollouts")
-                return
-            st = copy.deepcopy(base_state)
-            st.multiplier = base_state.multiplier * todo[0]
-            spec = st.spec()
-            self.run(spec_fn=lambda: spec, label=f"sweep {len(rows) + 1}/{len(SWEEP_MULTIPLIERS)}", then=next_one)
+        def fn(w):
+            res = multiplier_sweep(self.model, w.sim, spec, MULTIPLIERS, seed=int(self.controls.seed.value),
+                                   steps=int(self.controls.steps.value), instruction=self._instruction(),
+                                   out=self.results_dir, run=self._live_runner(w, False))
+            self.controls.report.content = sweep_report_html(res.table())
+            return res
 
         self.controls.report.content = "<i>sweeping…</i>"
-        next_one()
+        self._experiment_start("sweep")
+        self.worker.call(fn, lambda res, error: self._experiment_done("sweep", error, len(res.rows) if res else 0))
+
+    def _instruction(self) -> str | None:
+        return self.controls.instruction.value.strip() or None
+
+    def _live_runner(self, w, ghost: bool):
+        """core's `run(spec, rollout_id)` for an experiment in the worker thread: each rollout live in
+        the 3D view and metrics (the first one becomes the ghost of the next when `ghost`)."""
+        def run(spec: str, rid: str):
+            self.metrics.reset()
+            self._step = 0
+            self._status(f"running `{spec}`…")
+            ro, extras = w.run(spec_fn=lambda: spec, steps=int(self.controls.steps.value),
+                               seed=int(self.controls.seed.value), instruction=self._instruction(),
+                               on_step=self._on_step, rollout_id=rid)
+            extras["seed"] = int(self.controls.seed.value)
+            self.last = (ro, extras)
+            self._frames[rid] = extras.get("frames") or []
+            self.metrics.flush()
+            if ghost and not self._ghost_steps:
+                self.view.add_ghost()
+                self._ghost_steps = poses_by_step(ro.poses)
+            return ro
+        return run
+
+    def _experiment_start(self, label: str) -> None:
+        self.controls.set_busy(True)
+        self.done_event.clear()
+        self._ghost_steps, self._frames, self.last_compare = {}, {}, None
+        self._status(f"running {label}…")
+
+    def _experiment_done(self, label: str, error, n_rollouts: int) -> None:
+        self.controls.set_busy(False)
+        if error:
+            self._status(f"**{label} {'stopped' if 'RolloutStopped' in error else 'failed'}:** {error}")
+        else:
+            self._status(f"{label} done: {n_rollouts} rollouts in `{self.results_dir}`")
+            if self.last is not None:
+                self._replay = Replay(self.view, self.last[0].poses)
+                self.controls.replay.max = max(1, self._replay.max_step)
+                self.controls.replay.value = self._replay.max_step
+        self.done_event.set()
 
     def export(self) -> None:
+        """The latest rollout (frames as recorded live, one per chunk) and, after a compare, the pair
+        as one side-by-side video: core.experiments.export, what `vlalens export` writes."""
+        from core.experiments.export import CONTROL_HZ, export_pair, export_rollout
+
         if self.last is None:
             self._status("nothing to export yet: run a rollout first")
             return
         ro, extras = self.last
-        out = export_rollout(ro, extras, self.export_dir, self.model.info.name)
+        out = export_rollout(self.export_dir, ro.rollout_id, ro.steps, ro.poses, self._manifest(ro, extras),
+                             extras.get("frames"), fps=CONTROL_HZ / self.model.info.n_action_steps)
+        cmp = self.last_compare
+        if cmp is not None and cmp.steered is ro:
+            base_frames = self._frames.get(cmp.base.rollout_id)
+            if base_frames:
+                export_pair(self.export_dir, base_frames, extras.get("frames") or [],
+                            dict(baseline=cmp.ids[0], steered=cmp.ids[1], spec=cmp.spec, init=cmp.episode.init,
+                                 seed=cmp.episode.seed), fps=CONTROL_HZ / self.model.info.n_action_steps)
         self._status(f"exported to `{out}`")
+
+    def _manifest(self, ro, extras) -> dict:
+        from core.experiments.compare import jsonable
+        from core.experiments.export import provenance_of
+
+        history = extras.get("spec_history", [])
+        return dict(model=self.model.info.name, **{**extras.get("sim", {}), "seed": extras.get("seed")},
+                    instruction=ro.instruction, base_instruction=extras.get("base_instruction"), spec=ro.spec,
+                    spec_history=[{"from_step": s, "spec": sp} for s, sp in history],
+                    spec_changed_mid_rollout=len(history) > 1, metrics=jsonable(ro.metrics), stopped=ro.stopped,
+                    frames_note="policy camera images at each action-chunk start (the frames the policy saw)",
+                    provenance=getattr(ro, "provenance", None) or provenance_of(self.model, ro.spec))
 
     def _pick_sae(self, feature: str, alpha: float = 5.0) -> None:
         self.controls.add(feature, alpha)  # outside an SAE mode it joins as its own sae: steer
@@ -306,6 +385,16 @@ class Dashboard:
     def close(self) -> None:
         self.worker.shutdown()
         self.server.stop()
+
+
+def _warm_sae(worker) -> None:
+    from core.sae.intervene import steer_sae
+    from core.steering.spec import SaeSteer
+
+    try:
+        steer_sae(SaeSteer(layer=16, alpha=0.0))
+    except (FileNotFoundError, OSError, ValueError):
+        pass  # no default SAE for this model: SAE steers say so when applied
 
 
 def serve(model, **kwargs) -> None:

@@ -1,30 +1,44 @@
-"""Live-rollout rate: control steps/s of a rollout driven by the dashboard (UI + a connected headless
-Chromium) vs the headless runner (`run_rollout`), same model, task, seed and steps, in one run.
-Target: >= 10 steps/s and <= 10 % slower than headless."""
+"""Live-rollout rate and what-if latency of the dashboard, with and without a connected headless Chromium,
+against the headless runner (`run_rollout`): same model, task, seed and steps, all in one run, so the
+ratios hold on a loaded box even when the absolute numbers do not.
+
+Conditions (each `--rounds` times, interleaved): headless runner | dashboard, no browser | dashboard +
+Chromium | dashboard + Chromium with every step pushed to the scene (no throttle, the old behaviour).
+Then the what-if preview: an α change reaching the server -> both paths queued to the browser, next to
+one bare chunk at the same observation (the preview's floor: it reuses the unsteered chunk).
+
+Targets (issue 13): >= 10 steps/s with the browser attached; what-if <= 1 s. Run:
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_dashboard.py [--steps 64] [--rounds 2]
+"""
 
 from __future__ import annotations
 
+import argparse
+import os
 import socket
+import statistics
 import sys
 import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-STEPS = 64
 
 import torch  # noqa: E402
 
 torch.set_num_threads(1)  # a 2-thread chunk is 8-20x slower on a shared 2-core box (README: Threads)
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--enable-unsafe-swiftshader"]
+SPEC = "clamp:L25:1187-@5"
 
 
-def headless(model) -> float:
+def headless(model, steps: int) -> float:
     from core.experiments.rollout import run_rollout
 
     out = {}
 
     def job():  # its own thread, like the dashboard's worker (GL context affinity)
-        ro = run_rollout(model, {"suite": "libero_object", "task": 0, "init": 0}, (), steps=STEPS, seed=0)
+        ro = run_rollout(model, {"suite": "libero_object", "task": 0, "init": 0}, SPEC, steps=steps, seed=0)
         out["rate"] = ro.timing["steps"] / ro.timing["total_s"]
 
     t = threading.Thread(target=job)
@@ -33,40 +47,96 @@ def headless(model) -> float:
     return out["rate"]
 
 
-def dashboard(model) -> float:
-    from playwright.sync_api import sync_playwright
+def settle(app) -> None:
+    """Wait until the worker has run everything queued (the post-rollout what-if too): the headless
+    runner shares the model, and two threads must never run it at once."""
+    done = threading.Event()
+    app.worker.side("settle", lambda w: None, lambda r, e: done.set())
+    assert done.wait(300)
 
-    from app.server import Dashboard
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    app = Dashboard(model, port=port, steps=STEPS, face_budget=8000)
-    while "ready" not in app.controls.status.content:
-        time.sleep(0.5)
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--enable-unsafe-swiftshader"])
-        page = b.new_page()
-        page.goto(f"http://127.0.0.1:{port}")
-        page.locator("canvas").first.wait_for(timeout=90_000)
-        app.run()
-        app.done_event.wait(600)
-        b.close()
+def dashboard_rate(app, period: float) -> float:
+    app.scene_period_s = period
+    app.run()
+    assert app.done_event.wait(900), "rollout did not finish"
     ro = app.last[0]
-    app.close()
+    settle(app)
     return ro.timing["steps"] / ro.timing["total_s"]
 
 
+def whatif_latency(app, n: int = 5) -> tuple[list[float], list[float]]:
+    """(server latencies of n α changes, n bare chunk times at the same observation)."""
+    lat, chunk = [], []
+    for i in range(n):
+        box, done = {}, threading.Event()
+
+        def fn(w):
+            obs = w.observation()
+            t0 = time.perf_counter()
+            app.model.predict_chunk(obs)
+            return time.perf_counter() - t0
+
+        app.worker.side("timing", fn, lambda r, e: (box.update(r=r), done.set()))
+        done.wait(120)
+        chunk.append(box["r"])
+        drawn = app.whatif.drawn
+        h = next(iter(app.controls._alpha_handles.values()))
+        h.value = 5.0 + 0.5 * (i + 1)  # what a slider release does on the server
+        t0 = time.time()
+        while app.whatif.drawn == drawn and time.time() - t0 < 120:
+            time.sleep(0.005)
+        lat.append(app.whatif.last_latency_s)
+    return lat, chunk
+
+
 def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=64)
+    ap.add_argument("--rounds", type=int, default=2)
+    args = ap.parse_args()
+    from playwright.sync_api import sync_playwright
+
+    from app.server import SCENE_PERIOD_S, Dashboard
     from core.models import load_model
 
     model = load_model()
-    h = headless(model)
-    d = dashboard(model)
-    print(f"headless {h:.2f} steps/s | dashboard+browser {d:.2f} steps/s | ratio {d / h:.3f} "
-          f"(target >= 10 steps/s, ratio >= 0.90)")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    app = Dashboard(model, port=port, steps=args.steps, face_budget=8000, export_dir="/tmp/vlalens-bench-dash")
+    while "ready" not in app.controls.status.content:
+        time.sleep(0.5)
+    app.controls.load_spec(SPEC)
+    settle(app)
+    rates: dict[str, list[float]] = {k: [] for k in ("headless", "dash", "dash+browser", "dash+browser unthrottled")}
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+        for _ in range(args.rounds):
+            rates["headless"].append(headless(model, args.steps))
+            rates["dash"].append(dashboard_rate(app, SCENE_PERIOD_S))
+            page = b.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(f"http://127.0.0.1:{port}")
+            page.locator("canvas").first.wait_for(timeout=120_000)
+            time.sleep(5)  # the first SwiftShader frames
+            rates["dash+browser"].append(dashboard_rate(app, SCENE_PERIOD_S))
+            rates["dash+browser unthrottled"].append(dashboard_rate(app, 0.0))
+            if _ == args.rounds - 1:
+                lat, chunk = whatif_latency(app)
+            page.close()
+        b.close()
+    app.close()
+    load = os.getloadavg()[0]
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    print(f"load average {load:.1f} on {os.cpu_count()} cores; {args.steps} steps, spec {SPEC}, rounds {args.rounds}")
+    for k, v in rates.items():
+        print(f"  {k:26s} {med[k]:6.2f} steps/s  ({', '.join(f'{x:.2f}' for x in v)})")
+    print(f"  ratio dash+browser / headless {med['dash+browser'] / med['headless']:.3f}; "
+          f"dash+browser / dash {med['dash+browser'] / med['dash']:.3f}; "
+          f"throttled / unthrottled {med['dash+browser'] / med['dash+browser unthrottled']:.3f}")
+    print(f"  what-if latency (α change -> paths sent) median {statistics.median(lat):.3f} s "
+          f"({', '.join(f'{x:.2f}' for x in lat)}); bare chunk median {statistics.median(chunk):.3f} s; "
+          f"ratio {statistics.median(lat) / statistics.median(chunk):.2f}")
+    print("targets: >= 10 steps/s with the browser attached; what-if <= 1 s (idle 2-core box)")
     return 0
 
 

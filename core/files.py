@@ -36,7 +36,7 @@ def read_json(path: Path, what: str = "file") -> dict:
     try:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise LoadError(f"corrupt {what} {path}: {_first_line(e)}") from None
+        raise LoadError(f"corrupt {what} {path}: {first_line(e)}") from None
     if not isinstance(data, dict):
         raise LoadError(f"corrupt {what} {path}: expected a JSON object, got {type(data).__name__}")
     return data
@@ -53,7 +53,7 @@ def check_safetensors(path: Path, what: str = "weights file", keys: tuple[str, .
         with safe_open(str(path), framework="pt") as f:
             have = set(f.keys())
     except Exception as e:  # safetensors raises its own SafetensorError (and OSError) for bad files
-        raise LoadError(f"corrupt {what} {path}: {_first_line(e)}") from None
+        raise LoadError(f"corrupt {what} {path}: {first_line(e)}") from None
     missing = [k for k in keys if k not in have]
     if missing:
         raise LoadError(f"corrupt {what} {path}: no tensor {missing[0]!r} (has {sorted(have)[:5]})")
@@ -78,14 +78,14 @@ def hub_error(name: str, error: BaseException) -> LoadError | None:
     names = {type(c).__name__ for c in chain}
     if names & {"RepositoryNotFoundError", "GatedRepoError", "RevisionNotFoundError", "EntryNotFoundError",
                 "HFValidationError"}:
-        return LoadError(f"cannot download {name!r}: not found on the Hugging Face hub (and no such local directory)")
+        return LoadError(f"cannot download {name!r}: not found on the Hugging Face hub (nor a local directory)")
     if names & {"LocalEntryNotFoundError", "OfflineModeIsEnabled", "ConnectionError", "NameResolutionError",
                 "MaxRetryError", "gaierror", "Timeout", "ReadTimeout", "ConnectTimeout"}:
         return LoadError(f"cannot download {name!r}: no network (or HF_HUB_OFFLINE is set) and not in the local "
-                         f"hub cache")
+                         f"hub cache (nor a local directory)")
     return None
 
 
-def _first_line(e: BaseException) -> str:
+def first_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return text[0] if text else type(e).__name__

@@ -1,7 +1,7 @@
 """Refresh the README's dashboard screenshot (assets/screenshots/dashboard.png) on purpose: `make screenshot`.
 
-Starts the dashboard in-process on the embedded model, opens it in Debian's headless Chromium, runs a
-steered rollout from the UI (a VLM neuron added from the Steer tab) and screenshots the Observe tab
+Starts the dashboard in-process on the embedded model, opens it in Debian's headless Chromium, types a
+steer into the spec box (default: the SAE open_close vector at α = 16), runs it and screenshots the page
 mid-rollout. Tests never write this tracked file; they keep their screenshots in tests/artifacts/.
     .venv/bin/python scripts/screenshot.py [--out assets/screenshots/dashboard.png] [--steps 100]
 """
@@ -49,6 +49,7 @@ def main() -> None:
     ap.add_argument("--out", default=str(ASSETS / "screenshots" / "dashboard.png"))
     ap.add_argument("--steps", type=int, default=100, help="rollout length; the shot is taken at about half")
     ap.add_argument("--face-budget", type=int, default=8000)
+    ap.add_argument("--spec", default="sae:L16:v=open_close@16", help="the steer shown (typed into the spec box)")
     args = ap.parse_args()
 
     import torch
@@ -65,24 +66,24 @@ def main() -> None:
         _wait(lambda: "ready" in app.controls.status.content, 300, "the dashboard to be ready")
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-            page = browser.new_page(viewport={"width": 1100, "height": 720})
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.set_default_timeout(90_000)
             page.goto(f"http://127.0.0.1:{app.server.get_port()}")
-            page.get_by_role("tab", name="Steer").wait_for()
+            page.get_by_role("button", name="run", exact=True).wait_for()
             page.locator("canvas").first.wait_for()
             time.sleep(6)  # SwiftShader: the first frames take seconds
-            page.get_by_role("button", name="clear features").click()
-            page.get_by_role("button", name="add feature").click()
-            _wait(lambda: "clamp:" in app.controls.spec.value, 30, "a steered spec")
+            page.locator("#vlalens-spec").fill(args.spec)
+            _wait(lambda: app.controls.spec.value == args.spec, 30, f"the typed spec {args.spec!r}")
+            page.get_by_role("button", name="apply spec").click()
+            _wait(lambda: app.controls.current_spec() == args.spec, 60, f"the applied spec {args.spec!r}")
             page.get_by_role("button", name="run", exact=True).click()
-            page.get_by_role("tab", name="Observe").click()
             _wait(lambda: _steps_shown(page) >= args.steps // 2, 300, "the rollout's midpoint")
             out = Path(args.out)
             out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(out))
             app.done_event.wait(300)
             browser.close()
-        print(f"wrote {out} (spec {app.controls.spec.value}, shot at step {args.steps // 2} of {args.steps})")
+        print(f"wrote {out} (spec {args.spec}, shot at step {args.steps // 2} of {args.steps})")
     finally:
         app.close()
 

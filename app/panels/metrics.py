@@ -16,7 +16,9 @@ class MetricsPanel:
     def __init__(self, gui, period_s: float = 0.2, aspect: float = 2.2):
         self.period_s, self._last_send = period_s, 0.0
         self.summary = gui.add_html("<i>no rollout yet</i>")
-        empty = (np.zeros(0),) * 4
+        # Never empty: viser 1.1's uPlot keeps the x range relative to the data's, and an empty x series
+        # (min inf, max -inf) turns that state into NaN for good — the chart then never draws.
+        empty = (np.zeros(1),) * 4
         # x is the control step, not a time: uPlot's default x scale is UNIX time ("1/1/70 12:00am").
         self.plot = gui.add_uplot(empty, (
             {"label": "step"},
@@ -30,7 +32,7 @@ class MetricsPanel:
     def reset(self) -> None:
         self.t, self.speed, self.z, self.grip, self.cmd = [], [], [], [], []
         self.success, self.prev = False, None
-        self.plot.data = (np.zeros(0),) * 4
+        self.plot.data = (np.zeros(1),) * 4
 
     def add(self, rec: dict, force: bool = False) -> None:
         pos = np.array([rec["eef_x"], rec["eef_y"], rec["eef_z"]])

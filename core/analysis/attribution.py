@@ -23,7 +23,9 @@ clamp to sign·α raises it as long as α exceeds the neuron's usual value. The 
 (how much of the contrast's effect runs through the neuron), so a top neuron's attribution and
 sign can disagree: its "+" value may lower the metric. With rank="actdiff" (seed A's eq. 1 on
 neurons) the score is |mean over frames and valid tokens of a⁺ − a⁻| and the sign is that of the
-difference (the direction the "+" prompt moves the neuron); no gradient is taken.
+difference (the direction the "+" prompt moves the neuron); no gradient is taken. rank="grad" ranks by
+|Σ_t ∂m/∂a| itself: the metric change per unit of an `add` steer, whatever the contrast does to the
+neuron (a neuron can mediate little of the manner word's effect yet steer strongly, and vice versa).
 
 SAE latents (sae=…): at the SAE's hook point R, ∂m/∂z = J_decᵀ ∂m/∂R at z⁻ = enc(R⁻), times
 Δz = enc(R⁺) − enc(R⁻), summed over valid tokens — the linear effect of an SAE feature edit that keeps
@@ -54,7 +56,7 @@ METRICS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "vertical": lambda chunk: chunk[..., 2].mean(),  # up (+) / down (−) motion
     "gripper": lambda chunk: chunk[..., -1].mean(),  # LIBERO: −1 open, +1 close
 }
-RANKS = ("attribution", "actdiff")
+RANKS = ("attribution", "grad", "actdiff")
 DEFAULT_CONTRAST = AXES["fast_slow"][0]  # ("quickly {t}", "slowly {t}")
 FRAME_EVERY = 16  # rollout frames: one every 2 chunks of the embedded policy (n_action_steps 8)
 FRAMES_PER_ROLLOUT = 8
@@ -278,7 +280,8 @@ def _load_sae(sae, model):
 
 
 def _sae_terms(sae, neg, pos):
-    """(attribution, gradient sum, mean Δz) [d_sae] of one frame from the SAE hook's taps."""
+    """(attribution, gradient sum, mean Δz) [d_sae] of one frame from the SAE hook's taps, and the
+    gradient sums of the two prompts."""
     (r_neg, g_neg, mask), (r_pos, g_pos, _) = neg, pos
     valid = mask if mask is not None else torch.ones(len(r_neg), dtype=torch.bool)
     dt = sae.W_dec.dtype
@@ -290,7 +293,8 @@ def _sae_terms(sae, neg, pos):
         recon = sae.decode(z_pos)
         gz_pos, = torch.autograd.grad(recon, z_pos, grad_outputs=g_pos[valid].to(recon.dtype))
     dz = (z_pos - z_neg).detach().float()
-    return (gz_neg.float() * dz).sum(0), (gz_neg.float() + gz_pos.float()).sum(0) / 2, dz.mean(0)
+    g_neg, g_pos = gz_neg.float().sum(0), gz_pos.float().sum(0)
+    return (gz_neg.float() * dz).sum(0), (g_neg + g_pos) / 2, dz.mean(0), (g_neg, g_pos)
 
 
 def attribute(model, metric, frames, contrast=None, rank: str = "attribution", layers=None, sae=None,
@@ -300,7 +304,8 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
 
     Returns a DataFrame sorted by score (desc): kind (neuron|sae), layer, neuron, feature, sign (±1,
     the direction that raises the metric; for rank="actdiff" the "+" prompt's direction), score,
-    attribution, grad (mean Σ_t ∂m/∂a), act_diff (mean over valid tokens of a⁺ − a⁻), ref. `df.attrs`
+    attribution, grad (mean Σ_t ∂m/∂a), act_diff (mean over valid tokens of a⁺ − a⁻), sign_agree (share
+    of frames × prompts whose own gradient, or for actdiff difference, has that sign), ref. `df.attrs`
     holds the run's settings and the mean metric on the "+" and "−" prompts (the language effect)."""
     import pandas as pd
 
@@ -315,8 +320,9 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
     names = [hook_name("vlm", l, "mlp.act") for l in layers]
     all_names = names + ([sae_hook] if sae_hook and sae_hook not in names else [])
     d = model.info.d_mlp
-    acc = {n: torch.zeros(3, d) for n in names}  # attribution, grad sum, act diff
-    sae_acc = torch.zeros(3, sae.cfg.d_sae) if sae is not None else None
+    # per unit: attribution, gradient sum, act diff, share of (frame, prompt) runs where the steer direction is +
+    acc = {n: torch.zeros(4, d) for n in names}
+    sae_acc = torch.zeros(4, sae.cfg.d_sae) if sae is not None else None
     m_pos, m_neg = [], []
     t0 = time.perf_counter()
     for i, obs in enumerate(frames):
@@ -327,7 +333,9 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
             mask = model._pad_mask[0].bool()
             for n in names:
                 _check_aligned(a_pos[n], a_neg[n], _task_of(obs))
-                acc[n][2] += (a_pos[n] - a_neg[n])[mask].mean(0)
+                diff = (a_pos[n] - a_neg[n])[mask].mean(0)
+                acc[n][2] += diff
+                acc[n][3] += (diff > 0).float()
             continue
         noise = frame_noise(model, noise_seed + i)
         mn, neg = _pass(model, o_neg, fn, noise, all_names)
@@ -339,9 +347,11 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
             _check_aligned(mask_p, mask, _task_of(obs))
             delta = ap - an
             valid = mask if mask is not None else torch.ones(len(an), dtype=torch.bool)
-            acc[n] += torch.stack([(gn * delta).sum(0), (gn + gp).sum(0) / 2, delta[valid].mean(0)])
+            acc[n] += torch.stack([(gn * delta).sum(0), (gn + gp).sum(0) / 2, delta[valid].mean(0),
+                                   ((gn.sum(0) > 0).float() + (gp.sum(0) > 0).float()) / 2])
         if sae is not None:
-            sae_acc += torch.stack(_sae_terms(sae, neg[sae_hook], pos[sae_hook]))
+            attr, grad, dz, g_runs = _sae_terms(sae, neg[sae_hook], pos[sae_hook])
+            sae_acc += torch.stack([attr, grad, dz, ((g_runs[0] > 0).float() + (g_runs[1] > 0).float()) / 2])
         if log and (i + 1) % 8 == 0:
             log(f"[attribute] {i + 1}/{len(frames)} frames ({time.perf_counter() - t0:.0f} s)")
     nf = len(frames)
@@ -364,10 +374,11 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
 def _frame_rows(acc: torch.Tensor, rank: str, kind: str, layer: int):
     import pandas as pd
 
-    attr, grad, diff = (acc[k].numpy().astype(np.float64) for k in range(3))
-    steer_dir = grad if rank == "attribution" else diff
+    attr, grad, diff, share_pos = (acc[k].numpy().astype(np.float64) for k in range(4))
+    steer_dir = diff if rank == "actdiff" else grad
     sign = np.where(steer_dir < 0, -1, 1)
-    score = np.abs(attr) if rank == "attribution" else np.abs(diff)
+    agree = np.where(sign > 0, share_pos, 1 - share_pos)
+    score = np.abs({"attribution": attr, "grad": grad, "actdiff": diff}[rank])
     idx = np.arange(len(attr))
     sym = np.where(sign > 0, "+", "-")
     if kind == "neuron":
@@ -376,8 +387,8 @@ def _frame_rows(acc: torch.Tensor, rank: str, kind: str, layer: int):
         ref = [f"sae:L{layer}/{i}{s}" for i, s in zip(idx, sym)]
     return pd.DataFrame(dict(kind=kind, layer=layer, neuron=idx if kind == "neuron" else None,
                              feature=idx if kind == "sae" else None, sign=sign, score=score,
-                             attribution=attr if rank == "attribution" else np.nan,
-                             grad=grad if rank == "attribution" else np.nan, act_diff=diff, ref=ref))
+                             attribution=np.nan if rank == "actdiff" else attr,
+                             grad=np.nan if rank == "actdiff" else grad, act_diff=diff, sign_agree=agree, ref=ref))
 
 
 # ----- checking the linear estimate ------------------------------------------------------------
@@ -448,8 +459,8 @@ def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int =
                sign_agreement=float(np.mean(np.sign(e) == np.sign(r_))),
                slope=float(np.polyfit(e, r_, 1)[0]) if np.std(e) > 0 else float("nan"),
                wall_s=round(time.perf_counter() - t0, 1),
-               rows=[dict(layer=int(r["layer"]), neuron=int(r["neuron"]), top=bool(t), estimate=float(a), actual=float(b))
-                     for r, t, a, b in zip(rows, top, e, r_)])
+               rows=[dict(layer=int(r["layer"]), neuron=int(r["neuron"]), top=bool(t), estimate=float(a),
+                          actual=float(b)) for r, t, a, b in zip(rows, top, e, r_)])
     if top.any() and (~top).any():
         out["top_only"] = corr(e[top], r_[top])
     return out

@@ -69,58 +69,62 @@ def project_neuron(weights: LanguageWeights, layer: int, index: int, k: int = DE
     strings = token_strings(weights)
     out = {}
     for sign, largest in (("pos", True), ("neg", False)):
-        vals, ids = logits.topk(k, largest=largest)
-        out[sign] = [{"token": strings[i], "id": int(i), "score": float(v)} for v, i in zip(vals, ids)]
+        vals, ids = _ties_by_id(*logits[None].topk(k, largest=largest), largest)
+        out[sign] = [{"token": strings[i], "id": int(i), "score": float(v)} for v, i in zip(vals[0], ids[0])]
     return out
 
 
-def topk_rows(a: torch.Tensor, u: torch.Tensor, k: int, chunk: int = 8192, sample: int = 4096):
-    """Exact top-k of both signs of each row of `a @ u.T`, chunked over the vocabulary.
+def topk_rows(a: torch.Tensor, u: torch.Tensor, k: int, rows: int = 512, block: int = 32,
+              buf: torch.Tensor | None = None):
+    """Exact top-k of both signs of each row of `a @ u.T`, `rows` rows of the product at a time, into
+    `buf` ([>= rows, vocab]; reused across calls, it saves the page faults of a fresh 100 MB output,
+    measured at 15-80 % of the GEMM's own time here).
 
-    Running topk on every chunk costs as much as half the GEMM on this CPU, so: a GEMM on a strided
-    sample of the vocabulary gives per-row thresholds that ~3k entries of the full row pass; each
-    chunk then keeps only entries beyond them (compare + nonzero), and one topk on the few
-    survivors finishes. Rows where fewer than k entries passed (rare) are redone exactly.
-    Returns (pos_vals, pos_ids, neg_vals, neg_ids), each [rows, k], best first."""
-    rows, vocab = a.shape[0], u.shape[0]
-    if vocab <= max(chunk, 4 * k):  # small vocabulary: plain topk
+    A topk over every full row costs about half the GEMM on this CPU (it is memory-bound), so it runs
+    on a few candidates instead: each row is cut into blocks of `block` columns, and the k blocks with
+    the largest maxima hold the row's top k (an entry of any other block is beaten by k block maxima,
+    each a different entry). One amax (amin) pass gives the block maxima (minima), a topk over those
+    picks k blocks per sign, and a topk over their k*block gathered entries finishes. Columns past the
+    last whole block are always candidates.
+    Returns (pos_vals, pos_ids, neg_vals, neg_ids), each [rows, k], best first; equal scores lowest id
+    first."""
+    n, vocab = a.shape[0], u.shape[0]
+    nb = vocab // block
+    if nb < 2 * k:  # too few blocks to filter anything out: plain topk
         s = a @ u.T
-        return (*s.topk(k, dim=1), *s.topk(k, dim=1, largest=False))
-    step = max(1, vocab // sample)
-    s = a @ u[::step].T
-    ks = min(s.shape[1], -(-3 * k // step))
-    thr_pos = s.topk(ks, dim=1, sorted=False).values.min(1, keepdim=True).values
-    thr_neg = s.topk(ks, dim=1, largest=False, sorted=False).values.max(1, keepdim=True).values
-    rr, cc, vv = [], [], []
-    for lo in range(0, vocab, chunk):
-        s = a @ u[lo : lo + chunk].T
-        r, c = ((s > thr_pos) | (s < thr_neg)).nonzero(as_tuple=True)
-        rr.append(r), cc.append(c + lo), vv.append(s[r, c])
-    r, c, v = torch.cat(rr), torch.cat(cc), torch.cat(vv)
+        return (*_ties_by_id(*s.topk(k, dim=1), True), *_ties_by_id(*s.topk(k, dim=1, largest=False), False))
+    whole = nb * block
+    offsets = torch.arange(block)
     out = []
-    for largest, keep in ((True, v > thr_pos[r, 0]), (False, v < thr_neg[r, 0])):
-        vals, ids, short = _merge_topk(v[keep], c[keep], r[keep], rows, k, largest)
-        if len(short):  # thresholds too tight for these rows: exact recompute
-            vals[short], ids[short] = (a[short] @ u.T).topk(k, dim=1, largest=largest)
-        out += [vals, ids]
-    return tuple(out)
+    if buf is None or buf.shape[0] < min(rows, n) or buf.shape[1] != vocab:
+        buf = torch.empty(min(rows, n), vocab)
+    for lo in range(0, n, rows):
+        r = min(rows, n - lo)
+        s = torch.matmul(a[lo : lo + r], u.T, out=buf[:r])
+        # A view. Separate amax and amin: one aminmax pass measured 2x slower than both together.
+        blocks = s.view(r, nb, block) if whole == vocab else s[:, :whole].unfold(1, block, block)
+        part = []
+        for largest in (True, False):
+            bm = blocks.amax(-1) if largest else blocks.amin(-1)
+            bi = bm.topk(k, dim=1, largest=largest, sorted=False).indices
+            cand = blocks.gather(1, bi[:, :, None].expand(r, k, block)).view(r, k * block)
+            cols = (bi[:, :, None] * block + offsets).view(r, k * block)
+            if whole < vocab:
+                cand = torch.cat([cand, s[:, whole:]], 1)
+                cols = torch.cat([cols, torch.arange(whole, vocab).expand(r, -1)], 1)
+            v, ci = cand.topk(k, dim=1, largest=largest)
+            part += _ties_by_id(v, cols.gather(1, ci), largest)
+        out.append(part)
+    return tuple(torch.cat([p[i] for p in out]) for i in range(4))
 
 
-def _merge_topk(vals, cols, rows_of, n_rows, k, largest):
-    """Per-row top-k of ragged (row, col, value) candidates: pad into a dense matrix, then topk.
-    Also returns the rows with fewer than k candidates."""
-    by_row = torch.argsort(rows_of, stable=True)
-    vals, cols, rows_of = vals[by_row], cols[by_row], rows_of[by_row]
-    counts = torch.bincount(rows_of, minlength=n_rows)
-    starts = torch.cumsum(counts, 0) - counts
-    pos = torch.arange(len(vals)) - starts[rows_of]
-    width = max(k, int(counts.max()))
-    dv = torch.full((n_rows, width), float("-inf") if largest else float("inf"))
-    dc = torch.zeros((n_rows, width), dtype=torch.long)
-    dv[rows_of, pos] = vals
-    dc[rows_of, pos] = cols
-    v, j = dv.topk(k, dim=1, largest=largest)
-    return v, dc.gather(1, j), torch.nonzero(counts < k).flatten()
+def _ties_by_id(vals, ids, largest):
+    """Sort top-k results by score, equal scores (exact ties occur: e.g. tokens with equal embedding
+    rows) by id, so that the order does not depend on how topk was split up."""
+    by_id = ids.argsort(dim=1)
+    vals, ids = vals.gather(1, by_id), ids.gather(1, by_id)
+    by_score = vals.argsort(dim=1, descending=largest, stable=True)
+    return vals.gather(1, by_score), ids.gather(1, by_score)
 
 
 @dataclass
@@ -153,16 +157,18 @@ class VocabProjection:
 
 def project_matrix(weights: LanguageWeights, vectors: list[torch.Tensor], k: int = DEFAULT_K,
                    final_norm: bool = True, progress: bool = True, desc: str = "vocab projection",
-                   chunk: int = 8192) -> dict[str, np.ndarray]:
+                   rows: int = 512) -> dict[str, np.ndarray]:
     """Top-k of both signs for each column of each [d_model, n] matrix in `vectors` (one per layer)."""
     from tqdm import tqdm
 
     u = _unembed(weights, final_norm)
     k = check_k(k, u.shape[0])
     res = {f"{s}_{f}": [] for s in SIGNS for f in ("ids", "scores")}
+    n_max = max((m.shape[1] for m in vectors), default=1)
+    buf = torch.empty(min(rows, n_max), u.shape[0])  # one product buffer for every layer (see topk_rows)
     with torch.inference_mode():
         for m in tqdm(vectors, desc=desc, unit="layer", disable=not progress):
-            pv, pi, nv, ni = topk_rows(m.detach().float().cpu().T.contiguous(), u, k, chunk)
+            pv, pi, nv, ni = topk_rows(m.detach().float().cpu().T.contiguous(), u, k, rows, buf=buf)
             for name, t in (("pos_scores", pv), ("pos_ids", pi), ("neg_scores", nv), ("neg_ids", ni)):
                 res[name].append(t.numpy().astype(np.int32 if name.endswith("ids") else np.float32))
     return {name: np.stack(v) for name, v in res.items()}

@@ -44,10 +44,13 @@ def register(sub) -> None:
     p.add_argument("--dataset", nargs="*", default=None,
                    help="LeRobot dataset dir(s) from `vlalens record-demos` (default: frames of the policy's own "
                         "rollouts on the embedded task)")
-    p.add_argument("--synthetic", action="store_true", help="synthetic frames instead of rollouts (fast; off-distribution)")
+    p.add_argument("--synthetic", action="store_true",
+                   help="synthetic frames instead of rollouts (fast; off-distribution)")
     p.add_argument("--contrast", nargs=2, metavar=("POS", "NEG"), default=None,
                    help='the pair: prefixes or {t} templates (default "quickly " "slowly ")')
-    p.add_argument("--rank", choices=["attribution", "actdiff"], default="attribution")
+    p.add_argument("--rank", choices=["attribution", "grad", "actdiff"], default="attribution",
+                   help="attribution: |grad·Δact| (the contrast's effect through the neuron); grad: |Σ grad| "
+                        "(effect per unit of an add steer); actdiff: |mean Δact| (seed A's eq. 1)")
     p.add_argument("--layers", default=None, help="A-B or a,b,c (default: the steerable VLM layers)")
     p.add_argument("--sae", nargs="?", const="", default=None,
                    help="also score the latents of this SAE (name or dir; bare --sae: the default SAE)")
@@ -140,8 +143,8 @@ def attribute(args) -> int:
     from core.analysis import attribution as A
 
     A.metric_fn(args.metric)
-    for flag, v, lo in (("--frames", args.frames, 1), ("--check", args.check, 0), ("--check-frames", args.check_frames, 1),
-                        ("--top", args.top, 0)):
+    for flag, v, lo in (("--frames", args.frames, 1), ("--check", args.check, 0),
+                        ("--check-frames", args.check_frames, 1), ("--top", args.top, 0)):
         if v < lo:
             raise ValueError(f"{flag} {v}: expected an int >= {lo}")
     if args.check and args.check < 3:
@@ -158,7 +161,7 @@ def attribute(args) -> int:
         df = A.attribute(model, args.metric, frames, contrast=args.contrast, rank=args.rank, layers=layers,
                          sae=args.sae, noise_seed=args.noise_seed, log=A.log_stderr)
         check = None
-        if args.check and args.rank == "attribution":
+        if args.check and args.rank != "actdiff":
             sample = A.check_sample(df, args.check, seed=args.seed)
             check = A.patching_check(model, args.metric, frames[: args.check_frames], sample, contrast=args.contrast,
                                      noise_seed=args.noise_seed, log=A.log_stderr)
@@ -177,10 +180,10 @@ def attribute(args) -> int:
             if meta.get("metric_pos") is not None else "")
     print(f"{args.metric} by {args.rank} over {meta['n_frames']} frames ({meta['frames_from']}), "
           f"contrast {meta['contrast']}{lang}")
-    print(f"{'rank':>4}  {'ref':<16} {'score':>10} {'attribution':>12} {'grad':>10} {'act_diff':>9}")
+    print(f"{'rank':>4}  {'ref':<16} {'score':>10} {'attribution':>12} {'grad':>10} {'act_diff':>9} {'sign ok':>7}")
     for k, r in enumerate(shown):
         print(f"{k:>4}  {r['ref']:<16} {r['score']:>10.3g} {_g(r['attribution']):>12} {_g(r['grad']):>10} "
-              f"{r['act_diff']:>9.3g}")
+              f"{r['act_diff']:>9.3g} {r['sign_agree']:>7.0%}")
     if check:
         print(f"attribution vs patching, {check['n_neurons']} neurons x {check['n_frames']} frames: "
               f"Pearson {check['pearson']:.3f}, Spearman {check['spearman']:.3f}, "
@@ -200,7 +203,8 @@ def _attr_rows(df) -> list[dict]:
         row = dict(kind=r["kind"], layer=int(r["layer"]), sign=int(r["sign"]), score=float(r["score"]),
                    attribution=None if r["attribution"] != r["attribution"] else float(r["attribution"]),
                    grad=None if r["grad"] != r["grad"] else float(r["grad"]), act_diff=float(r["act_diff"]),
-                   ref=r["ref"])
-        row["neuron" if r["kind"] == "neuron" else "feature"] = int(r["neuron"] if r["kind"] == "neuron" else r["feature"])
+                   sign_agree=float(r["sign_agree"]), ref=r["ref"])
+        key = "neuron" if r["kind"] == "neuron" else "feature"
+        row[key] = int(r[key])
         out.append(row)
     return out

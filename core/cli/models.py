@@ -7,7 +7,8 @@ from dataclasses import asdict
 
 
 def add_model_args(p) -> None:
-    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
+    p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA or LlamaVLA checkpoint dir "
+                                                "(default: the embedded SmolVLA-135)")
     p.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
 
 
@@ -25,7 +26,8 @@ def info(args) -> int:
     from core.models import load_model
 
     m = load_model(args.model, args.device)
-    d = asdict(m.info) | {"steerable_vlm_layers": f"0..{m.info.n_vlm_layers - 2}", "device": m.device}
+    steerable = m.info.steerable_vlm_layers
+    d = asdict(m.info) | {"steerable_vlm_layers": f"{steerable.start}..{steerable.stop - 1}", "device": m.device}
     print(json.dumps(d, indent=None if args.json else 2, default=list))
     return 0
 

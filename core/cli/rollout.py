@@ -17,7 +17,8 @@ def default_task() -> dict:
 
 def register(sub) -> None:
     p = sub.add_parser("rollout", help="run one closed-loop rollout in LIBERO and print its metrics")
-    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
+    p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA or LlamaVLA checkpoint dir "
+                                                "(default: the embedded SmolVLA-135)")
     p.add_argument("--device", default=None)
     p.add_argument("--suite", default=None, help="LIBERO suite (default from assets/embedded_task.json)")
     p.add_argument("--task", type=int, default=None)
@@ -59,6 +60,7 @@ def cmd_rollout(args) -> int:
     warnings.filterwarnings("ignore")
     from core.experiments.rollout import SimParams, run_rollout
     from core.models import load_model
+    from core.steering.apply import steer_hooks
     from core.steering.spec import format_spec, parse_spec
 
     import torch
@@ -74,6 +76,7 @@ def cmd_rollout(args) -> int:
                                                                         and task == dflt["task"] else None)
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it pure JSON
         model = load_model(args.model, device=args.device)
+        steer_hooks(model, steers)  # bad indices, SAE dirs and vector files fail before the sim is built
         r = run_rollout(model, SimParams(suite, task, args.init, args.seed), steers, steps=args.steps,
                         instruction=instruction, seed=args.seed, record_poses=bool(args.out))
     if args.out:
@@ -83,7 +86,8 @@ def cmd_rollout(args) -> int:
         if r.poses is not None:
             r.poses.to_parquet(out.with_name(out.stem + "_poses.parquet"), index=False)
     result = {"model": model.info.name, "suite": suite, "task": task, "init": args.init, "seed": args.seed,
-              "instruction": r.instruction, "spec": format_spec(steers), **{k: _clean(v) for k, v in r.metrics.items()},
+              "instruction": r.instruction, "spec": format_spec(steers),
+              "resolved": r.resolved, **{k: _clean(v) for k, v in r.metrics.items()},
               "fired": r.fired}
     if args.json:
         print(json.dumps(result))

@@ -179,6 +179,11 @@ def _quick_sweep(table: dict, out: Path) -> Path:
         inits = t.get("inits", [0])
         inits = list(range(inits)) if isinstance(inits, int) else list(inits)
         t["inits"] = inits[: int(table.get("inits", len(inits)))]
+    # Paired draws run draw i on episode i: fewer episodes, fewer draws.
+    episodes = sum(len(t["inits"]) for t in cfg["tasks"]) * len(cfg.get("seeds", [0]))
+    for c in cfg.get("conditions", []):
+        if c.get("pair_draws") and c.get("draws", 0) > episodes:
+            c["draws"] = episodes
     if "horizon" in table:
         cfg["horizon"] = int(table["horizon"])
     out.mkdir(parents=True, exist_ok=True)

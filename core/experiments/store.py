@@ -14,17 +14,17 @@ from pathlib import Path
 
 from core.experiments.provenance import FIELDS as PROVENANCE
 
-ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "alpha", "condition",
-               "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
-               "closed_steps", "wall_s", "error", "code_version", "fired", *PROVENANCE, "node"]
+ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "resolved", "alpha",
+               "condition", "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio",
+               "open_steps", "closed_steps", "wall_s", "error", "code_version", "fired", *PROVENANCE, "node"]
 
 
 # Fixed column types: a failed rollout's nulls must not change a part file's schema.
 DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64", "draw": "Int64", "steps": "Int64",
           "success": "boolean", "mean_disp": "float64", "max_height": "float64", "open_ratio": "float64",
           "open_steps": "Int64", "closed_steps": "Int64", "wall_s": "float64",
-          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "condition", "control",
-                                   "error", "code_version", "fired", *PROVENANCE, "node")}}
+          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "resolved", "condition",
+                                   "control", "error", "code_version", "fired", *PROVENANCE, "node")}}
 
 
 def code_version() -> str:

@@ -164,16 +164,21 @@ class ModelInfo:
     state_dim: int
     action_dim: int
     image_size: int = 256  # the square camera resolution the policy was trained on (its image features)
+    # SmolVLA's expert reads each VLM layer's input, so the last VLM layer cannot reach the actions; in a
+    # decoder that emits action tokens (LlamaVLA) every layer does.
+    last_vlm_layer_inert: bool = True
 
     @property
     def steerable_vlm_layers(self) -> range:
-        return range(self.n_vlm_layers - 1)
+        return range(self.n_vlm_layers - 1 if self.last_vlm_layer_inert else self.n_vlm_layers)
 
 
 @runtime_checkable
 class VLAModel(Protocol):
-    """What a policy adapter offers; core/, app/ and the CLI use nothing else. tests/models/test_contract.py
-    runs the same checks on every implementation (HookedVLA, LlamaVLA).
+    """What a policy adapter offers: rollouts, sweeps, steering, SAEs, vocabulary analysis, the app and the
+    CLI use nothing else (the flow-matching analyses, core/analysis/attribution.py and
+    core/experiments/whatif.py, also read HookedVLA.policy: they are SmolVLA-only).
+    tests/models/test_contract.py runs the same checks on every implementation (HookedVLA, LlamaVLA).
 
     Observations are LeRobot-format dicts as core.sim.libero returns them (`observation.images.<cam>`
     [B, 3, H, W] in [0, 1], `observation.state`, `task` a string or list of strings); actions are numpy

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from core.files import LoadError, check_safetensors, read_json
+from core.files import LoadError, check_safetensors, first_line, hub_error, read_json
 from core.models.hooked import hook_name
 from core.paths import ASSETS as _ASSETS, cache_dir
 
@@ -109,7 +109,7 @@ def load_sae(name_or_dir: str | None = None, layer: int | None = None, device: s
     try:
         sae = SAE.load_from_disk(str(path), device=device)
     except (KeyError, ValueError, TypeError, RuntimeError) as e:  # cfg.json and weights that do not fit SAE Lens
-        raise LoadError(f"corrupt SAE dir {path}: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
+        raise LoadError(f"corrupt SAE dir {path}: {first_line(e)}") from None
     sae.eval()
     sae.source = str(path)  # remembered for vector metadata
     return sae
@@ -119,7 +119,13 @@ def load_pretrained(release: str, sae_id: str, device: str = "cpu"):
     """SAE Lens' pretrained registry (needs the HF hub; not reachable on offline machines)."""
     from sae_lens import SAE
 
-    sae = SAE.from_pretrained(release, sae_id, device=device)
+    try:
+        sae = SAE.from_pretrained(release, sae_id, device=device)
+    except Exception as e:
+        err = hub_error(f"{release}/{sae_id}", e)
+        if err is None:
+            raise
+        raise err from None
     sae.eval()
     sae.source = f"hub:{release}:{sae_id}"
     return sae

@@ -15,7 +15,7 @@ texture atlases are mostly black padding, so a texture's mean colour is near bla
 therefore gets per-vertex colours sampled from its texture at the mesh's own UVs (each decimated face
 takes the colour of the nearest original face, so decimation cannot smear UV seams); a textured plane
 (the floor) keeps its tiled texture image, downsampled; other textured primitives (walls, cube-mapped
-tables) take the texture's mean colour.
+tables) take the texture's mean colour. core.sim.gltf writes such a geom as glTF for the browser.
 """
 
 from __future__ import annotations
@@ -315,7 +315,7 @@ def load_scene(path: Path) -> SceneMeshes:
     geoms = [GeomMesh(str(z["names"][k]), str(z["bodies"][k]), z["vertices"][vo[k]:vo[k + 1]],
                       z["faces"][fo[k]:fo[k + 1]], tuple(float(x) for x in z["rgba"][k]), z["pos"][k], z["wxyz"][k],
                       colors=z["colors"][vo[k]:vo[k + 1]] if z["has_colors"][k] else None,
-                      uv=z[f"uv{k}"] if f"uv{k}" in z else None, texture=z[f"texture{k}"] if f"texture{k}" in z else None)
+                      uv=z.get(f"uv{k}"), texture=z.get(f"texture{k}"))
              for k in range(len(z["nv"]))]
     return SceneMeshes(geoms, [str(b) for b in z["body_names"]], z["body_ids"], int(z["source_faces"]))
 
@@ -324,68 +324,3 @@ def body_poses(data, scene: SceneMeshes) -> tuple[np.ndarray, np.ndarray]:
     """World poses of the scene's bodies: positions (B, 3) and quaternions wxyz (B, 4), copies."""
     return np.array(data.xpos[scene.body_ids]), np.array(data.xquat[scene.body_ids])
 
-
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    c = np.asarray(c, float) / 255.0
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def geom_glb(g: GeomMesh) -> bytes:
-    """A coloured or textured geom as a binary glTF (one mesh, one material) for web viewers.
-
-    Written by hand rather than through trimesh: trimesh's export gives vertex-coloured meshes no
-    material, and glTF's default material is fully metallic (near black without an environment map)
-    and single-sided (decimation leaves some faces flipped). Vertex colours are stored linear, as glTF
-    defines them; a texture image stays sRGB."""
-    import io
-    import json
-    import struct
-
-    from PIL import Image
-
-    v = np.ascontiguousarray(g.vertices, np.float32)
-    f = np.ascontiguousarray(g.faces, np.uint32)
-    blobs, views, accessors = [], [], []
-
-    def add(data: bytes, target: int | None = None) -> int:
-        offset = sum(len(b) for b in blobs)
-        blobs.append(data + b"\0" * (-len(data) % 4))
-        views.append({"buffer": 0, "byteOffset": offset, "byteLength": len(data), **({"target": target} if target else {})})
-        return len(views) - 1
-
-    def accessor(arr: np.ndarray, kind: str, ctype: int, target: int, minmax: bool = False) -> int:
-        acc = {"bufferView": add(arr.tobytes(), target), "componentType": ctype, "count": len(arr), "type": kind}
-        if minmax:
-            acc.update(min=arr.min(axis=0).tolist(), max=arr.max(axis=0).tolist())
-        accessors.append(acc)
-        return len(accessors) - 1
-
-    attrs = {"POSITION": accessor(v, "VEC3", 5126, 34962, minmax=True)}
-    if g.colors is not None:
-        col = np.concatenate([_srgb_to_linear(g.colors), np.ones((len(v), 1))], axis=1).astype(np.float32)
-        attrs["COLOR_0"] = accessor(col, "VEC4", 5126, 34962)
-    pbr = {"baseColorFactor": [1.0, 1.0, 1.0, float(g.rgba[3])] if g.colors is not None or g.texture is not None
-           else [*_srgb_to_linear(np.array(g.rgba[:3]) * 255).tolist(), float(g.rgba[3])],
-           "metallicFactor": 0.0, "roughnessFactor": 0.9}
-    extra: dict = {}
-    if g.texture is not None and g.uv is not None:
-        attrs["TEXCOORD_0"] = accessor(np.ascontiguousarray(g.uv, np.float32), "VEC2", 5126, 34962)
-        png = io.BytesIO()
-        Image.fromarray(np.ascontiguousarray(g.texture, np.uint8)).save(png, format="PNG")
-        extra = {"images": [{"bufferView": add(png.getvalue()), "mimeType": "image/png"}],
-                 "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}],
-                 "textures": [{"source": 0, "sampler": 0}]}
-        pbr["baseColorTexture"] = {"index": 0}
-    indices = accessor(f.reshape(-1), "SCALAR", 5125, 34963)
-    material = {"pbrMetallicRoughness": pbr, "doubleSided": True,
-                **({"alphaMode": "BLEND"} if g.rgba[3] < 0.999 else {})}
-    bin_chunk = b"".join(blobs)
-    doc = {"asset": {"version": "2.0", "generator": "vlalens"}, "scene": 0, "scenes": [{"nodes": [0]}],
-           "nodes": [{"mesh": 0}], "meshes": [{"primitives": [{"attributes": attrs, "indices": indices, "material": 0}]}],
-           "materials": [material], "accessors": accessors, "bufferViews": views,
-           "buffers": [{"byteLength": len(bin_chunk)}], **extra}
-    js = json.dumps(doc, separators=(",", ":")).encode()
-    js += b" " * (-len(js) % 4)
-    total = 12 + 8 + len(js) + 8 + len(bin_chunk)
-    return (struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-            + struct.pack("<II", len(bin_chunk), 0x004E4942) + bin_chunk)

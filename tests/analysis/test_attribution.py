@@ -50,34 +50,41 @@ def test_rows_are_ranked_and_complete(tiny_model, ranked):
     assert len(ranked) == len(info.steerable_vlm_layers) * info.d_mlp
     assert ranked["score"].is_monotonic_decreasing and (ranked["score"] >= 0).all()
     assert set(ranked["sign"]) <= {-1, 1} and ranked["kind"].eq("neuron").all()
-    torch.testing.assert_close(torch.tensor(ranked["score"].to_numpy()), torch.tensor(ranked["attribution"].abs().to_numpy()))
+    assert ranked["sign_agree"].between(0, 1).all() and ranked["sign_agree"].isin([0, 0.25, 0.5, 0.75, 1]).all()
+    assert (ranked["score"] == ranked["attribution"].abs()).all()
     assert ranked["attribution"].abs().max() > 0
     assert ranked.attrs["metric_pos"] != ranked.attrs["metric_neg"]  # the contrast moves the metric at all
 
 
 def test_attribution_equals_finite_differences(tiny_model, frames, ranked):
-    """d/dt of the metric with neuron i set to a⁻ + t·(a⁺ − a⁻) at t = 0 is the attribution; the
-    derivative along a uniform add is the sum of the gradient. Central differences in fp32 with h = 1e-2:
-    truncation O(h²·m''') and round-off ~1e-7/h, both below 1e-4 on this model (measured)."""
+    """The metric with neuron i set to a⁻ + t·(a⁺ − a⁻): its slope at t = 0 is the attribution; with
+    a uniform add e at every position, its slope is the gradient sum (averaged over both prompts).
+    fp32 central differences: the metric (~0.5) rounds at ~6e-8, so a difference quotient over 2h
+    carries ~1e-7/h of round-off. Along Δ (tiny model: |Δ| ~ 0.03, attributions ~1e-5) take h = 1,
+    where the truncation (third derivative along one neuron) measured < 1 %; the uniform add moves the
+    metric far more: h = 0.1, truncation measured < 0.1 %. Tolerance: round-off bound + 2 % / + 1 %."""
     obs = frames[0]
     per_frame = A.attribute(tiny_model, "speed", [obs]).set_index(["layer", "neuron"])
     pos, neg = A.contrast_prompts(A._task_of(obs))
     noise = A.frame_noise(tiny_model, 0)
-    top = ranked.head(3)[["layer", "neuron"]].values.tolist() + [[0, 5], [2, 77]]
-    h = 1e-2
-    for layer, i in top:
+    top = ranked.head(3)[["layer", "neuron"]].values.tolist()
+    for k, (layer, i) in enumerate(top + [[0, 5], [2, 77]]):
         name = f"vlm.L{layer}.mlp.act"
         a_pos = A._prefix_acts(tiny_model, A._with_task(obs, pos), [name])[name][:, i]
         a_neg = A._prefix_acts(tiny_model, A._with_task(obs, neg), [name])[name][:, i]
-        f = [metric_on(tiny_model, obs, neg, noise, [(name, set_neuron(i, a_neg + t * (a_pos - a_neg)))])
-             for t in (h, -h)]
-        fd = (f[0] - f[1]) / (2 * h)
         row = per_frame.loc[(layer, i)]
-        assert abs(fd - row["attribution"]) < 1e-4 + 2e-2 * abs(fd), (layer, i, fd, row["attribution"])
+        if k < len(top):  # elsewhere the attribution is at round-off level
+            h = 1.0
+            f = [metric_on(tiny_model, obs, neg, noise, [(name, set_neuron(i, a_neg + t * (a_pos - a_neg)))])
+                 for t in (h, -h)]
+            fd = (f[0] - f[1]) / (2 * h)
+            assert abs(row["attribution"]) > 1e-6
+            assert abs(fd - row["attribution"]) < 3e-7 + 2e-2 * abs(fd), (layer, i, fd, row["attribution"])
+        h = 0.1
         g = [sum(metric_on(tiny_model, obs, text, noise, [(name, set_neuron(i, a + e))]) for text, a in
                  ((pos, a_pos), (neg, a_neg))) / 2 for e in (h, -h)]
         fd_g = (g[0] - g[1]) / (2 * h)
-        assert abs(fd_g - row["grad"]) < 1e-4 + 2e-2 * abs(fd_g), (layer, i, fd_g, row["grad"])
+        assert abs(fd_g - row["grad"]) < 3e-6 + 1e-2 * abs(fd_g), (layer, i, fd_g, row["grad"])
 
 
 def test_add_steer_in_sign_direction_raises_the_metric(tiny_model, frames, ranked):
@@ -113,6 +120,14 @@ def test_actdiff_rank_is_the_mean_activation_difference(tiny_model, frames):
     assert df["attribution"].isna().all() and df["layer"].eq(1).all()
 
 
+def test_grad_rank_orders_by_steer_sensitivity(tiny_model, frames, ranked):
+    by_grad = A.attribute(tiny_model, "speed", frames, rank="grad")
+    assert (by_grad["score"] == by_grad["grad"].abs()).all() and by_grad["score"].is_monotonic_decreasing
+    top = by_grad.iloc[0]
+    same = ranked.set_index(["layer", "neuron"]).loc[(top["layer"], top["neuron"])]
+    assert same["sign"] == top["sign"] and same["grad"] == top["grad"]  # one pass, two orderings
+
+
 def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
     """An SAE latent's gradient sum is the slope of a real add-feature edit (error term kept)."""
     from sae_lens.saes.topk_sae import TopKSAE, TopKSAEConfig
@@ -127,13 +142,13 @@ def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
     rows = df[df["kind"] == "sae"]
     assert len(rows) == 32 and rows["feature"].notna().all()
     r = rows.reindex(rows["grad"].abs().sort_values(ascending=False).index).iloc[0]
-    obs, noise, h = frames[0], A.frame_noise(tiny_model, 0), 1e-2
+    obs, noise, h = frames[0], A.frame_noise(tiny_model, 0), 0.1
     slope = 0
     for text in A.contrast_prompts(A._task_of(obs)):
-        f = [metric_on(tiny_model, obs, text, noise, [("vlm.L1.resid_post", SaeEdit(sae, e, features=[int(r["feature"])]))])
-             for e in (h, -h)]
+        f = [metric_on(tiny_model, obs, text, noise,
+                       [("vlm.L1.resid_post", SaeEdit(sae, e, features=[int(r["feature"])]))]) for e in (h, -h)]
         slope += (f[0] - f[1]) / (2 * h) / 2
-    assert abs(slope - r["grad"]) < 1e-4 + 2e-2 * abs(slope)
+    assert abs(r["grad"]) > 1e-4 and abs(slope - r["grad"]) < 3e-6 + 1e-2 * abs(slope)  # as for neurons
 
 
 def test_patching_check_reports_correlations(tiny_model, frames, ranked):
@@ -157,7 +172,7 @@ def test_cli_json_and_table(capsys, tmp_path, tiny_smolvla_dir):
     assert code == 0
     d = json.loads(out)
     assert len(d["rows"]) == 5 and d["meta"]["n_frames"] == 2 and d["meta"]["metric"] == "gripper"
-    assert all({"kind", "layer", "neuron", "sign", "score", "act_diff"} <= set(r) for r in d["rows"])
+    assert all({"kind", "layer", "neuron", "sign", "score", "act_diff", "sign_agree"} <= set(r) for r in d["rows"])
     assert [r["score"] for r in d["rows"]] == sorted((r["score"] for r in d["rows"]), reverse=True)
     assert {"pearson", "spearman", "n_neurons"} <= set(d["check"]) and d["check"]["n_neurons"] == 6
     full = json.loads(out_file.read_text())

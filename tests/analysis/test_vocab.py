@@ -25,16 +25,25 @@ def test_project_all_matches_direct_on_tiny(tiny_weights, tmp_path, final_norm):
             np.testing.assert_allclose(proj.scores["neg"][layer, index], nv.numpy(), rtol=1e-5, atol=1e-5)
 
 
-def test_chunked_topk_exact_on_large_vocab():
-    """The threshold path (vocab > chunk) against a plain topk, including degenerate rows."""
+@pytest.mark.parametrize("vocab", [20000, 20003])  # whole blocks only; a partial last block
+def test_blocked_topk_exact_on_large_vocab(vocab):
+    """The block-max path (several row tiles) against a plain topk, including a degenerate row (all
+    scores equal) and exact ties (repeated unembedding rows): equal scores come lowest id first."""
     g = torch.Generator().manual_seed(0)
-    a, u = torch.randn(50, 16, generator=g), torch.randn(20000, 16, generator=g)
+    a, u = torch.randn(50, 16, generator=g), torch.randn(vocab, 16, generator=g)
+    u[vocab - 1], u[7000] = u[11], u[12000]  # ties, one of them in the last (partial) block
     a[3] = 0
-    pv, pi, nv, ni = V.topk_rows(a, u, 40, chunk=3000, sample=1000)
+    pv, pi, nv, ni = V.topk_rows(a, u, 40, rows=16, block=32)
     full = a @ u.T
-    torch.testing.assert_close(pv, full.topk(40, 1).values)
-    torch.testing.assert_close(nv, full.topk(40, 1, largest=False).values)
-    assert torch.equal(pi[4:], full.topk(40, 1).indices[4:])
+    for vals, ids, largest in ((pv, pi, True), (nv, ni, False)):
+        ref = full.topk(40, 1, largest=largest).values
+        assert torch.equal(vals, ref)
+        for r in range(len(a)):
+            if r == 3:  # all tied: which 40 is arbitrary (as for a plain topk), but 40 distinct ones
+                assert len(set(ids[r].tolist())) == 40
+                continue
+            order = sorted(range(vocab), key=lambda i: (-full[r, i].item() if largest else full[r, i].item(), i))
+            assert ids[r].tolist() == order[:40]
 
 
 def test_real_projection_matches_direct(real_weights, real_proj):

@@ -75,3 +75,38 @@ def test_bad_spec_reports_an_error_and_the_worker_lives_on(worker):
     assert "out of range" in out["error"]
     out, done = _submit(worker, spec_fn=lambda: "none", steps=2)
     assert done.wait(60) and out["error"] is None
+
+
+def test_side_jobs_run_between_steps_of_a_rollout_without_its_hooks(worker):
+    """A what-if preview during a rollout: it runs in the worker thread between two control steps, sees
+    the bare model (the live steer's hooks are off meanwhile), and only the latest request per key runs."""
+    ran, started = [], threading.Event()
+    release = threading.Event()
+
+    def on_step(rec, *a):
+        if rec["step"] == 2:
+            started.set()
+            assert release.wait(30)
+
+    out, done = _submit(worker, spec_fn=lambda: "clamp:L1:3@50", steps=12, seed=0, on_step=on_step)
+    assert started.wait(120)
+
+    def probe(tag):
+        def fn(w):
+            with w.model.run_with_cache(["vlm.L1.mlp.act"]) as cache:
+                w.model.run_prefix(w.observation())
+            return tag, threading.get_ident(), float(cache["vlm.L1.mlp.act"][-1][..., 3].abs().max()), w.sim.steps
+        return fn
+
+    got = threading.Event()
+    worker.side("probe", probe("old"), lambda r, e: ran.append(("old", r, e)))
+    worker.side("probe", probe("new"), lambda r, e: (ran.append(("new", r, e)), got.set()))
+    release.set()
+    assert got.wait(60) and done.wait(120)
+    assert [r[0] for r in ran] == ["new"]  # the superseded request never ran
+    _, (tag, thread, act, step), err = ran[0]
+    assert err is None and thread == worker.thread.ident and 3 <= step < 12  # mid-rollout, in the worker
+    assert act != 50.0  # the clamp to 50 was not applied to the side job's pass
+    ro, extras = out["result"]
+    assert out["error"] is None and len(ro.steps) == 12
+    assert extras["spec_history"] == [(0, "clamp:L1:3@50")]  # suspending did not log a spec change

@@ -44,11 +44,25 @@ def browser():
         b.close()
 
 
+VIEWPORT = {"width": 1400, "height": 900}  # a laptop screen: the three panel columns and the 3D view
+
+
+def _open_page(browser, dashboard, query: str = ""):
+    pg = browser.new_page(viewport=VIEWPORT)
+    pg.goto(f"http://127.0.0.1:{dashboard.server.get_port()}/{query}")
+    pg.get_by_role("button", name="run", exact=True).wait_for(timeout=60_000)
+    return pg
+
+
+@pytest.fixture
+def open_page(browser, dashboard):
+    """open_page(query="") -> another tab on the dashboard (the caller closes it)."""
+    return lambda query="": _open_page(browser, dashboard, query)
+
+
 @pytest.fixture
 def page(browser, dashboard):
-    pg = browser.new_page(viewport={"width": 1100, "height": 720})
-    pg.goto(f"http://127.0.0.1:{dashboard.server.get_port()}")
-    pg.get_by_role("tab", name="Steer").wait_for(timeout=60_000)
+    pg = _open_page(browser, dashboard)
     pg.set_default_timeout(90_000)  # SwiftShader: the first frames keep the page's main thread busy
     pg.locator("canvas").first.wait_for()
     yield pg

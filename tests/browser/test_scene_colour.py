@@ -29,7 +29,9 @@ def _agentview(sim):
     rot = d.cam_xmat[cam].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])  # MuJoCo looks down -z, y up
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, rot.ravel())
-    image = sim.frame()["observation.images.image"]
+    # LeRobot turns robosuite's (upside-down) render by 180°, so the policy image is the camera's view
+    # mirrored left-right; mirror it back to compare with a render from the camera's true pose.
+    image = np.fliplr(sim.frame()["observation.images.image"])
     return d.cam_xpos[cam].copy(), q, np.deg2rad(float(m.cam_fovy[cam])), image
 
 
@@ -62,7 +64,11 @@ def test_3d_view_matches_the_policy_camera(page, dashboard):
     Image.fromarray(view[..., :3]).save(ARTIFACTS / "scene_colour_view.png")
     Image.fromarray(policy).resize((256, 256)).save(ARTIFACTS / "scene_colour_policy.png")
 
+    both = np.concatenate([view[..., :3], np.asarray(Image.fromarray(policy).resize((256, 256)))], axis=1)
+    Image.fromarray(both).save(ARTIFACTS / "scene_colour_side_by_side.png")  # for a person to look at
     a, b = _cells(view), _cells(policy)
+    print("cells: view mean", a.mean(0).round(1), "policy mean", b.mean(0).round(1),
+          "median diff", np.median(np.abs(a - b).mean(axis=1)).round(1))
     lum_a = a.mean(axis=1)
     # Not uniformly dark (the bug: every object black): the view is bright and has contrast.
     assert lum_a.mean() > 60 and lum_a.std() > 8, (lum_a.mean(), lum_a.std())

@@ -82,3 +82,15 @@ def test_cli_rejects_an_unknown_table(tmp_path, capsys):
 
     assert main(["reproduce", "--only", "fig9", "--out", str(tmp_path)]) == 2
     assert "no such table" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_quick_sweep_is_a_subset_of_the_full_one(tmp_path):
+    from core.experiments.reproduce import _quick_sweep
+    from core.experiments.sweep import load_sweep
+    from core.paths import REPO
+
+    table = {"sweep": "assets/sweeps/embedded_eval.yaml", "inits": 2}
+    quick = {j.rollout_id: j for j in load_sweep(_quick_sweep(table, tmp_path))}
+    full = {j.rollout_id for j in load_sweep(REPO / table["sweep"])}
+    assert len(quick) == 5 * 2 and set(quick) <= full  # same ids: a quick rerun can resume into a full one
+    assert {j.init for j in quick.values()} == {0, 1}

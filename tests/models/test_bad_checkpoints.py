@@ -3,16 +3,12 @@ a non-zero exit, no traceback, nothing written."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import socket
-import subprocess
-import sys
 
 import pytest
 
 from core.cli import main
-from core.paths import REPO
 from modeltest_helpers import small_sae
 
 
@@ -62,11 +58,10 @@ def test_corrupt_weights_file(capsys, request, kind, tmp_path):
     assert f"corrupt weights file {root / 'model.safetensors'}" in err and not out.exists()
 
 
-def test_corrupt_config_and_processor_state(capsys, smolvla_copy):
-    state = next(smolvla_copy.glob("policy_postprocessor_step_*.safetensors"), None)
-    if state is not None:
-        corrupt(state)
-        assert f"corrupt processor state file {state}" in one_line_error(capsys, ["info", "--model", str(smolvla_copy)])
+def test_corrupt_config_and_processor_config(capsys, smolvla_copy):
+    (smolvla_copy / "policy_preprocessor.json").write_text("")
+    err = one_line_error(capsys, ["info", "--model", str(smolvla_copy)])
+    assert f"corrupt processor config {smolvla_copy / 'policy_preprocessor.json'}" in err
     (smolvla_copy / "config.json").write_text('{"type": "smolvla", ')
     assert f"corrupt config {smolvla_copy / 'config.json'}" in one_line_error(capsys, ["info", "--model", str(smolvla_copy)])
 
@@ -97,6 +92,10 @@ def test_corrupt_steering_vector(capsys, tiny_llama_vla_dir, tmp_path):
     err = one_line_error(capsys, ["sae", "coact", "--model", str(tiny_llama_vla_dir), "--n", "1", "--html", str(out),
                                   "--spec", f"sae:L1:v={vec}@4[sae={sae_dir}]"])
     assert f"corrupt steering vector file {vec}" in err and not out.exists()
+    steps = tmp_path / "steps.parquet"  # a rollout checks its steers before it builds the sim
+    err = one_line_error(capsys, ["rollout", "--model", str(tiny_llama_vla_dir), "--out", str(steps),
+                                  "--steer", f"sae:L1:v={vec}@4[sae={sae_dir}]"])
+    assert f"corrupt steering vector file {vec}" in err and not steps.exists()
 
 
 def test_dashboard_port_in_use(capsys):
@@ -108,17 +107,12 @@ def test_dashboard_port_in_use(capsys):
     assert f"--port {port}: cannot serve on 127.0.0.1:{port}" in err
 
 
-@pytest.mark.parametrize("model, message", [
-    ("nobody/no-such-policy", "cannot download 'nobody/no-such-policy': no network"),
-    (None, "corrupt weights file"),
-])
-def test_the_command_line_prints_one_line(smolvla_copy, model, message):
-    """The installed entry point end to end, offline: exit code 2, one stderr line, no traceback."""
-    if model is None:
-        corrupt(smolvla_copy / "model.safetensors")
-        model = str(smolvla_copy)
-    env = dict(os.environ, HF_HUB_OFFLINE="1", OMP_NUM_THREADS="1")
-    p = subprocess.run([sys.executable, "-m", "core", "rollout", "--model", model, "--steps", "2"], cwd=REPO,
-                       env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 2 and p.stdout == ""
-    assert p.stderr.strip().splitlines() == [p.stderr.strip()] and message in p.stderr, p.stderr
+def test_hub_id_offline(capsys, monkeypatch):
+    """An owner/name that is no local dir goes to the hub through LeRobot's loader; offline (what
+    HF_HUB_OFFLINE=1 sets) that is one line too, none of huggingface_hub's retry warnings."""
+    from huggingface_hub import constants
+
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)
+    out = one_line_error(capsys, ["rollout", "--model", "nobody/no-such-policy", "--steps", "2"])
+    assert out == ("vlalens rollout: error: cannot download 'nobody/no-such-policy': no network (or HF_HUB_OFFLINE "
+                   "is set) and not in the local hub cache (nor a local directory)")

@@ -40,12 +40,13 @@ def test_step_window_gates_the_edit(tiny_model):
     base = cached_act(m, obs)
     with apply_steers(m, "clamp:L1:3@9[steps=5-10]"):
         with m.run_with_cache(["vlm.L1.mlp.act"]) as cache:
-            for step in (0, 5):
+            for step in (4, 5, 10, 11):  # the range is inclusive: steps 5..10
                 m.reset()
                 torch.manual_seed(0)
                 m.select_action(obs, step=step)
-    assert torch.equal(cache["vlm.L1.mlp.act"][0], base)
-    assert torch.all(cache["vlm.L1.mlp.act"][1][..., 3] == 9)
+    acts = cache["vlm.L1.mlp.act"]
+    assert torch.equal(acts[0], base) and torch.equal(acts[3], base)
+    assert torch.all(acts[1][..., 3] == 9) and torch.all(acts[2][..., 3] == 9)
 
 
 def test_random_draws_are_seeded_distinct_and_matched(tiny_model):

@@ -57,7 +57,7 @@ def load_llama_vla(path: str | Path, device: str = "cpu", name: str | None = Non
     from safetensors.torch import load_file
     from transformers import AutoTokenizer, LlamaForCausalLM
 
-    from core.files import LoadError, check_safetensors, check_weight_files, existing_dir, read_json
+    from core.files import LoadError, check_safetensors, check_weight_files, existing_dir, first_line, read_json
     from core.models.llama_vla.actions import ActionBins
     from core.models.llama_vla.model import CAMERA, PROMPT, ConvStem, LlamaVLA
 
@@ -84,7 +84,6 @@ def load_llama_vla(path: str | Path, device: str = "cpu", name: str | None = Non
     try:
         vision.load_state_dict(load_file(str(root / "vision.safetensors")))
     except RuntimeError as e:
-        raise LoadError(f"corrupt vision weights file {root / 'vision.safetensors'}: "
-                        f"{str(e).splitlines()[0]}") from None
+        raise LoadError(f"corrupt vision weights file {root / 'vision.safetensors'}: {first_line(e)}") from None
     return LlamaVLA(lm, tokenizer, bins, vision, image_size=image_size, camera=meta.get("camera", CAMERA),
                     prompt=meta.get("prompt", PROMPT), name=name or meta.get("name") or root.name, device=device)

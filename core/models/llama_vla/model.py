@@ -68,7 +68,8 @@ class LlamaVLA(HookRegistry):
         self.info = ModelInfo(name=name, n_vlm_layers=len(self._layers["vlm"]), n_expert_layers=0,
                               d_model=cfg.hidden_size, d_mlp=cfg.intermediate_size, d_expert=0, d_expert_mlp=0,
                               vocab_size=cfg.vocab_size, chunk_size=1, n_action_steps=1, cameras=(camera,),
-                              state_dim=0, action_dim=bins.action_dim, image_size=image_size)
+                              state_dim=0, action_dim=bins.action_dim, image_size=image_size,
+                              last_vlm_layer_inert=False)
         self._install()
 
     def _install(self) -> None:

@@ -1,0 +1,139 @@
+"""`vlalens compare`, `vlalens multiplier-sweep`, `vlalens export`: the dashboard's experiments from the
+command line (core.experiments.compare / .export)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+
+
+def _episode_args(p) -> None:
+    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
+    p.add_argument("--device", default=None)
+    p.add_argument("--suite", default=None, help="LIBERO suite (default from assets/embedded_task.json)")
+    p.add_argument("--task", type=int, default=None)
+    p.add_argument("--init", type=int, default=0, help="init state index")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=100, help="control steps per rollout (stops early on success)")
+    p.add_argument("--instruction", default=None, help="override the task's instruction")
+    p.add_argument("--out", default=None, help="results dir to add the rollouts to (read by report / export)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as sweep workers)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="baseline vs steered rollout from one seed and init; prints both and the deltas")
+    p.add_argument("--steer", action="append", required=True, metavar="SPEC",
+                   help="steering spec, repeatable (joined with ';'): clamp:L25:1187@5, sae:L16:v=open_close@4")
+    _episode_args(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("multiplier-sweep", help="one spec with its α scaled by each multiplier, plus the baseline")
+    p.add_argument("--steer", action="append", required=True, metavar="SPEC")
+    p.add_argument("--multipliers", default="0,0.5,1,2", help="comma-separated α multipliers (default 0,0.5,1,2)")
+    _episode_args(p)
+    p.set_defaults(func=cmd_multiplier_sweep)
+
+    p = sub.add_parser("export", help="rollouts of a results dir: parquet, manifest.json, GIF + MP4 of the policy view")
+    p.add_argument("dir", help="results dir (vlalens sweep / compare --out / the dashboard's)")
+    p.add_argument("--rollout", default=None, metavar="ID", help="only this rollout (and its compare pair's video)")
+    p.add_argument("--out", required=True, help="folder to write the exports into")
+    p.add_argument("--stride", type=int, default=2, help="render every N-th step (default 2: 10 fps video)")
+    p.add_argument("--size", type=int, default=128, help="camera size in px (default 128: the embedded policy's)")
+    p.set_defaults(func=cmd_export)
+
+
+def _setup(args):
+    """Parse the spec, load model and sim (slow loads after the cheap checks)."""
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    import torch
+
+    from core.cli.rollout import default_task
+    from core.steering.spec import format_spec, parse_spec
+
+    spec = format_spec(parse_spec(";".join(args.steer)))  # a bad spec fails before the slow loads
+    if args.threads < 1:
+        raise ValueError(f"--threads={args.threads} is invalid: expected an int >= 1")
+    if args.steps < 1:
+        raise ValueError(f"--steps={args.steps} is invalid: expected an int >= 1")
+    torch.set_num_threads(args.threads)
+    d = default_task()
+    suite = args.suite or d["suite"]
+    task = d["task"] if args.task is None else args.task
+    instruction = args.instruction if args.instruction is not None else (
+        d["instruction"] if (suite, task) == (d["suite"], d["task"]) else None)
+    from core.models import load_model
+    from core.sim.libero import policy_sim
+
+    model = load_model(args.model, device=args.device)
+    sim = policy_sim(model.info, suite, task, args.init, seed=args.seed, max_steps=min(args.steps, 990))
+    return spec, model, sim, instruction
+
+
+def _fmt(v) -> str:
+    return "–" if v is None else (f"{v:+.4g}" if isinstance(v, float) else str(v))
+
+
+def cmd_compare(args) -> int:
+    from core.experiments.compare import METRICS, compare
+
+    with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it clean
+        spec, model, sim, instruction = _setup(args)
+        try:
+            cmp = compare(model, sim, spec, init=args.init, seed=args.seed, steps=args.steps,
+                          instruction=instruction, out=args.out)
+        finally:
+            sim.close()
+    s = cmp.summary()
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    print(f"compare {s['spec']} · {s['suite']} task {s['task']} init {s['init']} seed {s['seed']} · "
+          f"{s['steps']} steps")
+    print(f"{'metric':>12} {'baseline':>10} {'steered':>10} {'delta':>10}")
+    for k in METRICS:
+        b, st = s["baseline"][k], s["steered"][k]
+        print(f"{k:>12} {str(b if not isinstance(b, float) else f'{b:.4g}'):>10} "
+              f"{str(st if not isinstance(st, float) else f'{st:.4g}'):>10} {_fmt(s['deltas'][k]):>10}")
+    if args.out:
+        print(f"rollouts {s['baseline_id']} (baseline), {s['steered_id']} (steered) in {args.out}")
+    return 0
+
+
+def cmd_multiplier_sweep(args) -> int:
+    from core.experiments.compare import multiplier_sweep
+
+    try:
+        mults = [float(x) for x in args.multipliers.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--multipliers={args.multipliers!r} is invalid: expected numbers like 0,0.5,1,2") from None
+    with contextlib.redirect_stdout(sys.stderr):
+        spec, model, sim, instruction = _setup(args)
+        try:
+            res = multiplier_sweep(model, sim, spec, mults, init=args.init, seed=args.seed, steps=args.steps,
+                                   instruction=instruction, out=args.out)
+        finally:
+            sim.close()
+    table = res.table()
+    if args.json:
+        print(json.dumps(dict(spec=res.spec, ran=res.ran, rows=table)))
+        return 0
+    for r in table:
+        m = "baseline" if r["multiplier"] is None else f"×{r['multiplier']:g}"
+        cells = " ".join(f"{k} {_fmt(v)} ({_fmt(r['deltas'][k])})" for k, v in r["metrics"].items())
+        print(f"{m:>9} {r['spec']:<32} {cells}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from core.experiments.export import export_results
+
+    if args.size < 32:
+        raise ValueError(f"--size={args.size} is invalid: expected an int >= 32")
+    with contextlib.redirect_stdout(sys.stderr):
+        paths = export_results(args.dir, args.out, rollout=args.rollout, stride=args.stride, image_size=args.size)
+    print(json.dumps({"exported": [str(p) for p in paths]}))
+    return 0

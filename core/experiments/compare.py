@@ -1,0 +1,248 @@
+"""Two small experiments the CLI, the dashboard and the tests share, both written into a ResultStore
+(the same rows as `vlalens sweep`, so `vlalens report` and `vlalens export` read them like any sweep):
+
+- compare: the unsteered baseline, then the steered rollout, from the same seed and init state;
+  the metric deltas are steered − baseline. A pair is listed in DIR/compare.json for `vlalens export`
+  (one side-by-side video per pair).
+- the α-multiplier sweep: one spec with every α scaled by each multiplier (the dashboard's global ×),
+  plus the baseline; rows have condition "multiplier" and the multiplier in the `alpha` column (the
+  exact scaled spec is in `spec`), so the report's open/closed-ratio figure is ratio vs multiplier.
+
+Both take `run(spec, rollout_id) -> Rollout` to run one rollout: by default `run_rollout` on the
+given sim in this thread; the dashboard passes its own (live poses to the 3D view) and calls these
+from its worker thread. Rollout ids hash what defines a rollout, as in sweeps: rerunning into the
+same dir skips rollouts already there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from core.experiments.store import ResultStore, code_version
+from core.experiments.sweep import rollout_id
+
+METRICS = ("mean_disp", "max_height", "open_ratio", "success", "steps")
+MULTIPLIERS = (0.0, 0.5, 1.0, 2.0)
+PAIRS_FILE = "compare.json"
+
+
+def scale_spec(spec: str, multiplier: float) -> str:
+    """`spec` with every α times `multiplier` (steers without one, e.g. prompts, unchanged)."""
+    from core.steering.spec import format_spec, parse_spec
+
+    if not isinstance(multiplier, (int, float)) or isinstance(multiplier, bool) or not math.isfinite(multiplier):
+        raise ValueError(f"multiplier={multiplier!r} is invalid: expected a finite number")
+    return format_spec([s.scaled(float(multiplier)) for s in parse_spec(spec)])
+
+
+def metric_deltas(base: dict, steered: dict, keys=METRICS) -> dict:
+    """steered − baseline per metric; None where either is missing or the difference is not finite
+    (open_ratio is inf when the gripper never closed)."""
+    out = {}
+    for k in keys:
+        try:
+            d = float(steered[k]) - float(base[k])
+        except (KeyError, TypeError, ValueError):
+            d = None
+        out[k] = d if d is not None and math.isfinite(d) else None
+    return out
+
+
+def jsonable(metrics: dict) -> dict:
+    """Metrics as JSON values: numpy scalars to Python, inf/nan to None (JSON has neither)."""
+    out = {}
+    for k, v in metrics.items():
+        if hasattr(v, "item"):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        out[k] = v
+    return out
+
+
+@dataclass
+class Episode:
+    """What a compare or a sweep holds fixed: the task, the init state, the seed, the horizon."""
+
+    model: str
+    suite: str
+    task: int
+    init: int
+    seed: int = 0
+    steps: int = 100
+    instruction: str | None = None
+
+    def rollout_id(self, spec: str, condition: str) -> str:
+        return rollout_id(model=self.model, suite=self.suite, task=self.task, init=self.init, seed=self.seed,
+                          spec=spec, condition=condition, horizon=self.steps, instruction=self.instruction)
+
+
+@dataclass
+class Comparison:
+    spec: str
+    episode: Episode
+    base: object  # Rollout (None when read back from a store without rerunning)
+    steered: object
+    base_metrics: dict = field(default_factory=dict)
+    steered_metrics: dict = field(default_factory=dict)
+    ids: tuple[str, str] = ("", "")
+
+    @property
+    def deltas(self) -> dict:
+        return metric_deltas(self.base_metrics, self.steered_metrics)
+
+    def summary(self) -> dict:
+        """JSON-ready: the episode, both metric sets and the deltas (what `vlalens compare --json` prints)."""
+        e = self.episode
+        return dict(spec=self.spec, model=e.model, suite=e.suite, task=e.task, init=e.init, seed=e.seed,
+                    steps=e.steps, baseline_id=self.ids[0], steered_id=self.ids[1],
+                    baseline=jsonable({k: self.base_metrics.get(k) for k in METRICS}),
+                    steered=jsonable({k: self.steered_metrics.get(k) for k in METRICS}), deltas=self.deltas)
+
+
+def episode_of(model, sim, init: int | None = None, seed: int = 0, steps: int = 100,
+               instruction: str | None = None) -> Episode:
+    return Episode(model.info.name, sim.suite, int(sim.task), int(sim.init if init is None else init), int(seed),
+                   int(steps), instruction)
+
+
+def _runner(model, sim, ep: Episode, record_poses: bool) -> Callable:
+    from core.experiments.rollout import run_rollout
+
+    def run(spec: str, rid: str):
+        return run_rollout(model, sim, spec, steps=ep.steps, instruction=ep.instruction, seed=ep.seed, init=ep.init,
+                           record_poses=record_poses, rollout_id=rid)
+    return run
+
+
+def rollout_row(ro, ep: Episode, condition: str, alpha: float | None = None) -> dict:
+    """A results row (store.ROW_COLUMNS) for a finished rollout, as `vlalens sweep` writes it."""
+    m = ro.metrics
+    row = dict(rollout_id=ro.rollout_id, model=ep.model, suite=ep.suite, task=ep.task, init=ep.init, seed=ep.seed,
+               instruction=ro.instruction, spec=ro.spec, alpha=alpha, condition=condition, control=None, draw=None,
+               error=None, code_version=code_version(), fired=json.dumps(ro.fired, sort_keys=True),
+               **{k: m[k] for k in ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
+                                    "closed_steps", "wall_s")})
+    row.update(getattr(ro, "provenance", None) or {})
+    if getattr(ro, "resolved", None):
+        row["resolved"] = ro.resolved
+    return row
+
+
+def _check_stopped(ro, what: str) -> None:
+    if getattr(ro, "stopped", False):
+        from core.models.hooked import RolloutStopped
+
+        raise RolloutStopped(f"{what} was stopped; nothing more was run")
+
+
+def _write_pair(root: Path, entry: dict) -> None:
+    path = root / PAIRS_FILE
+    pairs = json.loads(path.read_text())["pairs"] if path.exists() else []
+    pairs = [p for p in pairs if p["steered"] != entry["steered"]] + [entry]
+    tmp = root / f".{PAIRS_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps({"pairs": pairs}, indent=2))
+    os.replace(tmp, path)
+
+
+def read_pairs(results_dir: str | Path) -> list[dict]:
+    """The compare pairs recorded in a results dir: [{baseline, steered, spec, init, seed}]."""
+    path = Path(results_dir) / PAIRS_FILE
+    return json.loads(path.read_text())["pairs"] if path.exists() else []
+
+
+def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps: int = 100,
+            instruction: str | None = None, out: str | Path | None = None, run: Callable | None = None,
+            record_poses: bool = True) -> Comparison:
+    """Baseline (no steering) then `spec`, same sim, init state and seed. With `out`, both rollouts go
+    into that ResultStore (conditions "baseline" and "steered") and the pair into its compare.json."""
+    from core.steering.spec import format_spec, parse_spec
+
+    spec = format_spec(parse_spec(spec))  # canonical, and a bad spec fails before anything runs
+    if spec == "none":
+        raise ValueError("spec='none': compare needs a steer to compare with the baseline")
+    ep = episode_of(model, sim, init, seed, steps, instruction)
+    run = run or _runner(model, sim, ep, record_poses)
+    store = ResultStore(out) if out is not None else None
+    ids = (ep.rollout_id("none", "baseline"), ep.rollout_id(spec, "steered"))
+    base = run("none", ids[0])
+    _check_stopped(base, "the baseline")
+    steered = run(spec, ids[1])
+    _check_stopped(steered, "the steered rollout")
+    cmp = Comparison(spec, ep, base, steered, dict(base.metrics), dict(steered.metrics), ids)
+    if store is not None:
+        for ro, cond in ((base, "baseline"), (steered, "steered")):
+            store.write(rollout_row(ro, ep, cond), ro.steps, ro.poses)
+        store.compact()
+        _write_pair(store.root, dict(baseline=ids[0], steered=ids[1], spec=spec, init=ep.init, seed=ep.seed))
+    return cmp
+
+
+@dataclass
+class SweepResult:
+    spec: str
+    episode: Episode
+    rows: list[dict]  # results rows: the baseline first, then one per multiplier
+    ran: int = 0  # rollouts run (the others were already in the store)
+
+    def table(self) -> list[dict]:
+        """One entry per row: multiplier (None = baseline), spec, metrics, deltas vs the baseline."""
+        base = self.rows[0]
+        return [dict(multiplier=_multiplier(r["alpha"]), spec=r["spec"], metrics=jsonable({k: r[k] for k in METRICS}),
+                     deltas=metric_deltas(base, r)) for r in self.rows]
+
+
+def _multiplier(alpha) -> float | None:
+    try:
+        x = float(alpha)
+    except (TypeError, ValueError):
+        return None
+    return None if math.isnan(x) else x
+
+
+def multiplier_sweep(model, sim, spec: str, multipliers=MULTIPLIERS, init: int | None = None, seed: int = 0,
+                     steps: int = 100, instruction: str | None = None, out: str | Path | None = None,
+                     run: Callable | None = None, on_row: Callable | None = None,
+                     record_poses: bool = True) -> SweepResult:
+    """The baseline, then `spec` with its α scaled by each multiplier, same init and seed. Rows go
+    into the ResultStore at `out` as they finish (a rerun skips those already there); `on_row(row)`
+    after each."""
+    from core.steering.spec import format_spec, parse_spec
+
+    spec = format_spec(parse_spec(spec))
+    mults = list(multipliers)
+    if not mults or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in mults):
+        raise ValueError(f"multipliers={multipliers!r} is invalid: expected a non-empty list of finite numbers")
+    if len(set(mults)) != len(mults):
+        raise ValueError(f"multipliers={multipliers!r}: each multiplier may appear once")
+    cells = [("baseline", "none", None)] + [("multiplier", scale_spec(spec, x), float(x)) for x in mults]
+    ep = episode_of(model, sim, init, seed, steps, instruction)
+    run = run or _runner(model, sim, ep, record_poses)
+    store = ResultStore(out) if out is not None else None
+    have = {}
+    if store is not None and (df := store.rollouts()) is not None:
+        ok = df[df["error"].isna()]
+        have = {r["rollout_id"]: r for r in ok.to_dict("records")}
+    rows, ran = [], 0
+    for cond, cell_spec, alpha in cells:
+        rid = ep.rollout_id(cell_spec, cond if alpha is None else f"{cond}x{alpha:g}")
+        if rid in have:
+            row = have[rid]
+        else:
+            ro = run(cell_spec, rid)
+            _check_stopped(ro, f"the sweep's {cell_spec} rollout")
+            row = rollout_row(ro, ep, cond, alpha)
+            ran += 1
+            if store is not None:
+                store.write(row, ro.steps, ro.poses)
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
+    if store is not None:
+        store.compact()
+    return SweepResult(spec, ep, rows, ran)
