@@ -38,19 +38,20 @@ class SceneView:
     def _light(self) -> None:
         """Lights close to what the policy camera sees. LIBERO lights its scene dimly (a headlight of
         ambient 0.1 / diffuse 0.4 and two spot lights), and viser's default lights plus its environment
-        map show the same textures far brighter (floor ≈ 222/255 against the policy image's ≈ 103).
-        These settings were chosen by rendering the agentview pose in headless Chromium: floor and
-        objects then come out at ≈ 120 against 103 (tests/browser/test_scene_colour.py)."""
+        map show the same textures far brighter (mean ≈ 222/255 against the policy image's ≈ 103).
+        Chosen by rendering the agentview pose in headless Chromium: with these the mean is ≈ 120
+        (tests/browser/test_scene_colour.py)."""
         sc = self.server.scene
         sc.add_light_ambient("/lights/ambient", intensity=1.0)
         sc.add_light_directional("/lights/sun", intensity=2.0)
 
         def dim(scene) -> None:
-            scene.configure_environment_map(environment_intensity=0.3)
+            # No environment map at all: measured, a lowered environment_intensity did not reach a tab
+            # that connected later (floor ≈ 175/255), hdri=None did (≈ 126).
+            scene.configure_environment_map(hdri=None)
             scene.configure_default_lights(enabled=False)
 
         dim(sc)
-        # Measured: a tab that connects later still got viser's defaults, so each tab is told again.
         self.server.on_client_connect(lambda client: dim(client.scene))
 
     # -- building ---------------------------------------------------------------------------------

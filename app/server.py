@@ -118,7 +118,7 @@ class Dashboard:
         self.camera.show(instruction=sim.instruction)
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
         self._previewed = None
-        self.worker.side("warm-sae", _warm_sae)  # the first SAE load takes seconds: not on the first α move
+        self.worker.side("warm", _warm)  # seconds of first-use work, done while idle (see _warm)
         self.preview()
 
     def _on_sim(self, sim) -> None:
@@ -387,10 +387,15 @@ class Dashboard:
         self.server.stop()
 
 
-def _warm_sae(worker) -> None:
+def _warm(worker) -> None:
+    """First-use costs paid while the worker is idle after a load, not on the first α move or at the end
+    of the first rollout (where a stop would wait for it): the default SAE's load and the provenance
+    hashes of the weights every rollout records (cached per file)."""
+    from core.experiments.provenance import provenance
     from core.sae.intervene import steer_sae
     from core.steering.spec import SaeSteer
 
+    provenance(worker.model, [])
     try:
         steer_sae(SaeSteer(layer=16, alpha=0.0))
     except (FileNotFoundError, OSError, ValueError):

@@ -87,21 +87,24 @@ def main() -> None:
         print(f"built in {time.perf_counter() - t:.0f} s: {n_params / 1e6:.0f}M parameters, {args.cameras} camera(s), "
               f"chunk {cfg.chunk_size}, {cfg.num_steps} denoising steps, {cfg.num_vlm_layers} VLM layers kept")
         obs = model.example_observation("pick up the alphabet soup and place it in the basket")
-        times = []
+        times, cpu = [], []
         for i in range(args.chunks):
             model.reset()
             torch.manual_seed(i)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             model.select_action(obs)
             times.append(time.perf_counter() - t)
-            print(f"chunk {i}: {times[-1]:.1f} s (load average {os.getloadavg()[0]:.1f})", flush=True)
+            cpu.append(time.process_time() - c)  # what the chunk costs on an idle core, near enough
+            print(f"chunk {i}: {times[-1]:.1f} s wall, {cpu[-1]:.1f} CPU-s (load average {os.getloadavg()[0]:.1f})",
+                  flush=True)
         t = time.perf_counter()
         for _ in range(5):
             model.select_action(obs)
         queued = (time.perf_counter() - t) / 5
-    best = min(times[1:] or times)
-    print(f"new chunk: {best:.1f} s (best after the first), queued action {1e3 * queued:.1f} ms; "
-          f"per control step at {cfg.n_action_steps} executed actions per chunk: {best / cfg.n_action_steps:.2f} s")
+    best, best_cpu = min(times[1:] or times), min(cpu[1:] or cpu)
+    print(f"new chunk: {best:.1f} s wall, {best_cpu:.1f} CPU-s (best after the first), queued action "
+          f"{1e3 * queued:.1f} ms; per control step at {cfg.n_action_steps} executed actions per chunk: "
+          f"{best_cpu / cfg.n_action_steps:.2f} CPU-s")
 
 
 if __name__ == "__main__":

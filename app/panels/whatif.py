@@ -42,7 +42,7 @@ class WhatIfView:
                 self.server.scene.add_line_segments(f"{self.root}/{name}/line", _segments(path), color,
                                                     thickness=3.0, thickness_units="screen")
                 self.server.scene.add_point_cloud(f"{self.root}/{name}/grip", path[1:], gripper_colors(grip),
-                                                  point_size=0.012, point_shape="circle")
+                                                  point_size=0.007, point_shape="circle")
         self.drawn += 1
         self.last, self.last_latency_s = (res, step), latency_s
         step_txt = "" if step is None else f" at step {step}"

@@ -3,7 +3,7 @@
 # neuron effect can be measured against the language effect. 10 init states per cell, horizon 400
 # (slow runs can finish). Signs: clamp writes sign*alpha, so alpha > 0 pushes each neuron towards
 # the concept side of its value vector ("fast"), alpha < 0 away from it.
-# Cost: 190 rollouts of <= 400 steps. Run: vlalens sweep assets/sweeps/embedded_speed_study.yaml --out DIR
+# Cost: 160 rollouts of <= 400 steps. Run: vlalens sweep assets/sweeps/embedded_speed_study.yaml --out DIR
 # The concept steps read the value-vector projection, cached on disk after the first
 # `vlalens neurons --concept fast` (build it once before the sweep, or every worker builds it).
 name: embedded_speed_study
@@ -12,7 +12,7 @@ horizon: 400
 seeds: [0]
 tasks:
   - {suite: libero_object, task: 0, inits: 10}
-alphas: [-10, -5, 5, 10]
+alphas: [-10, 5, 10]
 record_poses: false
 conditions:
   - {name: baseline}

@@ -40,6 +40,7 @@ from __future__ import annotations
 import json
 import random
 import sys
+import threading
 import time
 from typing import Callable
 
@@ -170,8 +171,6 @@ def gather_frames(model, n: int, dataset=None, seed: int = 0, synthetic: bool = 
 def _rollout_frames(model, n: int, task: dict, seed: int, log) -> list[dict]:
     from core.experiments.rollout import run_rollout
     from core.sim.libero import policy_sim
-
-    import threading
 
     steps = FRAME_EVERY * FRAMES_PER_ROLLOUT
     frames: list[dict] = []

@@ -73,6 +73,11 @@ def _setup(args):
     return spec, model, sim, instruction
 
 
+def _value(v) -> str:
+    """A metric for the table: – where it is not a number (open_ratio is ∞ when the gripper never closed)."""
+    return "–" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+
 def _fmt(v) -> str:
     return "–" if v is None else (f"{v:+.4g}" if isinstance(v, float) else str(v))
 
@@ -95,9 +100,8 @@ def cmd_compare(args) -> int:
           f"{s['steps']} steps")
     print(f"{'metric':>12} {'baseline':>10} {'steered':>10} {'delta':>10}")
     for k in METRICS:
-        b, st = s["baseline"][k], s["steered"][k]
-        print(f"{k:>12} {str(b if not isinstance(b, float) else f'{b:.4g}'):>10} "
-              f"{str(st if not isinstance(st, float) else f'{st:.4g}'):>10} {_fmt(s['deltas'][k]):>10}")
+        b, st = (_value(s[side][k]) for side in ("baseline", "steered"))
+        print(f"{k:>12} {b:>10} {st:>10} {_fmt(s['deltas'][k]):>10}")
     if args.out:
         print(f"rollouts {s['baseline_id']} (baseline), {s['steered_id']} (steered) in {args.out}")
     return 0

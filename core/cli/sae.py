@@ -137,9 +137,9 @@ def cmd_coact(args) -> int:
     from core.sae.coactivation import coactivation_figure, coactivation_table, disentangle_report, intended_of
     from core.sae.collect import instructions, observations_for, policy_residuals
     from core.sae.intervene import sae_hooks
-    from core.steering.spec import SaeSteer, parse_spec
+    from core.steering.spec import parse_spec
 
-    steers = [s for s in parse_spec(args.spec) if isinstance(s, SaeSteer)]
+    steers = [s for s in parse_spec(args.spec) if s.kind == "sae"]
     if len(steers) != 1:
         raise ValueError(f"--spec must hold exactly one sae: steer, got {args.spec!r}")
     model = load_model(args.model)

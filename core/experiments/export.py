@@ -181,12 +181,14 @@ def export_results(results_dir: str | Path, out: str | Path, rollout: str | None
             frames[rid] = render_policy_view(s, sdf, int(row["init"]), int(row["seed"]), stride)
             poses_path = Path(results_dir) / "poses" / f"{rid}.parquet"
             poses = pd.read_parquet(poses_path) if poses_path.exists() else None
-            manifest = dict(source=str(results_dir), **{k: v for k, v in row.items() if k != "rollout_id"},
+            prov = _provenance_fields()
+            manifest = dict(source=str(results_dir),
+                            **{k: v for k, v in row.items() if k != "rollout_id" and k not in prov},
                             metrics=jsonable({k: row.get(k) for k in ("mean_disp", "max_height", "open_ratio",
                                                                       "success", "steps")}),
                             frames_note=f"policy camera re-rendered from recorded qpos: initial state, then every "
                                         f"{stride} step(s)",
-                            provenance={k: row[k] for k in _provenance_fields() if k in row})
+                            provenance={k: row[k] for k in prov if k in row})
             written.append(export_rollout(out, rid, sdf, poses, manifest, frames[rid], fps))
         for p in pairs:
             if p["baseline"] in frames and p["steered"] in frames:

@@ -347,7 +347,7 @@ def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: st
     for; it starts wherever the cluster has a free CPU, and only then gets jobs. Results are written by
     this process only (`finish`), so every rollout lands in the store exactly once."""
     import ray
-    from ray.exceptions import ObjectLostError, RayActorError, RayError, WorkerCrashedError
+    from ray.exceptions import ObjectLostError, OutOfMemoryError, RayActorError, RayError, WorkerCrashedError
 
     started = not ray.is_initialized()
     if started:
@@ -355,7 +355,8 @@ def _run_ray(todo: list[Job], workers: int, ray_address: str | None, version: st
         kw = dict(address=ray_address) if ray_address else dict(address="local", num_cpus=workers,
                                                                  include_dashboard=False)
         ray.init(log_to_driver=False, configure_logging=False, **kw)
-    lost = (RayActorError, ObjectLostError, WorkerCrashedError)  # the worker is gone, not the rollout bad
+    # The worker is gone (its node died, Ray's memory monitor killed it, it crashed), not the rollout bad.
+    lost = (RayActorError, ObjectLostError, WorkerCrashedError, OutOfMemoryError)
     threads = WORKER_THREADS
     Actor = ray.remote(num_cpus=1, max_restarts=0)(Worker)
     model, device = todo[0].model, todo[0].device

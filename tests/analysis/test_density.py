@@ -40,7 +40,8 @@ def test_embedding_definition(real_weights, table):
     lists = [ids_of(real_weights, [" quick", " fast", " rapid", " quickly"]),
              ids_of(real_weights, [" table", " river", " music", " glass"])]
     words = [table.distinct_words(x) for x in lists]
-    used = np.unique(np.concatenate(words)); used = used[used >= 0]
+    used = np.unique(np.concatenate(words))
+    used = used[used >= 0]
     emb = np.zeros((len(table.words), 384), np.float32)
     emb[used] = D.embed_words([table.words[i] for i in used])
     assert [bool(D.embedding(w, emb)[0]) for w in words] == [True, False]
@@ -59,7 +60,8 @@ def test_null_low_and_planted_high(real_weights, table, plant):
     null = D.null_vectors(real_weights.down_proj[10], 48, torch.Generator().manual_seed(0))
     x = project_matrix(real_weights, [torch.cat([w.down_proj[0], null], 1)], k=30, progress=False)
     words = table.distinct_words(x["pos_ids"][0])
-    used = np.unique(words); used = used[used >= 0]
+    used = np.unique(words)
+    used = used[used >= 0]
     emb = np.zeros((len(table.words), 384), np.float32)
     emb[used] = D.embed_words([table.words[i] for i in used])
     lex, em = D.lexical(table, words), D.embedding(words, emb)

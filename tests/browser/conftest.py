@@ -47,17 +47,17 @@ def browser():
 VIEWPORT = {"width": 1400, "height": 900}  # a laptop screen: the three panel columns and the 3D view
 
 
-def _open_page(browser, dashboard, query: str = ""):
-    pg = browser.new_page(viewport=VIEWPORT)
+def _open_page(browser, dashboard, query: str = "", viewport=None, timeout_s: float = 60):
+    pg = browser.new_page(viewport=viewport or VIEWPORT)
     pg.goto(f"http://127.0.0.1:{dashboard.server.get_port()}/{query}")
-    pg.get_by_role("button", name="run", exact=True).wait_for(timeout=60_000)
+    pg.get_by_role("button", name="run", exact=True).wait_for(timeout=timeout_s * 1000)
     return pg
 
 
 @pytest.fixture
 def open_page(browser, dashboard):
-    """open_page(query="") -> another tab on the dashboard (the caller closes it)."""
-    return lambda query="": _open_page(browser, dashboard, query)
+    """open_page(query="", viewport=None, timeout_s=60) -> another tab on the dashboard (the caller closes it)."""
+    return lambda query="", **kw: _open_page(browser, dashboard, query, **kw)
 
 
 @pytest.fixture

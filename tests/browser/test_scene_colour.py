@@ -42,21 +42,34 @@ def _cells(img: np.ndarray) -> np.ndarray:
     return np.asarray(small, float).reshape(-1, 3)
 
 
-def _hue_hist(img: np.ndarray) -> np.ndarray:
-    """Hue histogram (12 bins) of the pixels that have a colour at all (saturation > 0.15)."""
+def _hue_hist(img: np.ndarray) -> tuple[np.ndarray, float]:
+    """(hue histogram (12 bins), fraction of pixels) of the clearly coloured pixels: saturation > 0.25
+    and value > 40/255. On this scene those are the objects' labels, ~2 % of the image; the floor's
+    faint brown stays below (MuJoCo lights it a little more saturated than the browser does)."""
     from PIL import Image
 
     hsv = np.asarray(Image.fromarray(np.ascontiguousarray(img[..., :3])).convert("HSV"), float).reshape(-1, 3)
-    h = hsv[hsv[:, 1] > 0.15 * 255, 0]
-    hist = np.histogram(h, bins=12, range=(0, 256))[0].astype(float)
-    return hist / max(hist.sum(), 1)
+    sel = (hsv[:, 1] > 0.25 * 255) & (hsv[:, 2] > 40)
+    hist = np.histogram(hsv[sel, 0], bins=12, range=(0, 256))[0].astype(float)
+    return hist / max(hist.sum(), 1), float(sel.mean())
 
 
 def test_3d_view_matches_the_policy_camera(page, dashboard):
+
+    # The what-if paths are the dashboard's own drawing, not part of the task: off for this picture.
+    enabled, dashboard.whatif_enabled = dashboard.whatif_enabled, False
+    try:
+        dashboard.reset()  # sim at its init state and those poses in the scene, whatever ran before
+        pos, wxyz, fov, policy = _in_worker(dashboard, _agentview)
+        dashboard.whatif.clear()
+        _check(dashboard, pos, wxyz, fov, policy)
+    finally:
+        dashboard.whatif_enabled = enabled
+
+
+def _check(dashboard, pos, wxyz, fov, policy):
     from PIL import Image
 
-    dashboard.reset()  # sim at its init state and those poses in the scene, whatever ran before
-    pos, wxyz, fov, policy = _in_worker(dashboard, _agentview)
     client = next(iter(dashboard.server.get_clients().values()))
     time.sleep(8)  # GLB meshes decode asynchronously; SwiftShader needs seconds for the first frames
     view = client.get_render(256, 256, wxyz=wxyz, position=pos, fov=fov, transport_format="png", timeout=180)
@@ -67,20 +80,33 @@ def test_3d_view_matches_the_policy_camera(page, dashboard):
     both = np.concatenate([view[..., :3], np.asarray(Image.fromarray(policy).resize((256, 256)))], axis=1)
     Image.fromarray(both).save(ARTIFACTS / "scene_colour_side_by_side.png")  # for a person to look at
     a, b = _cells(view), _cells(policy)
-    print("cells: view mean", a.mean(0).round(1), "policy mean", b.mean(0).round(1),
-          "median diff", np.median(np.abs(a - b).mean(axis=1)).round(1))
-    lum_a = a.mean(axis=1)
-    # Not uniformly dark (the bug: every object black): the view is bright and has contrast.
+    lum_a, lum_b = a.mean(axis=1), b.mean(axis=1)
+    print("cells: view mean", a.mean(0).round(1), "policy mean", b.mean(0).round(1))
+    # Not uniformly dark (the bug: every object black): the view is lit and has contrast.
     assert lum_a.mean() > 60 and lum_a.std() > 8, (lum_a.mean(), lum_a.std())
-    # Colours roughly match cell by cell. Tolerance: the two renderers light the scene differently
-    # (MuJoCo's headlight and scene lights vs viser's default lights), decimation moves edges by a
-    # few pixels, and the policy image is 128 px: measured here the median cell differs by ~20-35 of
-    # 255 per channel, while the black-object scene differed by > 60 in the object cells and a
-    # uniform grey floor by > 45. Median over cells, so the few cells on object edges do not decide.
-    diff = np.abs(a - b).mean(axis=1)
-    assert np.median(diff) < 45, f"median cell colour difference {np.median(diff):.1f} / 255"
-    # Same overall tint (brown wood floor, not grey): mean colours' chromaticity within 0.06.
-    chroma = lambda c: c.mean(axis=0) / max(c.mean(axis=0).sum(), 1e-6)  # noqa: E731
-    assert np.abs(chroma(a) - chroma(b)).max() < 0.06, (chroma(a), chroma(b))
-    # Coloured pixels fall in the same hues (the objects' labels): histogram intersection > 0.5.
-    assert np.minimum(_hue_hist(view), _hue_hist(policy)).sum() > 0.5
+    # Overall brightness: the two renderers light the scene differently (MuJoCo: a dim headlight and
+    # two spot lights; the browser: viser's lights, which we dim), so allow a factor of 2 either way.
+    ratio = lum_a.mean() / lum_b.mean()
+    assert 0.5 < ratio < 2.0, f"view/policy brightness ratio {ratio:.2f}"
+    # Colour cell by cell, brightness divided out: chromaticity r/(r+g+b), g/(r+g+b) per 32×32 px
+    # cell, the largest of the two differences. Measured on this scene: 0.015 median (0.010–0.019
+    # under other lights we tried); a uniform grey image scores 0.033 (it misses the floor's brown
+    # cast). Median over cells: the few on object edges (decimation moves them) do not decide.
+    chroma = lambda c: c[:, :2] / np.maximum(c.sum(axis=1, keepdims=True), 1e-6)  # noqa: E731
+    cell_diff = np.abs(chroma(a) - chroma(b)).max(axis=1)
+    print("chroma: median cell diff", np.median(cell_diff).round(4), "mean", cell_diff.mean().round(4),
+          "brightness ratio", round(ratio, 2))
+    assert np.median(cell_diff) < 0.025, f"median cell chromaticity difference {np.median(cell_diff):.3f}"
+    # Where it is bright and dark (floor planks, objects, the white robot) agrees: correlation of the
+    # cells' brightness, measured 0.37–0.47 (the lights differ, so not close to 1).
+    corr = np.corrcoef(lum_a, lum_b)[0, 1]
+    assert corr > 0.2, f"cell brightness correlation {corr:.2f}"
+    # The objects' colours: as many clearly coloured pixels as in the policy image (measured 2.0 % vs
+    # 2.1 %; black objects, the issue's bug, give none), in the same hues (histogram intersection,
+    # 1 = identical: measured 0.80–0.84 under three light settings from mean 126 to 195 / 255).
+    (h_view, f_view), (h_pol, f_pol) = _hue_hist(view), _hue_hist(policy)
+    inter = float(np.minimum(h_view, h_pol).sum())
+    print("coloured pixels", round(f_view, 4), round(f_pol, 4), "hue intersection", round(inter, 3),
+          "brightness corr", round(float(corr), 3))
+    assert f_view > 0.5 * f_pol, f"coloured pixels: {f_view:.3%} in the view, {f_pol:.3%} in the policy image"
+    assert inter > 0.6, f"hue histogram intersection {inter:.2f}"

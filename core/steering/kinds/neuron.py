@@ -58,7 +58,7 @@ class NeuronSteer(Steer):
         """One hook per steered layer; every index is checked before anything runs."""
         self.validate(model)
         for ref in self.neurons:
-            if ref.module == "vlm" and ref.layer == model.info.n_vlm_layers - 1:
+            if ref.module == "vlm" and ref.layer not in model.info.steerable_vlm_layers:
                 warnings.warn(f"{ref}: the last VLM layer's MLP never reaches the actions; this steer has no effect",
                               stacklevel=3)
         by_hook: dict[str, dict[int, int]] = defaultdict(dict)
