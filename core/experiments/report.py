@@ -15,7 +15,9 @@ import math
 from pathlib import Path
 
 
-from core.experiments.stats import d_with_ci, mean_sd, ratio_with_ci, wilson
+import numpy as np
+
+from core.experiments.stats import bootstrap_ci, d_with_ci, mean_sd, ratio_with_ci, wilson
 
 
 def _baseline_name(df) -> str | None:
@@ -62,6 +64,7 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
             row["success_lo"], row["success_hi"] = wilson(k, n)
             for m in ("mean_disp", "max_height"):
                 row[f"{m}_mean"], row[f"{m}_sd"], _ = mean_sd(c[m])
+            row["mean_disp_lo"], row["mean_disp_hi"] = bootstrap_ci(np.mean, [c["mean_disp"]], n_boot=n_boot, seed=seed)
             row["open_ratio"], row["open_ratio_lo"], row["open_ratio_hi"] = ratio_with_ci(
                 c["open_steps"], c["closed_steps"], n_boot=n_boot, seed=seed)
             for tag, ref in (("base", b if cond != base else b.iloc[:0]), ("rand", ctrl)):
@@ -119,14 +122,15 @@ def _pct(row) -> str:
 
 
 def _table(s) -> str:
-    head = ["Condition", "Avg Disp. (m/step)", "Max Ht. (m)", "d_spd vs base [95% CI]", "d_spd vs random",
+    head = ["Condition", "Avg Disp. (m/step) mean ± sd [95% CI]", "Max Ht. (m)", "d_spd vs base [95% CI]", "d_spd vs random",
             "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "failed"]
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for _, r in s.iterrows():
         succ = f"{r.success_k}/{r.n}" + ("" if r.n == 0 else f" [{r.success_lo:.2f}, {r.success_hi:.2f}]")
         ratio = _fmt(r.open_ratio, 2) + ("" if math.isnan(r.open_ratio_lo) else
                                          f" [{r.open_ratio_lo:.2f}, {r.open_ratio_hi:.2f}]")
-        cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}",
+        spd_ci = "" if math.isnan(r.mean_disp_lo) else f" [{_fmt(r.mean_disp_lo)}, {_fmt(r.mean_disp_hi)}]"
+        cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}{spd_ci}",
                  f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base"),
                  _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, ratio, str(r.failed)]
         out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
@@ -152,6 +156,33 @@ def _ratio_figure(s, base_name):
             fig.add_hline(y=b["open_ratio"], line_dash="dash", annotation_text=f"{b['label']} ({where})")
     fig.update_layout(title="Gripper open/closed step ratio vs α (seed A, Fig. 3); error bars: bootstrap 95 % CI",
                       xaxis_title="α", yaxis_title="open steps / closed steps", template="plotly_white", height=480)
+    return fig
+
+
+def _tradeoff_figure(s, base_name):
+    """Speed effect against success: one line per steered condition through its α values (labelled),
+    prompts and other α-free conditions as single points; error bars are the d CI and the Wilson interval.
+    A steer that changes speed only by breaking the task sits low on this plot."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
+    for (suite, task), g in s.groupby(["suite", "task"]):
+        for cond, c in g[g["condition"] != base_name].groupby("condition", sort=False):
+            c = c.sort_values("alpha")
+            labels = [f"α={a:g}" if a == a else cond for a in c["alpha"]]
+            fig.add_trace(go.Scatter(
+                x=c["d_spd_base"], y=c["success_rate"], mode="lines+markers+text", text=labels,
+                textposition="top center", name=f"{cond} ({suite}/{task})",
+                error_x=dict(type="data", symmetric=False, array=(c["d_spd_base_hi"] - c["d_spd_base"]).clip(lower=0),
+                             arrayminus=(c["d_spd_base"] - c["d_spd_base_lo"]).clip(lower=0)),
+                error_y=dict(type="data", symmetric=False, array=(c["success_hi"] - c["success_rate"]).clip(lower=0),
+                             arrayminus=(c["success_rate"] - c["success_lo"]).clip(lower=0))))
+        for _, b in g[g["condition"] == base_name].iterrows():
+            fig.add_hline(y=b["success_rate"], line_dash="dash", annotation_text=f"{b['label']} success")
+    fig.add_vline(x=0, line_dash="dot")
+    fig.update_layout(title="Speed effect vs success across α (Cohen's d of mean eef displacement vs baseline; "
+                            "error bars: bootstrap 95 % CI, Wilson 95 %)",
+                      xaxis_title="d_spd vs baseline", yaxis_title="success rate", template="plotly_white", height=520)
     return fig
 
 
@@ -194,6 +225,8 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
         parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))
     parts.append(fig.to_html(full_html=False, include_plotlyjs=True))
+    if s["mean_disp_mean"].notna().any() and base is not None:
+        parts.append(_tradeoff_figure(s, base).to_html(full_html=False, include_plotlyjs=False))
     if len(fails):
         parts.append("<h2>Failed rollouts</h2><pre>" + html.escape(
             "\n".join(f"{r.condition} init={r.init} seed={r.seed}: {str(r.error).splitlines()[0]}"
