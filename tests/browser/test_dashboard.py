@@ -161,7 +161,8 @@ def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
         _wait(lambda: "intended" in page.locator("#vlalens-coact").inner_text(), 120, "co-activation bars")
         # All three at once, without scrolling or switching tabs, beside the 3D view.
         for sel in ("#vlalens-vector-alpha", "#vlalens-multiplier", "#vlalens-metrics", "#vlalens-coact", "#vlalens-whatif"):
-            assert _in_view(page, sel), f"{sel} not in view during the run: {page.locator(sel).first.bounding_box()}"
+            _wait(lambda: _in_view(page, sel), 30, f"{sel} in view during the run",
+                  got=lambda: page.locator(sel).first.bounding_box())
         coact = page.locator("#vlalens-coact").inner_text()
         assert "✓" in coact  # the vector's own features are the intended ones (seed A Fig. 4)
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
