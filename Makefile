@@ -14,7 +14,7 @@ run: $(STAMP)
 	$(VENV)/bin/vlalens dashboard
 
 test: $(STAMP)
-	$(VENV)/bin/ruff check core app tests benchmarks
+	$(VENV)/bin/ruff check core app tests benchmarks scripts
 	$(PY) -m pytest -q
 
 test-all: $(STAMP)

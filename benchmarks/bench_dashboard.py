@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import statistics
 import sys
 import threading
@@ -26,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
+from app.headless import CHROMIUM, CHROMIUM_ARGS, free_port  # noqa: E402
+
 torch.set_num_threads(1)  # a 2-thread chunk is 8-20x slower on a shared 2-core box (README: Threads)
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--enable-unsafe-swiftshader"]
 SPEC = "clamp:L25:1187-@5"
 
 
@@ -100,9 +99,7 @@ def main() -> int:
     from core.models import load_model
 
     model = load_model()
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     app = Dashboard(model, port=port, steps=args.steps, face_budget=8000, export_dir="/tmp/vlalens-bench-dash")
     while "ready" not in app.controls.status.content:
         time.sleep(0.5)
@@ -110,7 +107,7 @@ def main() -> int:
     settle(app)
     rates: dict[str, list[float]] = {k: [] for k in ("headless", "dash", "dash+browser", "dash+browser unthrottled")}
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(args.rounds):
             rates["headless"].append(headless(model, args.steps))
             rates["dash"].append(dashboard_rate(app, SCENE_PERIOD_S))

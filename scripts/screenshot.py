@@ -10,24 +10,15 @@ from __future__ import annotations
 
 import argparse
 import re
-import socket
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from app.headless import CHROMIUM, CHROMIUM_ARGS, free_port  # noqa: E402
 from core.paths import ASSETS, cache_dir  # noqa: E402
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--enable-unsafe-swiftshader"]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _steps_shown(page) -> int:
@@ -60,18 +51,23 @@ def main() -> None:
 
     torch.set_num_threads(1)
     model = load_model(None, device="cpu")
-    app = Dashboard(model, port=_free_port(), steps=args.steps, face_budget=args.face_budget,
+    app = Dashboard(model, port=free_port(), steps=args.steps, face_budget=args.face_budget,
                     export_dir=cache_dir("screenshot-export"))
     try:
         _wait(lambda: "ready" in app.controls.status.content, 300, "the dashboard to be ready")
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.set_default_timeout(90_000)
             page.goto(f"http://127.0.0.1:{app.server.get_port()}")
             page.get_by_role("button", name="run", exact=True).wait_for()
             page.locator("canvas").first.wait_for()
             time.sleep(6)  # SwiftShader: the first frames take seconds
+            # viser's "Software WebGL rendering detected" notice would cover the scene in the shot.
+            page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
+            notice = page.get_by_text("Software WebGL rendering detected")
+            if notice.count():
+                notice.first.locator("xpath=ancestor::div[.//button][1]//button").first.click(timeout=5_000)
             page.locator("#vlalens-spec").fill(args.spec)
             _wait(lambda: app.controls.spec.value == args.spec, 30, f"the typed spec {args.spec!r}")
             page.get_by_role("button", name="apply spec").click()

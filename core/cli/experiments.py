@@ -7,19 +7,13 @@ import contextlib
 import json
 import sys
 
+from core.cli.rollout import episode_args
+
 
 def _episode_args(p) -> None:
-    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
-    p.add_argument("--device", default=None)
-    p.add_argument("--suite", default=None, help="LIBERO suite (default from assets/embedded_task.json)")
-    p.add_argument("--task", type=int, default=None)
-    p.add_argument("--init", type=int, default=0, help="init state index")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=100, help="control steps per rollout (stops early on success)")
-    p.add_argument("--instruction", default=None, help="override the task's instruction")
+    episode_args(p, steps=100)
     p.add_argument("--out", default=None, help="results dir to add the rollouts to (read by report / export)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as sweep workers)")
 
 
 def register(sub) -> None:
@@ -34,6 +28,13 @@ def register(sub) -> None:
     p.add_argument("--multipliers", default="0,0.5,1,2", help="comma-separated α multipliers (default 0,0.5,1,2)")
     _episode_args(p)
     p.set_defaults(func=cmd_multiplier_sweep)
+
+    p = sub.add_parser("whatif", help="steered vs unsteered action chunk at one observation (same noise): no rollout")
+    p.add_argument("--steer", action="append", required=True, metavar="SPEC")
+    p.add_argument("--at", type=int, default=0, help="unsteered control steps run before the preview (default 0)")
+    episode_args(p, steps=1)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_whatif, out=None)
 
     p = sub.add_parser("export", help="rollouts of a results dir: parquet, manifest.json, GIF + MP4 of the policy view")
     p.add_argument("dir", help="results dir (vlalens sweep / compare --out / the dashboard's)")
@@ -104,6 +105,51 @@ def cmd_compare(args) -> int:
         print(f"{k:>12} {b:>10} {st:>10} {_fmt(s['deltas'][k]):>10}")
     if args.out:
         print(f"rollouts {s['baseline_id']} (baseline), {s['steered_id']} (steered) in {args.out}")
+    return 0
+
+
+def cmd_whatif(args) -> int:
+    """The dashboard's what-if preview from the command line: both commanded eef paths and gripper."""
+    import numpy as np
+
+    from core.experiments.rollout import run_rollout
+    from core.experiments.whatif import preview
+
+    if args.at < 0:
+        raise ValueError(f"--at={args.at} is invalid: expected an int >= 0")
+    args.steps = max(args.at, 1)
+    with contextlib.redirect_stdout(sys.stderr):
+        spec, model, sim, instruction = _setup(args)
+        try:
+            if args.at:  # the observation an unsteered rollout reaches after --at steps
+                run_rollout(model, sim, (), steps=args.at, instruction=instruction, seed=args.seed, init=args.init,
+                            record_poses=False)
+            else:
+                sim.reset(args.init, args.seed)
+            obs = sim.observation()
+            if instruction:
+                obs["task"] = [instruction]
+            res = preview(model, obs, sim.eef_pos, spec, noise_seed=args.seed, step=args.at)
+        finally:
+            sim.close()
+
+    def side(actions, path):
+        return {"speed": float(np.linalg.norm(actions[:, :3], axis=1).mean()), "end": path[-1].round(4).tolist(),
+                "path_m": float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()),
+                "gripper_mean": float(actions[:, 6].mean())}
+
+    out = {"spec": res.spec, "init": args.init, "seed": args.seed, "at": args.at, "wall_s": res.wall_s,
+           "divergence_m": res.divergence(), "base": side(res.base, res.base_path),
+           "steered": side(res.steered, res.steered_path)}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"what-if {out['spec']} · init {args.init} seed {args.seed} · at step {args.at} · {res.wall_s:.2f} s")
+    print(f"{'':>10} {'speed':>8} {'path m':>8} {'gripper':>8}  end point")
+    for name in ("base", "steered"):
+        d = out[name]
+        print(f"{name:>10} {d['speed']:>8.4f} {d['path_m']:>8.4f} {d['gripper_mean']:>+8.3f}  {d['end']}")
+    print(f"end points {out['divergence_m'] * 100:.1f} cm apart")
     return 0
 
 

@@ -15,8 +15,8 @@ def default_task() -> dict:
     return {"suite": d["suite"], "task": int(d["task"]), "instruction": d["instruction"]}
 
 
-def register(sub) -> None:
-    p = sub.add_parser("rollout", help="run one closed-loop rollout in LIBERO and print its metrics")
+def episode_args(p, steps: int) -> None:
+    """What picks one episode and how it runs: shared by rollout, compare and multiplier-sweep."""
     p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA or LlamaVLA checkpoint dir "
                                                 "(default: the embedded SmolVLA-135)")
     p.add_argument("--device", default=None)
@@ -24,14 +24,19 @@ def register(sub) -> None:
     p.add_argument("--task", type=int, default=None)
     p.add_argument("--init", type=int, default=0, help="init state index")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=300, help="control steps (stops early on success)")
-    p.add_argument("--steer", action="append", default=[], metavar="SPEC",
-                   help='steering spec, repeatable: clamp:L25:1187@5, prompt:"move fast, ", random:5@5#3')
+    p.add_argument("--steps", type=int, default=steps, help="control steps per rollout (stops early on success)")
     p.add_argument("--instruction", default=None, help="override the task's instruction")
-    p.add_argument("--out", default=None, help="write the per-step table to this parquet file (poses beside it)")
-    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1, as sweep workers: same trajectories, and faster on a shared box)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("rollout", help="run one closed-loop rollout in LIBERO and print its metrics")
+    p.add_argument("--steer", action="append", default=[], metavar="SPEC",
+                   help='steering spec, repeatable: clamp:L25:1187@5, prompt:"move fast, ", random:5@5#3')
+    episode_args(p, steps=300)
+    p.add_argument("--out", default=None, help="write the per-step table to this parquet file (poses beside it)")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("sweep", help="run a sweep file on Ray into a results dir (resumable)")

@@ -243,6 +243,10 @@ class Worker:
         from core.models import load_model
 
         torch.set_num_threads(threads)
+        try:  # Ray starts actors at nice 15: on a shared box any other job would starve the sweep
+            os.setpriority(os.PRIO_PROCESS, 0, min(os.getpriority(os.PRIO_PROCESS, 0), 0))
+        except (PermissionError, OSError):
+            pass  # an unprivileged user cannot lower niceness; the sweep then just runs slower
         self.model = load_model(None if model == "embedded" else model, device=device)
         self.node = worker_node()
 

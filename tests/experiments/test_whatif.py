@@ -33,3 +33,20 @@ def test_same_noise_gives_identical_chunks_without_a_steer_and_different_with_on
 
     plain = tiny_model.predict_chunk(obs, noise=chunk_noise(tiny_model, 3))
     np.testing.assert_array_equal(plain, same.base)
+
+
+def test_cli_whatif_prints_both_paths(tiny_smolvla_dir, capsys):
+    """`vlalens whatif`: the dashboard's preview from the command line, at a LIBERO init state and after
+    two unsteered steps (its own model load and env)."""
+    import json
+
+    from core.cli import main
+
+    assert main(["whatif", "--model", str(tiny_smolvla_dir), "--steer", "clamp:L1:3@50", "--init", "1", "--at", "2",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["spec"] == "clamp:L1:3@50" and out["at"] == 2 and out["divergence_m"] > 0
+    assert set(out["base"]) == set(out["steered"]) == {"speed", "end", "path_m", "gripper_mean"}
+    assert out["base"] != out["steered"]
+    assert main(["whatif", "--steer", "none", "--at", "-1"]) == 2  # bad input: one line, before any load
+    assert "--at=-1 is invalid" in capsys.readouterr().err

@@ -24,18 +24,21 @@ def test_speed_study_cells():
     jobs = load_sweep(ASSETS / "sweeps" / "embedded_speed_study.yaml")
     assert {(j.suite, j.task, j.horizon) for j in jobs} == {("libero_object", 0, 400)}
     cells = Counter(j.condition for j in jobs)
-    assert cells == {"baseline": 10, "prompt_quickly": 10, "prompt_slowly": 10, "keyword_fast": 40,
-                     "attributed_fast": 40, "sae_fast_slow": 20, "random_fast": 40}
+    assert cells == {"baseline": 10, "prompt_quickly": 10, "prompt_slowly": 10, "keyword_fast": 30,
+                     "attributed_fast": 30, "sae_fast_slow": 20, "random_fast": 30, "random_attributed": 20}
     assert {j.spec for j in jobs if j.condition == "prompt_quickly"} == {'prompt:"quickly "'}
-    assert {j.alpha for j in jobs if j.condition == "keyword_fast"} == {-10, -5, 5, 10}
-    rand = [j for j in jobs if j.condition == "random_fast"]
+    assert {j.alpha for j in jobs if j.condition == "keyword_fast"} == {-10, 5, 10}
     # Paired: at each alpha, init i runs draw i, so the 10 inits see 10 different random clusters.
-    for alpha in (-10, -5, 5, 10):
-        at = sorted((j.init, j.draw) for j in rand if j.alpha == alpha)
-        assert at == [(i, i) for i in range(10)]
-    assert {j.spec for j in rand if j.alpha == 5 and j.draw == 3} == {"random:~fast/3@5#3"}
-    assert {j.spec for j in jobs if j.condition == "keyword_fast"} == {f"concept:fast/3@{a}" for a in (-10, -5, 5, 10)}
-    assert {j.spec for j in jobs if j.condition == "attributed_fast" and j.alpha == -5} == {"clamp:L0:0-,L0:1-,L0:2-@-5"}
+    for cond, alphas in (("random_fast", (-10, 5, 10)), ("random_attributed", (-10, 10))):
+        rand = [j for j in jobs if j.condition == cond]
+        for alpha in alphas:
+            assert sorted((j.init, j.draw) for j in rand if j.alpha == alpha) == [(i, i) for i in range(10)]
+    assert {j.spec for j in jobs if j.condition == "random_fast" and j.alpha == 5 and j.draw == 3} == {"random:~fast/3@5#3"}
+    assert {j.spec for j in jobs if j.condition == "keyword_fast"} == {f"concept:fast/3@{a}" for a in (-10, 5, 10)}
+    # The attributed cluster keeps each neuron's sign (the direction that raised speed in `vlalens attribute`),
+    # and its control draws one neuron in each of its layers with the same sign.
+    assert {j.spec for j in jobs if j.condition == "attributed_fast" and j.alpha == -10} == {"clamp:L1:801,L0:1366-,L2:1053-@-10"}
+    assert {j.spec for j in jobs if j.condition == "random_attributed" and j.draw == 0 and j.alpha == 10} == {"random:L1,L0-,L2-@10#0"}
 
 
 def test_seed_b_clusters_are_signed():
