@@ -65,9 +65,6 @@ def main() -> None:
             time.sleep(6)  # SwiftShader: the first frames take seconds
             # viser's "Software WebGL rendering detected" notice would cover the scene in the shot.
             page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
-            notice = page.get_by_text("Software WebGL rendering detected")
-            if notice.count():
-                notice.first.locator("xpath=ancestor::div[.//button][1]//button").first.click(timeout=5_000)
             page.locator("#vlalens-spec").fill(args.spec)
             _wait(lambda: app.controls.spec.value == args.spec, 30, f"the typed spec {args.spec!r}")
             page.get_by_role("button", name="apply spec").click()
