@@ -37,7 +37,7 @@ tables:
     title: "Speed study of issue #11 (embedded policy): mean eef displacement per step"
     readme: "Steering"
     sweep: assets/sweeps/embedded_speed_study.yaml
-    inits: 3                                            # quick: init states 0–2 (~51 of its 170 rollouts)
+    # All 10 init states: its random controls pair one draw with each init (pair_draws), so it cannot be cut.
     metric: "mean:mean_disp"
     cells: []                                           # claims to be filled in; until then measured only
 

@@ -31,7 +31,7 @@ def bench_runner(steps: int) -> None:
 
     import torch
 
-    from core.experiments.sweep import WORKER_THREADS
+    from core.experiments.workers import WORKER_THREADS
 
     torch.set_num_threads(WORKER_THREADS)  # as a sweep worker runs it (and fastest on a shared machine)
     model = load_model(None, device="cpu")
@@ -52,7 +52,7 @@ def bench_sweep(workers: int, jobs, version: str, threads: int | None = None) ->
     """(startup s, steady-state rollouts/min) for `workers` Ray actors."""
     import ray
 
-    from core.experiments.sweep import WORKER_THREADS, Worker
+    from core.experiments.workers import WORKER_THREADS, Worker
 
     ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
