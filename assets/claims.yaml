@@ -39,7 +39,23 @@ tables:
     sweep: assets/sweeps/embedded_speed_study.yaml
     # All 10 init states: its random controls pair one draw with each init (pair_draws), so it cannot be cut.
     metric: "mean:mean_disp"
-    cells: []                                           # claims to be filled in; until then measured only
+    cells:                                              # mean eef displacement, m/step (README study table)
+      - {cell: "baseline", claimed: 0.00598}
+      - {cell: "prompt_quickly", condition: prompt_quickly, claimed: 0.00774}
+      - {cell: "prompt_slowly", condition: prompt_slowly, claimed: 0.00348}
+      - {cell: "keyword_fast α=-10", condition: keyword_fast, alpha: -10, claimed: 0.00594}
+      - {cell: "keyword_fast α=5", condition: keyword_fast, alpha: 5, claimed: 0.00586}
+      - {cell: "keyword_fast α=10", condition: keyword_fast, alpha: 10, claimed: 0.00607}
+      - {cell: "attributed_fast α=-10", condition: attributed_fast, alpha: -10, claimed: 0.00333}
+      - {cell: "attributed_fast α=5", condition: attributed_fast, alpha: 5, claimed: 0.00219}
+      - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00249}
+      - {cell: "sae_fast_slow α=-8", condition: sae_fast_slow, alpha: -8, claimed: 0.00612}
+      - {cell: "sae_fast_slow α=8", condition: sae_fast_slow, alpha: 8, claimed: 0.00644}
+      - {cell: "random_fast α=-10", condition: random_fast, alpha: -10, claimed: 0.00597}
+      - {cell: "random_fast α=5", condition: random_fast, alpha: 5, claimed: 0.00635}
+      - {cell: "random_fast α=10", condition: random_fast, alpha: 10, claimed: 0.00585}
+      - {cell: "random_attributed α=-10", condition: random_attributed, alpha: -10, claimed: 0.00317}
+      - {cell: "random_attributed α=10", condition: random_attributed, alpha: 10, claimed: 0.00237}
 
   benchmarks:
     title: "Benchmark ratios (benchmarks/, one run each, checked against the README's targets)"
@@ -51,6 +67,6 @@ tables:
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
          pattern: 'steered chunk .*ratio ([0-9.]+)', target: "<= 1.1"}
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",
-         pattern: 'ratio projection / GEMM: ([0-9.]+)', claimed: 1.72, target: "<= 1.5"}
+         pattern: 'ratio projection / GEMM: ([0-9.]+)', claimed: 1.10, target: "<= 1.5"}
       - {cell: "dashboard / headless steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'ratio ([0-9.]+)', claimed: 0.97, target: ">= 0.9"}
+         pattern: 'ratio ([0-9.]+)', claimed: 0.83, target: ">= 0.9"}
