@@ -7,7 +7,7 @@ import contextlib
 import json
 import sys
 
-from core.cli.rollout import episode_args
+from core.cli.rollout import episode_args, episode_task
 
 
 def _episode_args(p) -> None:
@@ -52,20 +52,13 @@ def _setup(args):
     warnings.filterwarnings("ignore")
     import torch
 
-    from core.cli.rollout import default_task
     from core.steering.spec import format_spec, parse_spec
 
     spec = format_spec(parse_spec(";".join(args.steer)))  # a bad spec fails before the slow loads
-    if args.threads < 1:
-        raise ValueError(f"--threads={args.threads} is invalid: expected an int >= 1")
+    suite, task, instruction = episode_task(args)
     if args.steps < 1:
         raise ValueError(f"--steps={args.steps} is invalid: expected an int >= 1")
     torch.set_num_threads(args.threads)
-    d = default_task()
-    suite = args.suite or d["suite"]
-    task = d["task"] if args.task is None else args.task
-    instruction = args.instruction if args.instruction is not None else (
-        d["instruction"] if (suite, task) == (d["suite"], d["task"]) else None)
     from core.models import load_model
     from core.sim.libero import policy_sim
 

@@ -15,6 +15,19 @@ def default_task() -> dict:
     return {"suite": d["suite"], "task": int(d["task"]), "instruction": d["instruction"]}
 
 
+def episode_task(args) -> tuple[str, int, str | None]:
+    """Suite, task and instruction of the episode args (the embedded task's own instruction when the episode
+    is that task), after checking --threads."""
+    if args.threads < 1:
+        raise ValueError(f"--threads={args.threads} is invalid: expected an int >= 1")
+    d = default_task()
+    suite = args.suite or d["suite"]
+    task = d["task"] if args.task is None else args.task
+    instruction = args.instruction if args.instruction is not None else (
+        d["instruction"] if (suite, task) == (d["suite"], d["task"]) else None)
+    return suite, task, instruction
+
+
 def episode_args(p, steps: int) -> None:
     """What picks one episode and how it runs: shared by rollout, compare and multiplier-sweep."""
     p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA or LlamaVLA checkpoint dir "
@@ -71,14 +84,8 @@ def cmd_rollout(args) -> int:
     import torch
 
     steers = parse_spec(args.steer)  # bad specs fail before the slow loads
-    if args.threads < 1:
-        raise ValueError(f"--threads={args.threads} is invalid: expected an int >= 1")
+    suite, task, instruction = episode_task(args)
     torch.set_num_threads(args.threads)
-    dflt = default_task()
-    suite = args.suite or dflt["suite"]
-    task = dflt["task"] if args.task is None else args.task
-    instruction = args.instruction if args.instruction is not None else (dflt["instruction"] if suite == dflt["suite"]
-                                                                        and task == dflt["task"] else None)
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it pure JSON
         model = load_model(args.model, device=args.device)
         steer_hooks(model, steers)  # bad indices, SAE dirs and vector files fail before the sim is built
