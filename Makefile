@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-all bench setup reproduce screenshot
+.PHONY: run test test-all bench setup reproduce screenshot train-embedded
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml scripts/setup.sh
@@ -29,6 +29,11 @@ reproduce: $(STAMP)
 # The README's dashboard screenshot, refreshed on purpose (tests never write tracked files).
 screenshot: $(STAMP)
 	$(PY) scripts/screenshot.py
+
+# Rebuild the embedded policy from scratch (scripted demos, prefix cache, expert), timed by phase;
+# OUT defaults to a dir in the cache (OUT=assets/embedded replaces the shipped checkpoint).
+train-embedded: $(STAMP)
+	bash scripts/train_embedded.sh $(OUT)
 
 bench: $(STAMP)
 	for f in benchmarks/bench_*.py; do $(PY) $$f || exit 1; done

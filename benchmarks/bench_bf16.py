@@ -3,7 +3,8 @@ one training step (batch 32 x chunk 16 = 512 expert tokens, width 96, 9 heads x 
 attention K/V over ~65 cached prefix tokens), forward and backward, timed in fp32 and bf16 in one run
 (interleaved, best of `--repeats`), plus one large square GEMM as the roofline. With `--step`, one
 real training step of the expert (LeRobot's denoise_step + the flow-matching loss, backward, AdamW)
-in fp32 and under `torch.autocast("cpu", torch.bfloat16)`.
+with LeRobot's eager attention, with the fused attention the training uses, and that under
+`torch.autocast("cpu", torch.bfloat16)`.
 
     .venv/bin/python benchmarks/bench_bf16.py [--threads 1] [--repeats 5] [--step]
 """
@@ -11,6 +12,7 @@ in fp32 and under `torch.autocast("cpu", torch.bfloat16)`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -64,9 +66,10 @@ def bench_gemms(repeats: int) -> None:
 
 
 def bench_step(repeats: int) -> None:
-    """One real training step of the expert on random cached prefixes of the embedded model's shapes."""
+    """One real training step of the expert on random cached prefixes of the embedded model's shapes:
+    LeRobot's eager attention vs the fused `sdpa_attention` (fp32), and fused under bf16 autocast."""
     from core.models.embedded.build import build_policy
-    from core.models.embedded.train import flow_matching_loss, trainable_parameters
+    from core.models.embedded.train import flow_matching_loss, fused_attention, pad_cache, trainable_parameters
 
     policy = build_policy(state_dim=14, train_state_proj=False)
     inner = policy.model
@@ -74,9 +77,9 @@ def bench_step(repeats: int) -> None:
     heads, dim = inner.vlm_with_expert.config.text_config.num_key_value_heads, 64
     n = 64
     g = torch.Generator().manual_seed(0)
-    cache = {"keys": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-             "values": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-             "masks": [torch.ones(PREFIX, dtype=torch.bool) for _ in range(n)]}
+    cache = pad_cache({"keys": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
+                       "values": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
+                       "masks": [torch.ones(PREFIX, dtype=torch.bool) for _ in range(n)]})
     targets = torch.randn(n, policy.config.chunk_size, policy.config.max_action_dim, generator=g)
     pad = torch.ones(n, policy.config.chunk_size, dtype=torch.bool)
     params = trainable_parameters(policy)
@@ -87,25 +90,30 @@ def bench_step(repeats: int) -> None:
     opt = torch.optim.AdamW(params, lr=1e-4)
     inner.train()
 
-    def step(bf16: bool):
+    def step(fused: bool, bf16: bool):
         rows = torch.randint(0, n, (B,), generator=g).tolist()
         noise = torch.randn((B, *targets.shape[1:]), generator=g)
         t = torch.rand(B, generator=g) * 0.998 + 0.001
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
-        opt.zero_grad()
-        loss.float().backward()
+        with fused_attention(policy) if fused else contextlib.nullcontext():
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
+            opt.zero_grad()
+            loss.backward()
         opt.step()
 
+    variants = {"eager fp32 (LeRobot's attention)": (False, False), "fused fp32": (True, False),
+                "fused bf16 autocast": (True, True)}
     res = {}
     for _ in range(repeats):  # interleaved
-        for bf16 in (False, True):
+        for name, (fused, bf16) in variants.items():
             t0 = time.perf_counter()
-            step(bf16)
-            res.setdefault(bf16, []).append(time.perf_counter() - t0)
-    f32, b16 = min(res[False]), min(res[True])
-    print(f"[step] one expert training step (batch {B}, chunk {policy.config.chunk_size}, {L} layers): "
-          f"fp32 {1e3 * f32:.0f} ms, bf16 autocast {1e3 * b16:.0f} ms ({f32 / b16:.2f}x)")
+            step(fused, bf16)
+            res.setdefault(name, []).append(time.perf_counter() - t0)
+    base = min(res[next(iter(variants))])
+    for name in variants:
+        best = min(res[name])
+        print(f"[step] one expert training step (batch {B}, chunk {policy.config.chunk_size}, {L} layers), {name}: "
+              f"{1e3 * best:.0f} ms ({base / best:.2f}x)")
 
 
 def main() -> None:

@@ -4,7 +4,10 @@ Runs assets/sweeps/embedded_eval.yaml (Ray, resumable) and prints per instructio
 with a Wilson 95 % interval, mean eef displacement per step and max eef height with bootstrap 95 %
 CIs, and the quickly/slowly speed ratio and high-low height difference.
 
-    .venv/bin/python benchmarks/eval_embedded.py [--out runs/embedded_eval] [--workers 2]
+    .venv/bin/python benchmarks/eval_embedded.py [--out runs/embedded_eval] [--workers 2] [--model DIR]
+
+`--model DIR` evaluates another checkpoint (e.g. a `vlalens train-embedded --out DIR`) on the same sweep;
+`--plain-only` runs only the 50 plain-instruction rollouts (the success criterion).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from core.cli.train import parse_inits
 from core.experiments.stats import bootstrap_ci, wilson
@@ -23,11 +27,12 @@ from core.models.embedded import embedded_task
 SWEEP = Path(__file__).resolve().parents[1] / "assets" / "sweeps" / "embedded_eval.yaml"
 
 
-def training_inits() -> set[int]:
-    """Init states the shipped expert's demonstrations started from (assets/embedded/meta.json)."""
+def training_inits(asset_dir: Path = SWEEP.parents[1] / "embedded") -> set[int]:
+    """Init states the expert's demonstrations started from (its meta.json)."""
     import json
 
-    meta = json.loads((SWEEP.parents[1] / "embedded" / "meta.json").read_text())
+    meta_path = Path(asset_dir) / "meta.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     out = set()
     for rec in meta.get("record", {}).get("recorded") or []:
         if rec and rec.get("inits"):
@@ -39,8 +44,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="runs/embedded_eval")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--model", default=None, help="checkpoint dir to evaluate instead of the embedded default")
+    ap.add_argument("--plain-only", action="store_true", help="only the 50 plain-instruction rollouts")
     args = ap.parse_args()
-    run_sweep(SWEEP, args.out, workers=args.workers)
+    sweep = yaml.safe_load(SWEEP.read_text())
+    if args.model:
+        sweep["model"] = str(Path(args.model).expanduser().resolve())
+    if args.plain_only:
+        sweep["tasks"] = [t for t in sweep["tasks"] if "instruction" not in t]
+    path = Path(args.out).with_suffix(".sweep.yaml")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(sweep, sort_keys=False))
+    run_sweep(path, args.out, workers=args.workers)
     df = ResultStore(args.out).rollouts()
     df = df[df["error"].isna()]
     groups = {}
@@ -54,7 +69,7 @@ def main() -> None:
         print(f"{instr!r}: n={n} success {k}/{n} = {k / n:.0%} [{lo:.0%}, {hi:.0%}]  "
               f"disp {disp.mean() * 1000:.2f} mm/step [{d_lo * 1000:.2f}, {d_hi * 1000:.2f}]  "
               f"max height {height.mean():.3f} m [{h_lo:.3f}, {h_hi:.3f}]")
-    seen = training_inits()
+    seen = training_inits(args.model) if args.model else training_inits()
     if seen:
         plain = df[df["instruction"] == embedded_task()["instruction"]]
         for name, part in (("seen in training", plain[plain["init"].isin(seen)]),
@@ -63,6 +78,8 @@ def main() -> None:
             if n:
                 lo, hi = wilson(k, n)
                 print(f"  plain, init states {name}: {k}/{n} = {k / n:.0%} [{lo:.0%}, {hi:.0%}]")
+    if args.plain_only:
+        return
     quick = next(v for k, v in groups.items() if k.startswith("quickly"))
     slow = next(v for k, v in groups.items() if k.startswith("slowly"))
     high = next(v for k, v in groups.items() if k.endswith("high"))

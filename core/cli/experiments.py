@@ -32,7 +32,7 @@ def register(sub) -> None:
     p = sub.add_parser("whatif", help="steered vs unsteered action chunk at one observation (same noise): no rollout")
     p.add_argument("--steer", action="append", required=True, metavar="SPEC")
     p.add_argument("--at", type=int, default=0, help="unsteered control steps run before the preview (default 0)")
-    episode_args(p, steps=1)
+    episode_args(p, steps=None)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_whatif, out=None)
 

@@ -28,16 +28,18 @@ def episode_task(args) -> tuple[str, int, str | None]:
     return suite, task, instruction
 
 
-def episode_args(p, steps: int) -> None:
-    """What picks one episode and how it runs: shared by rollout, compare and multiplier-sweep."""
-    p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA or LlamaVLA checkpoint dir "
-                                                "(default: the embedded SmolVLA-135)")
+def episode_args(p, steps: int | None) -> None:
+    """What picks one episode and how it runs: shared by rollout, compare, multiplier-sweep and whatif
+    (steps=None: no --steps, the command decides how far it runs)."""
+    p.add_argument("--model", default=None, help="SmolVLA hub id, or a SmolVLA, LlamaVLA or `train-embedded --out` "
+                                                "checkpoint dir (default: the embedded SmolVLA-135)")
     p.add_argument("--device", default=None)
     p.add_argument("--suite", default=None, help="LIBERO suite (default from assets/embedded_task.json)")
     p.add_argument("--task", type=int, default=None)
     p.add_argument("--init", type=int, default=0, help="init state index")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=steps, help="control steps per rollout (stops early on success)")
+    if steps is not None:
+        p.add_argument("--steps", type=int, default=steps, help="control steps per rollout (stops early on success)")
     p.add_argument("--instruction", default=None, help="override the task's instruction")
     p.add_argument("--threads", type=int, default=1,
                    help="torch threads (default 1, as sweep workers: same trajectories, and faster on a shared box)")

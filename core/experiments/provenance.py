@@ -77,6 +77,10 @@ def policy_weights(model) -> Path | None:
         return materialize(verbose=False) / "model.safetensors"
     p = Path(str(name)).expanduser()
     if p.is_dir():
+        if (p / "expert.safetensors").exists() and (p / "meta.json").exists():  # a train-embedded --out dir
+            from core.models.embedded.build import materialize
+
+            return materialize(verbose=False, asset_dir=p) / "model.safetensors"
         return p / "model.safetensors" if (p / "model.safetensors").exists() else None
     if p.is_file():
         return p

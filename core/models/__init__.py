@@ -4,7 +4,9 @@
     load_model("HuggingFaceVLA/smolvla_libero")    a SmolVLA from the hub (HookedVLA)
     load_model(DIR)                                what DIR holds: a LeRobot SmolVLA checkpoint
                                                    (config.json of type "smolvla") -> HookedVLA, or a
-                                                   LlamaVLA checkpoint (llama_vla.json) -> LlamaVLA
+                                                   LlamaVLA checkpoint (llama_vla.json) -> LlamaVLA, or
+                                                   a `vlalens train-embedded --out DIR` (expert +
+                                                   meta.json) -> HookedVLA, assembled like the default
 
 A bad DIR (no such directory, not a checkpoint, corrupt weights file) or a failed download raises
 core.files.LoadError with one line naming it, before anything is built.
@@ -18,7 +20,7 @@ EMBEDDED = "embedded"
 
 
 def checkpoint_kind(name_or_dir: str) -> tuple[str, str]:
-    """("smolvla" | "llama_vla" | "hub", path or hub id) for a model argument, or LoadError."""
+    """("smolvla" | "llama_vla" | "embedded" | "hub", path or hub id) for a model argument, or LoadError."""
     from core.files import HUB_ID, LoadError, existing_dir, read_json
     from core.models.llama_vla.load import MARKER
 
@@ -28,6 +30,8 @@ def checkpoint_kind(name_or_dir: str) -> tuple[str, str]:
     root = existing_dir(name_or_dir)
     if (root / MARKER).exists():
         return "llama_vla", str(root)
+    if (root / "expert.safetensors").exists() and (root / "meta.json").exists():
+        return "embedded", str(root)  # a `vlalens train-embedded --out DIR`
     if not (root / "config.json").exists():
         raise LoadError(f"{root}: not a checkpoint (no config.json of a LeRobot SmolVLA, no {MARKER} of a LlamaVLA)")
     cfg = read_json(root / "config.json", "config")
@@ -51,6 +55,10 @@ def load_model(name_or_dir: str | None = None, device: str | None = None):
     else:
         kind, path = checkpoint_kind(str(name_or_dir))
         name = str(name_or_dir)
+        if kind == "embedded":
+            from core.models.embedded.build import materialize
+
+            kind, path = "smolvla", str(materialize(asset_dir=Path(path)))
     if kind == "llama_vla":
         from core.models.llama_vla.load import load_llama_vla
 

@@ -70,8 +70,12 @@ def test_a_few_training_steps_reduce_the_loss(demo):
     stats = T.dataset_stats([ds])
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     frames = list(range(0, 64, 4))
-    cache = T.cache_prefixes(policy, pre, ds, frames)
-    assert len(cache["keys"]) == 16 and cache["keys"][0].shape[0] == 30  # one K per VLM layer
+    rows_cache = T.cache_prefixes(policy, pre, ds, frames)
+    assert len(rows_cache["keys"]) == 16 and rows_cache["keys"][0].shape[0] == 30  # one K per VLM layer
+    k3, m3 = rows_cache["keys"][3], rows_cache["masks"][3]
+    cache = T.pad_cache(rows_cache)
+    assert cache["keys"].shape[:2] == (30, 16) and rows_cache["keys"][3] is None  # the lists are emptied
+    assert torch.equal(cache["keys"][:, 3, : m3.shape[0]], k3) and torch.equal(cache["masks"][3, : m3.shape[0]], m3)
     targets, pad = T.chunk_targets(ds, policy.config.chunk_size)
     a = stats["action"]
     targets = T.pad_actions((targets - a["mean"]) / a["std"], policy.config.max_action_dim)[frames]
@@ -82,6 +86,10 @@ def test_a_few_training_steps_reduce_the_loss(demo):
     noise, t = torch.randn((16, *targets.shape[1:]), generator=g), torch.rand(16, generator=g) * 0.9 + 0.05
     with torch.no_grad():
         start = float(T.flow_matching_loss(policy, cache, targets, pad[frames], rows, noise, t))
+        with T.fused_attention(policy):  # the training's fused attention is LeRobot's eager one, to rounding
+            fused = float(T.flow_matching_loss(policy, cache, targets, pad[frames], rows, noise, t))
+    assert abs(fused - start) < 1e-5 * start
+    assert "eager_attention_forward" not in vars(policy.model.vlm_with_expert)  # restored after the block
     T.train_expert(policy, cache, targets, pad[frames], steps=60, batch=16, lr=1e-3)
     with torch.no_grad():
         end = float(T.flow_matching_loss(policy, cache, targets, pad[frames], rows, noise, t))
@@ -115,6 +123,25 @@ def test_shipped_checkpoint_hash_and_load(embedded_model):
     for k in list(shipped_sd)[:50]:
         torch.testing.assert_close(sd[k], shipped_sd[k].float())
     assert embedded_model.info.state_dim == meta["state_dim"]
+
+
+@shipped
+def test_a_train_embedded_out_dir_loads_as_a_model(tmp_path, embedded_model):
+    """`vlalens train-embedded --out DIR` writes the embedded asset format; `--model DIR` loads it, assembled
+    like the default (the same content hash gives the same assembled checkpoint)."""
+    import shutil
+
+    from core.experiments.provenance import policy_weights
+    from core.models import checkpoint_kind, load_model
+    from core.models.embedded.build import materialize
+
+    out = tmp_path / "retrained"
+    shutil.copytree(ASSET_DIR, out)
+    assert checkpoint_kind(str(out)) == ("embedded", str(out))
+    model = load_model(str(out), device="cpu")
+    assert policy_weights(model) == materialize(verbose=False) / "model.safetensors"
+    a, b = model.policy.state_dict(), embedded_model.policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in list(a)[:80])
 
 
 def test_recorded_observations_feed_the_policy(demo, embedded_model):

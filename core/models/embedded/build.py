@@ -149,9 +149,9 @@ def trainable_state(policy) -> dict[str, torch.Tensor]:
             if ".vlm.model.text_model." not in k and not k.endswith("vlm.lm_head.weight")}
 
 
-def _asset_hash() -> str:
+def _asset_hash(asset_dir: Path = ASSET_DIR) -> str:
     h = hashlib.sha256()
-    for p in sorted(ASSET_DIR.glob("*")) if ASSET_DIR.exists() else []:
+    for p in sorted(asset_dir.glob("*")) if asset_dir.exists() else []:
         if p.is_file():
             h.update(p.name.encode())
             h.update(p.read_bytes())
@@ -188,27 +188,29 @@ def exclusive(lock: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def materialize(verbose: bool = True) -> Path:
-    """The embedded default as a LeRobot checkpoint dir (config, weights, processors), built once."""
-    out = cache_dir() / f"embedded-{_asset_hash()}"
+def materialize(verbose: bool = True, asset_dir: Path = ASSET_DIR) -> Path:
+    """The embedded default (or another `vlalens train-embedded --out` dir) as a LeRobot checkpoint dir
+    (config, weights, processors), built once per content hash."""
+    asset_dir = Path(asset_dir)
+    out = cache_dir() / f"embedded-{_asset_hash(asset_dir)}"
     if (out / "model.safetensors").exists():
         return out
     with exclusive(out.with_name(out.name + ".lock")):
         if not (out / "model.safetensors").exists():  # another process may have built it meanwhile
-            _assemble(out, verbose)
+            _assemble(out, verbose, asset_dir)
     return out
 
 
-def _assemble(out: Path, verbose: bool) -> None:
+def _assemble(out: Path, verbose: bool, asset_dir: Path) -> None:
     from lerobot.policies.factory import make_pre_post_processors
     from safetensors.torch import load_file
 
-    meta = json.loads((ASSET_DIR / "meta.json").read_text()) if (ASSET_DIR / "meta.json").exists() else {}
+    meta = json.loads((asset_dir / "meta.json").read_text()) if (asset_dir / "meta.json").exists() else {}
     if verbose:
         print(f"[vlalens] assembling the embedded SmolVLA-135 in {out} (once)", file=sys.stderr, flush=True)
     policy = build_policy(state_dim=meta.get("state_dim", STATE_DIM), **meta.get("policy", {}))
     stats = None
-    weights = ASSET_DIR / "expert.safetensors"
+    weights = asset_dir / "expert.safetensors"
     if weights.exists():
         shipped = load_file(str(weights))
         missing = set(trainable_state(policy)) - set(shipped)

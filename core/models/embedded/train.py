@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import math
 import time
+import types
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -72,18 +74,50 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
     return {"keys": keys, "values": vals, "masks": masks}
 
 
+def pad_cache(cache: dict) -> dict:
+    """The cached prefixes as three padded tensors: keys/values [layer, frame, token, head, dim] (fp16) and
+    masks [frame, token]. One index then gathers a batch (the per-row copies were ~10 % of a step).
+    Empties the lists as it copies: the full recipe's cache is ~12 GB, and two copies would not fit."""
+    keys, values, masks = cache["keys"], cache["values"], cache["masks"]
+    n, T = len(masks), max(m.shape[0] for m in masks)
+    L, _, H, D = keys[0].shape
+    out = {"keys": torch.zeros(L, n, T, H, D, dtype=torch.float16), "masks": torch.zeros(n, T, dtype=torch.bool)}
+    out["values"] = torch.zeros_like(out["keys"])
+    for i, m in enumerate(masks):
+        t = m.shape[0]
+        out["keys"][:, i, :t], out["values"][:, i, :t], out["masks"][i, :t] = keys[i], values[i], m
+        keys[i] = values[i] = None
+    return out
+
+
 def _collate(cache, rows):
-    """Pad a batch of cached prefixes to a common length (pad tokens masked out)."""
-    T = max(cache["masks"][r].shape[0] for r in rows)
-    L, _, H, D = cache["keys"][rows[0]].shape
-    k = torch.zeros(len(rows), L, T, H, D)
-    v = torch.zeros_like(k)
-    m = torch.zeros(len(rows), T, dtype=torch.bool)
-    for i, r in enumerate(rows):
-        t = cache["masks"][r].shape[0]
-        k[i, :, :t], v[i, :, :t], m[i, :t] = cache["keys"][r].float(), cache["values"][r].float(), cache["masks"][r]
-    kv = {l: {"key_states": k[:, l], "value_states": v[:, l]} for l in range(L)}
-    return kv, m
+    """A batch of padded cached prefixes as LeRobot's past_key_values (pad tokens masked out)."""
+    idx = torch.as_tensor(rows)
+    k, v = cache["keys"][:, idx].float(), cache["values"][:, idx].float()
+    kv = {l: {"key_states": k[l], "value_states": v[l]} for l in range(k.shape[0])}
+    return kv, cache["masks"][idx]
+
+
+def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
+    """LeRobot's `eager_attention_forward` (expand K/V to all heads, fp32 softmax) as one fused
+    scaled_dot_product_attention with grouped K/V: equal to ~1e-6, and forward + backward ~3x faster on
+    this CPU at the expert's shapes (benchmarks/bench_bf16.py --step). Training only: inference keeps
+    LeRobot's own attention, so rollouts are unchanged."""
+    q, k, v = (x.transpose(1, 2).float() for x in (query_states, key_states, value_states))
+    out = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=attention_mask[:, None],
+                                                           enable_gqa=True)
+    return out.transpose(1, 2).reshape(batch_size, -1, self.num_attention_heads * head_dim).to(value_states.dtype)
+
+
+@contextmanager
+def fused_attention(policy):
+    """Within the block the expert's attention is `sdpa_attention`; always restored, even on error."""
+    vwe = policy.model.vlm_with_expert
+    vwe.eager_attention_forward = types.MethodType(sdpa_attention, vwe)
+    try:
+        yield
+    finally:
+        del vwe.eager_attention_forward
 
 
 def flow_matching_loss(policy, cache, targets, pad, rows, noise, t) -> torch.Tensor:
@@ -107,8 +141,10 @@ def trainable_parameters(policy):
 
 
 def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: float = 3e-4, seed: int = 0,
-                 log=None) -> list[float]:
-    """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up."""
+                 log=None, fused: bool = True) -> list[float]:
+    """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up.
+    `cache` as `pad_cache` returns it; `fused`: through `sdpa_attention` (bf16 autocast was measured
+    slower than fp32 with it, 0.75x: benchmarks/bench_bf16.py --step)."""
     cfg = policy.config
     inner = policy.model
     params = trainable_parameters(policy)
@@ -125,19 +161,20 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
     n = len(cache["masks"])
     losses = []
     inner.train()
-    for step in range(steps):
-        rows = torch.randint(0, n, (batch,), generator=g).tolist()
-        noise = torch.randn((batch, *targets.shape[1:]), generator=g)
-        t = torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001
-        loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
-        opt.step()
-        sched.step()
-        losses.append(float(loss))
-        if log:
-            log(step, float(loss))
+    with fused_attention(policy) if fused else nullcontext():
+        for step in range(steps):
+            rows = torch.randint(0, n, (batch,), generator=g).tolist()
+            noise = torch.randn((batch, *targets.shape[1:]), generator=g)
+            t = torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001
+            loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
+            opt.step()
+            sched.step()
+            losses.append(float(loss))
+            if log:
+                log(step, float(loss))
     inner.eval()
     for p in params:
         p.requires_grad_(False)
@@ -217,7 +254,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
         targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
         pads.append(p[frames])
         n_frames += len(ds)
-    targets, pad = torch.cat(targets), torch.cat(pads)
+    targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
     t_cache = time.time() - t0 - t_record
     bar = tqdm(total=steps, desc="training expert")
     log_path = work / "loss.csv"
