@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 
 def _emit(args, data: dict, text: str) -> None:
@@ -55,7 +56,9 @@ def cmd_train(args) -> int:
     metrics = evaluate(sae, data["held_out"])
     metrics["explained_variance_all_rows"] = evaluate(sae, data["held_all"])["explained_variance"]
     metrics["dropped_outlier_rows"] = n_drop
-    out = args.out or str(user_dir() / f"{args.model or 'smolvla135'}-L{args.layer}-topk{args.d_sae}")
+    # A dated default name: a retrained SAE never overwrites an earlier one (nor shares the shipped one's name).
+    out = args.out or str(user_dir() / f"{args.model or 'smolvla135'}-L{args.layer}-topk{args.d_sae}-"
+                                       f"{time.strftime('%Y%m%d-%H%M%S')}")
     save_sae(sae, out, dtype=args.dtype, held_out=metrics, train_rows=len(data["train"]), **stats)
     res = dict(out=out, hook_name=hook, train_rows=len(data["train"]), held_out_rows=len(data["held_out"]), **stats, **metrics)
     _emit(args, res, f"saved {out}: explained variance {metrics['explained_variance']:.3f}, L0 {metrics['l0']:.1f}, "

@@ -96,6 +96,8 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
     spec = format_spec(steers)
     steers = [s.resolve(model) for s in steers]  # resolved once: what runs is what the row records
     resolved = format_spec(steers)
+    for s in steers:  # a bad layer, neuron or SAE fails here, before a simulator is built
+        s.validate(model)
 
     own_sim = not hasattr(sim_or_params, "step")
     if own_sim:

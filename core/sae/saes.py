@@ -83,8 +83,9 @@ def resolve_sae_dir(name_or_dir: str | None = None, layer: int | None = None) ->
         for want in (hook_name("vlm", layer, "resid_post"), hook_name("vlm", layer, "resid_pre")):
             hits = [s for s in saes if s["hook_name"] == want]
             if hits:
-                # Prefer the shipped default, then the first shipped one.
-                hits.sort(key=lambda s: (s["name"] != DEFAULT_SAE, s["path"]))
+                # Prefer the shipped default, then any shipped one, then user-trained ones: an SAE trained
+                # into the cache must not silently replace what every README figure was measured with.
+                hits.sort(key=lambda s: (Path(s["path"]).parent != ASSETS, s["name"] != DEFAULT_SAE, s["path"]))
                 return Path(hits[0]["path"])
         have = sorted({s["hook_name"] for s in saes})
         raise FileNotFoundError(

@@ -89,6 +89,16 @@ def test_bad_steer_fails_before_stepping(embedded_model, sim):
         run_rollout(embedded_model, sim, "clamp:L25:99999@5", steps=4)
 
 
+def test_bad_steer_fails_before_a_sim_is_built(embedded_model, monkeypatch):
+    import core.sim.libero as libero
+
+    built = []
+    monkeypatch.setattr(libero, "policy_sim", lambda *a, **k: built.append(a))  # a spy: must stay unused
+    with pytest.raises(IndexError, match="out of range"):
+        run_rollout(embedded_model, {"suite": "libero_object", "task": 0, "init": 0}, "clamp:L25:99999@5", steps=4)
+    assert built == []
+
+
 def test_a_saved_smolvla_checkpoint_runs_through_the_same_path(tiny_model, sim):
     """A real-architecture SmolVLA saved with save_pretrained (random weights, 4 layers) drives the
     same runner as the embedded model: LeRobot's observation format, its processors, our hooks."""

@@ -69,3 +69,17 @@ def SaeEdit_big(fn):
     from core.sae.intervene import SaeEdit
 
     return SaeEdit(fn.sae, 200.0, features=(0, 1, 2))
+
+
+def test_a_user_trained_sae_never_shadows_the_shipped_default(tmp_path, monkeypatch):
+    """`vlalens sae train --layer 16` without --out lands in the cache; even under the shipped SAE's own
+    name it must not replace the default for layer 16 (every README figure was measured with that one)."""
+    import shutil
+
+    from core.sae.saes import ASSETS, DEFAULT_SAE, resolve_sae_dir, user_dir
+
+    monkeypatch.setenv("VLALENS_CACHE", str(tmp_path))
+    shutil.copytree(ASSETS / DEFAULT_SAE, user_dir() / DEFAULT_SAE)  # same name, same hook point, in the cache
+    assert resolve_sae_dir(None, layer=16) == ASSETS / DEFAULT_SAE
+    assert resolve_sae_dir(DEFAULT_SAE) == ASSETS / DEFAULT_SAE
+    assert resolve_sae_dir(str(user_dir() / DEFAULT_SAE)) == user_dir() / DEFAULT_SAE  # an explicit dir wins
