@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.experiments.stats import bootstrap_ci, d_with_ci, mean_sd, ratio_with_ci, wilson
+from core.experiments.stats import bootstrap_ci, d_with_ci, mean_sd, ratio_of_ratios_with_ci, ratio_with_ci, wilson
 
 
 def _baseline_name(df) -> str | None:
@@ -71,6 +71,9 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
                 for m, short in (("mean_disp", "spd"), ("max_height", "ht")):
                     d = d_with_ci(c[m], ref[m], n_boot=n_boot, seed=seed) if len(ref) else (math.nan,) * 3
                     row[f"d_{short}_{tag}"], row[f"d_{short}_{tag}_lo"], row[f"d_{short}_{tag}_hi"] = d
+                # Seed A's metric against the same reference: this cell's open/closed ratio ÷ the reference's.
+                row[f"ratio_vs_{tag}"], row[f"ratio_vs_{tag}_lo"], row[f"ratio_vs_{tag}_hi"] = ratio_of_ratios_with_ci(
+                    c["open_steps"], c["closed_steps"], ref["open_steps"], ref["closed_steps"], n_boot=n_boot, seed=seed)
             if len(ctrl) and "draw" in ctrl and ctrl["draw"].notna().any() and n:
                 # Where the condition's mean speed falls among the per-draw means of its random control.
                 draws = ctrl.groupby("draw")["mean_disp"].mean().to_numpy()
@@ -121,9 +124,16 @@ def _pct(row) -> str:
     return "" if p is None or math.isnan(p) else f" (above {p:.0f} % of {int(row['n_draws'])} draws)"
 
 
+def _times(row, key) -> str:
+    x, lo, hi = row.get(key, math.nan), row.get(f"{key}_lo", math.nan), row.get(f"{key}_hi", math.nan)
+    if x is None or math.isnan(x):
+        return "—"
+    return f"{x:.2f}×" + ("" if math.isnan(lo) else f" [{lo:.2f}, {hi:.2f}]")
+
+
 def _table(s) -> str:
     head = ["Condition", "Avg Disp. (m/step) mean ± sd [95% CI]", "Max Ht. (m)", "d_spd vs base [95% CI]", "d_spd vs random",
-            "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "failed"]
+            "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "÷ random [95% CI]", "failed"]
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for _, r in s.iterrows():
         succ = f"{r.success_k}/{r.n}" + ("" if r.n == 0 else f" [{r.success_lo:.2f}, {r.success_hi:.2f}]")
@@ -132,7 +142,8 @@ def _table(s) -> str:
         spd_ci = "" if math.isnan(r.mean_disp_lo) else f" [{_fmt(r.mean_disp_lo)}, {_fmt(r.mean_disp_hi)}]"
         cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}{spd_ci}",
                  f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base"),
-                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, ratio, str(r.failed)]
+                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, ratio, _times(r, "ratio_vs_rand"),
+                 str(r.failed)]
         out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
     return "\n".join(out + ["</table>"])
 
@@ -208,7 +219,9 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
              "ratio_csv": out.with_name(out.stem + "_open_ratio.csv"),
              "failures_csv": out.with_name(out.stem + "_failures.csv")}
     s.to_csv(paths["summary_csv"], index=False)
-    s[["suite", "task", "condition", "alpha", "n", "open_ratio", "open_ratio_lo", "open_ratio_hi"]].to_csv(
+    s[["suite", "task", "condition", "alpha", "n", "success_k", "open_ratio", "open_ratio_lo", "open_ratio_hi",
+       "ratio_vs_base", "ratio_vs_base_lo", "ratio_vs_base_hi", "ratio_vs_rand", "ratio_vs_rand_lo",
+       "ratio_vs_rand_hi"]].to_csv(
         paths["ratio_csv"], index=False)
     fails = df[df["error"].notna()][["rollout_id", "suite", "task", "init", "seed", "condition", "spec", "error"]]
     fails.to_csv(paths["failures_csv"], index=False)

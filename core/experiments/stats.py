@@ -92,3 +92,21 @@ def ratio_with_ci(open_steps, closed_steps, n_boot: int = 2000, seed: int = 0) -
     idx = np.arange(len(o), dtype=np.float64)
     lo, hi = bootstrap_ci(lambda i: pooled_ratio(o[i.astype(int)], c[i.astype(int)]), [idx], n_boot=n_boot, seed=seed)
     return pooled_ratio(o, c), lo, hi
+
+
+def ratio_of_ratios_with_ci(a_open, a_closed, b_open, b_closed, n_boot: int = 2000,
+                            seed: int = 0) -> tuple[float, float, float]:
+    """Pooled open/closed ratio of group a divided by group b's (seed A's metric of a condition against its
+    control), with a bootstrap CI: the rollouts of each group resampled independently, pairs together."""
+    ao, ac = np.asarray(a_open, np.float64), np.asarray(a_closed, np.float64)
+    bo, bc = np.asarray(b_open, np.float64), np.asarray(b_closed, np.float64)
+    if len(ao) == 0 or len(bo) == 0:
+        return math.nan, math.nan, math.nan
+
+    def stat(i, j):
+        i, j = i.astype(int), j.astype(int)
+        return pooled_ratio(ao[i], ac[i]) / pooled_ratio(bo[j], bc[j])
+
+    ia, ib = np.arange(len(ao), dtype=np.float64), np.arange(len(bo), dtype=np.float64)
+    lo, hi = bootstrap_ci(stat, [ia, ib], n_boot=n_boot, seed=seed)
+    return pooled_ratio(ao, ac) / pooled_ratio(bo, bc), lo, hi

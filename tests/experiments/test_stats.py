@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from core.experiments.rollout import rollout_metrics
-from core.experiments.stats import bootstrap_ci, cohens_d, d_with_ci, mean_sd, pooled_ratio, ratio_with_ci, wilson
+from core.experiments.stats import (bootstrap_ci, cohens_d, d_with_ci, mean_sd, pooled_ratio, ratio_of_ratios_with_ci,
+                                    ratio_with_ci, wilson)
 
 
 def test_cohens_d_pooled_sd():
@@ -47,6 +48,10 @@ def test_open_ratio_pooled():
     assert pooled_ratio([2], [0]) == math.inf
     r, lo, hi = ratio_with_ci([3, 1, 2, 2], [1, 3, 2, 2], n_boot=200, seed=0)
     assert r == 1.0 and lo <= r <= hi
+    # A condition's ratio against its control's: (3+3)/(1+1) = 3 over (1+2)/(3+3) = 0.5 -> 6.
+    x, lo, hi = ratio_of_ratios_with_ci([3, 3], [1, 1], [1, 2], [3, 3], n_boot=200, seed=0)
+    assert x == 6.0 and lo <= x <= hi
+    assert math.isnan(ratio_of_ratios_with_ci([3], [1], [], [])[0])  # no control: no number
 
 
 def test_metrics_known_trajectory():
@@ -86,3 +91,4 @@ def test_summarize_known_table():
     assert (s.loc["baseline", "success_k"], s.loc["baseline", "n"]) == (1, 3)
     assert s.loc["baseline", "success_hi"] == pytest.approx(wilson(1, 3)[1])
     assert s.loc["baseline", "open_ratio"] == 3.0 and math.isnan(s.loc["rnd", "d_spd_rand"])
+    assert s.loc["fast", "ratio_vs_rand"] == 1.0 and math.isnan(s.loc["rnd", "ratio_vs_rand"])  # same 3:1 everywhere
