@@ -46,16 +46,16 @@ tables:
       - {cell: "keyword_fast α=-10", condition: keyword_fast, alpha: -10, claimed: 0.00594}
       - {cell: "keyword_fast α=5", condition: keyword_fast, alpha: 5, claimed: 0.00586}
       - {cell: "keyword_fast α=10", condition: keyword_fast, alpha: 10, claimed: 0.00607}
-      - {cell: "attributed_fast α=-10", condition: attributed_fast, alpha: -10, claimed: 0.00333}
-      - {cell: "attributed_fast α=5", condition: attributed_fast, alpha: 5, claimed: 0.00219}
-      - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00249}
+      - {cell: "attributed_fast α=-10", condition: attributed_fast, alpha: -10, claimed: 0.00366}
+      - {cell: "attributed_fast α=5", condition: attributed_fast, alpha: 5, claimed: 0.00214}
+      - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00178}
       - {cell: "sae_fast_slow α=-8", condition: sae_fast_slow, alpha: -8, claimed: 0.00612}
       - {cell: "sae_fast_slow α=8", condition: sae_fast_slow, alpha: 8, claimed: 0.00644}
       - {cell: "random_fast α=-10", condition: random_fast, alpha: -10, claimed: 0.00597}
       - {cell: "random_fast α=5", condition: random_fast, alpha: 5, claimed: 0.00635}
       - {cell: "random_fast α=10", condition: random_fast, alpha: 10, claimed: 0.00585}
-      - {cell: "random_attributed α=-10", condition: random_attributed, alpha: -10, claimed: 0.00317}
-      - {cell: "random_attributed α=10", condition: random_attributed, alpha: 10, claimed: 0.00237}
+      - {cell: "random_attributed α=-10", condition: random_attributed, alpha: -10, claimed: 0.00339}
+      - {cell: "random_attributed α=10", condition: random_attributed, alpha: 10, claimed: 0.00278}
 
   benchmarks:
     title: "Benchmark ratios (benchmarks/, one run each, checked against the README's targets)"
