@@ -66,7 +66,7 @@ def main() -> None:
     from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig
     from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
 
-    from core.models.hooked import HookedVLA
+    from core.models.smolvla.model import HookedVLA
     from core.models.smolvla.load import notes_to_stderr
 
     print(f"[machine] {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}, {args.threads} torch thread(s)")

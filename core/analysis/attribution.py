@@ -47,7 +47,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from core.models.hooked import hook_name
+from core.models.hooks import hook_name
 from core.paths import ASSETS
 from core.sae.pairs import AXES
 

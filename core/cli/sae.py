@@ -16,7 +16,7 @@ def _emit(args, data: dict, text: str) -> None:
 def cmd_train(args) -> int:
     import torch
 
-    from core.models.hooked import hook_name
+    from core.models.hooks import hook_name
     from core.sae.saes import save_sae, user_dir
     from core.sae.train import evaluate, train_topk
 
@@ -87,7 +87,7 @@ def _recorded(args) -> list[dict] | None:
 
 def _pair_latents(args):
     from core.models import load_model
-    from core.models.hooked import hook_name
+    from core.models.hooks import hook_name
     from core.sae.pairs import prompt_pair_latents, prompt_pairs
     from core.sae.saes import check_width, hook_name_of, load_sae
 

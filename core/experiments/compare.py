@@ -136,7 +136,7 @@ def rollout_row(ro, ep: Episode, condition: str, alpha: float | None = None) -> 
 
 def _check_stopped(ro, what: str) -> None:
     if getattr(ro, "stopped", False):
-        from core.models.hooked import RolloutStopped
+        from core.models.hooks import RolloutStopped
 
         raise RolloutStopped(f"{what} was stopped; nothing more was run")
 

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from core.models.hooked import RolloutStopped
+from core.models.hooks import RolloutStopped
 
 CONTROL_DT = 0.05  # LIBERO runs its controller at 20 Hz
 

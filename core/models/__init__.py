@@ -1,4 +1,4 @@
-"""Model adapters behind one entry point, each implementing `core.models.hooked.VLAModel`:
+"""Model adapters behind one entry point, each implementing `core.models.hooks.VLAModel`:
 
     load_model(None)                               the embedded SmolVLA-135 (HookedVLA)
     load_model("HuggingFaceVLA/smolvla_libero")    a SmolVLA from the hub (HookedVLA)
@@ -64,7 +64,7 @@ def load_model(name_or_dir: str | None = None, device: str | None = None):
 
         return load_llama_vla(path, device=device, name=name)
     from core.files import read_json
-    from core.models.hooked import HookedVLA
+    from core.models.smolvla.model import HookedVLA
     from core.models.smolvla.load import load_smolvla
 
     policy, pre, post = load_smolvla(path, device)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from core.models.hooked import hook_name, last_token_index
+from core.models.hooks import hook_name, last_token_index
 
 OBJECTS = ["black bowl", "plate", "ketchup bottle", "alphabet soup", "cream cheese box", "wine bottle",
            "butter", "mug", "tomato sauce", "orange juice", "milk", "basket", "bbq sauce", "chocolate pudding"]

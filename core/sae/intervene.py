@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import torch
 
-from core.models.hooked import hook_name, last_token_index
+from core.models.hooks import hook_name, last_token_index
 from core.sae.saes import check_width, feature_range_check, hook_name_of, load_sae, resolve_sae_dir
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from core.files import LoadError, check_safetensors, first_line, hub_error, read_json
-from core.models.hooked import hook_name
+from core.models.hooks import hook_name
 from core.paths import ASSETS as _ASSETS, cache_dir
 
 ASSETS = _ASSETS / "sae"

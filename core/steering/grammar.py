@@ -30,7 +30,7 @@ class NeuronRef:
 
     @property
     def hook_name(self) -> str:
-        from core.models.hooked import hook_name  # lazily: parsing a spec must not import torch
+        from core.models.hooks import hook_name  # lazily: parsing a spec must not import torch
 
         return hook_name(self.module, self.layer, "mlp.act")
 

@@ -1,4 +1,4 @@
-"""The model contract (core.models.hooked.VLAModel), one set of checks for every adapter: the tiny SmolVLA
+"""The model contract (core.models.hooks.VLAModel), one set of checks for every adapter: the tiny SmolVLA
 (HookedVLA, LeRobot's real classes) and a tiny random LlamaVLA saved and reloaded as a checkpoint dir."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from core.models.hooked import KINDS, RolloutStopped, VLAModel, hook_name, parse_hook_name
+from core.models.hooks import KINDS, RolloutStopped, VLAModel, hook_name, parse_hook_name
 from core.sae.intervene import sae_hooks
 from core.steering import apply_steers
 from core.steering.spec import parse_spec

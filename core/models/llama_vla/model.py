@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from core.models.hooked import KINDS, HookRegistry, ModelInfo, hook_name
+from core.models.hooks import KINDS, HookRegistry, ModelInfo, hook_name
 from core.models.llama_vla.actions import ActionBins
 from core.models.weights import LanguageWeights, from_causal_lm
 

@@ -74,7 +74,7 @@ class NeuronSteer(Steer):
 
 def _edit(index: torch.Tensor, value: torch.Tensor, op: str, window: Window):
     """fn(act, ctx): act[..., index] = value (clamp) or += value (add), at all or the last valid token."""
-    from core.models.hooked import last_token_index
+    from core.models.hooks import last_token_index
 
     def fn(act: torch.Tensor, ctx) -> torch.Tensor | None:
         if not window.active(ctx.step):

@@ -1,27 +1,21 @@
-"""HookedVLA: named hook points on a SmolVLA policy, TransformerLens style.
+"""The model contract every policy adapter implements, and the hook machinery they share.
 
-Hook points (l = layer index):
+Hook points (l = layer index), TransformerLens style:
     vlm.L{l}.resid_pre    residual stream entering VLM layer l        [B, T_prefix, d_model]
     vlm.L{l}.mlp.act      input of down_proj: the FFN "neurons"        [B, T_prefix, d_mlp]
     vlm.L{l}.resid_post   residual stream leaving VLM layer l          [B, T_prefix, d_model]
     expert.L{l}.…         the same three in the action expert          [B, chunk, d_expert…]
 
-SmolVLA calls its layers' submodules by hand, so forward hooks on a layer never fire. We therefore
-read resid_pre at `input_layernorm` (a pre-hook that edits its input in place, so the skip path
-sees the edit too), mlp.act at a `down_proj` pre-hook, and resid_post as `resid_mid + mlp(...)`
-at an `mlp` forward hook. VLM points fire once per new action chunk (the prefix pass); expert points
-once per denoising step. The last VLM layer's output never reaches the actions: the expert reads
-each layer's K/V, computed from that layer's *input*.
-
 A hook function is `fn(act, ctx) -> Tensor | None`; a returned tensor replaces the activation.
+Hooks are added in a `with model.hooks([...])` block and always removed, even on error.
 
-`VLAModel` (below) is what every policy adapter offers — HookedVLA here, LlamaVLA in
-core/models/llama_vla — and all that core/, app/ and the CLI call on a model.
+`VLAModel` is what every adapter offers — HookedVLA (core/models/smolvla/model.py) and LlamaVLA
+(core/models/llama_vla) — and all that core/, app/ and the CLI call on a model; `HookRegistry` is
+the bookkeeping they share (names, range checks, temporary hooks, caches, counts, stop events).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections import defaultdict
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -242,169 +236,3 @@ def parse_hook_name(name: str) -> tuple[str, int, str]:
     if module not in ("vlm", "expert") or not layer.startswith("L") or not layer[1:].isdigit() or kind not in KINDS:
         raise ValueError(f"hook point {name!r}: expected vlm|expert.L<layer>.{'|'.join(KINDS)}")
     return module, int(layer[1:]), kind
-
-
-class HookedVLA(HookRegistry):
-    """A LeRobot SmolVLA policy with its processors, named hook points and weight accessors."""
-
-    def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu",
-                 state_keys: list[str] | None = None):
-        self.policy = policy.eval()
-        # observation.state is these observation entries concatenated (the embedded policy also
-        # reads observation.environment_state: privileged object positions).
-        self.state_keys = list(state_keys or ["observation.state"])
-        self.preprocessor = preprocessor
-        self.postprocessor = postprocessor
-        self.device = device
-        self._resid_mid: dict[str, torch.Tensor] = {}
-        wx = policy.model.vlm_with_expert
-        self._init_hooks({"vlm": list(wx.get_vlm_model().text_model.layers), "expert": list(wx.lm_expert.layers)})
-        cfg = policy.config
-        tcfg = wx.config.text_config
-        self.info = ModelInfo(
-            name=name,
-            n_vlm_layers=len(self._layers["vlm"]),
-            n_expert_layers=len(self._layers["expert"]),
-            d_model=tcfg.hidden_size,
-            d_mlp=self._layers["vlm"][0].mlp.down_proj.in_features,
-            d_expert=wx.expert_hidden_size,
-            d_expert_mlp=self._layers["expert"][0].mlp.down_proj.in_features,
-            vocab_size=wx.vlm.lm_head.weight.shape[0],
-            chunk_size=cfg.chunk_size,
-            n_action_steps=cfg.n_action_steps,
-            cameras=tuple(k for k in cfg.image_features),
-            state_dim=cfg.robot_state_feature.shape[0] if cfg.robot_state_feature else 0,
-            action_dim=cfg.action_feature.shape[0],
-            image_size=max((f.shape[-1] for f in cfg.image_features.values()), default=256),
-        )
-        self._install()
-
-    # ----- hook points (names, checks, hooks(), run_with_cache(): HookRegistry) ------------------
-    def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
-        module, layer, kind = super().check_hook(name, editing)
-        if editing and module == "vlm" and layer == self.info.n_vlm_layers - 1 and kind != "resid_pre":
-            warnings.warn(f"{name}: the last VLM layer's output never reaches the actions (the expert reads "
-                          f"layer inputs); steering it has no effect", stacklevel=3)
-        return module, layer, kind
-
-    def _install(self) -> None:
-        """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
-        for module, layers in self._layers.items():
-            for l, layer in enumerate(layers):
-                pre, act, post = (hook_name(module, l, k) for k in KINDS)
-
-                def resid_pre(mod, args, name=pre):
-                    new = self._run(name, args[0])
-                    if new is not None:
-                        args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
-
-                def mlp_act(mod, args, name=act):
-                    self._check_stop(name)
-                    new = self._run(name, args[0])
-                    return None if new is None else (new, *args[1:])
-
-                def resid_mid(mod, args, name=post):
-                    if name in self._hooks:
-                        self._resid_mid[name] = args[0]
-
-                def resid_post(mod, args, output, name=post):
-                    if name not in self._hooks:
-                        return None
-                    mid = self._resid_mid.pop(name)
-                    resid = mid + output
-                    new = self._run(name, resid)
-                    return None if new is None else output + (new - resid)
-
-                layer.input_layernorm.register_forward_pre_hook(resid_pre)
-                layer.mlp.down_proj.register_forward_pre_hook(mlp_act)
-                layer.post_attention_layernorm.register_forward_pre_hook(resid_mid)
-                layer.mlp.register_forward_hook(resid_post)
-
-        # Record the prefix pad mask so hooks can find the last valid token ("pos=last").
-        inner = self.policy.model
-        embed_prefix = inner.embed_prefix
-
-        def embed_prefix_recording(*args, **kwargs):
-            embs, pad_masks, att_masks = embed_prefix(*args, **kwargs)
-            self._pad_mask = pad_masks
-            return embs, pad_masks, att_masks
-
-        inner.embed_prefix = embed_prefix_recording
-
-    # ----- acting ------------------------------------------------------------------------------
-    def reset(self) -> None:
-        self.policy.reset()
-        self.control_step = None
-
-    def prepare(self, obs: dict) -> dict:
-        """A LeRobot-format observation (as from core.sim) through the policy's pre-processor."""
-        obs = dict(obs)
-        if self.state_keys != ["observation.state"]:
-            missing = [k for k in self.state_keys if k not in obs]
-            if missing:
-                raise KeyError(f"this model's state needs {self.state_keys}; the observation lacks {missing}")
-            obs["observation.state"] = torch.cat([torch.as_tensor(obs[k]).float() for k in self.state_keys], -1)
-        return self.preprocessor(obs)
-
-    @torch.no_grad()
-    def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
-        """One action (numpy [action_dim]); a new chunk is computed when the queue is empty."""
-        self.control_step = step
-        batch = self.prepare(obs)
-        action = self.policy.select_action(batch, noise=noise)
-        action = self.postprocessor(action)
-        return action.squeeze(0).cpu().numpy().astype(np.float64)
-
-    def needs_new_chunk(self) -> bool:
-        """True when the next select_action computes a new chunk (and so needs fresh images)."""
-        return self.policy._check_get_actions_condition() if hasattr(self.policy, "_queues") else True
-
-    @torch.no_grad()
-    def predict_chunk(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
-        """A whole action chunk [chunk, action_dim], bypassing the queue."""
-        self.control_step = step
-        actions = self.policy.predict_action_chunk(self.prepare(obs), noise=noise)
-        return self.postprocessor(actions).squeeze(0).cpu().numpy().astype(np.float64)
-
-    @torch.no_grad()
-    def run_prefix(self, obs: dict, step: int | None = None) -> None:
-        """Only the VLM prefix pass (vlm.* hooks fire): a cheap way to read the residual stream."""
-        self.control_step = step
-        p = self.policy
-        batch = p._prepare_batch(self.prepare(obs))
-        images, img_masks = p.prepare_images(batch)
-        state = p.prepare_state(batch)
-        inner = p.model
-        embs, pad, att = inner.embed_prefix(images, img_masks, batch["observation.language.tokens"],
-                                            batch["observation.language.attention_mask"], state=state)
-        from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
-
-        inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
-                                      position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None,
-                                      inputs_embeds=[embs, None], use_cache=inner.config.use_cache,
-                                      fill_kv_cache=True)
-
-    def example_observation(self, task: str = "pick up the object and place it in the basket", seed: int = 0) -> dict:
-        """A valid synthetic LeRobot observation (random image and state), for tests and prompt pairs."""
-        g = torch.Generator().manual_seed(seed)
-        obs = {"task": task}
-        for key, feat in self.policy.config.image_features.items():
-            obs[key] = torch.rand(feat.shape, generator=g)
-        if self.policy.config.robot_state_feature:
-            n = self.policy.config.robot_state_feature.shape[0]
-            obs["observation.state"] = torch.randn(n, generator=g) * 0.1
-            if len(self.state_keys) > 1:  # the robot's 8-D state, the rest as environment state
-                obs["observation.state"], obs["observation.environment_state"] = obs["observation.state"].split([8, n - 8])
-        return obs
-
-    # ----- weights -----------------------------------------------------------------------------
-    def language_weights(self) -> LanguageWeights:
-        wx = self.policy.model.vlm_with_expert
-        text = wx.get_vlm_model().text_model
-        return LanguageWeights(
-            down_proj=[l.mlp.down_proj.weight.detach() for l in self._layers["vlm"]],
-            unembed=wx.vlm.lm_head.weight.detach(),
-            final_norm=text.norm.weight.detach(),
-            tokenizer=wx.processor.tokenizer,
-            name=self.info.name,
-        )
