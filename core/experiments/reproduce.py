@@ -22,6 +22,7 @@ one number with `pattern`; a one-run ratio has no CI, so it is checked against t
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
@@ -192,10 +193,16 @@ def _quick_sweep(table: dict, out: Path) -> Path:
     return quick
 
 
+@functools.lru_cache(maxsize=None)
+def _run_command(cmd: str) -> subprocess.CompletedProcess:
+    """One run per benchmark command and `reproduce` call: several cells read numbers from the same output."""
+    return subprocess.run([sys.executable, *cmd.split()], capture_output=True, text=True, cwd=REPO)
+
+
 def _bench(table: str, cell: dict) -> Check:
     cmd = cell["command"]
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, *cmd.split()], capture_output=True, text=True, cwd=REPO)
+    r = _run_command(cmd)
     m = re.search(cell["pattern"], r.stdout)
     v = float(m.group(1)) if m else math.nan
     ok = None
