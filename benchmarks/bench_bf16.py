@@ -1,7 +1,7 @@
 """Is bf16 faster than fp32 on this CPU at the embedded action expert's training shapes? Each GEMM of
 one training step (batch 32 x chunk 16 = 512 expert tokens, width 96, 9 heads x 64, FFN 256, cross-
-attention K/V over ~65 cached prefix tokens), forward and backward, timed in fp32 and bf16 in one run
-(interleaved, best of `--repeats`), plus one large square GEMM as the roofline. With `--step`, one
+attention K/V over 35 cached prefix tokens: the embedded policy's prefixes are 33–35 long), forward and
+backward, timed in fp32 and bf16 in one run (interleaved, best of `--repeats`), plus one large square GEMM as the roofline. With `--step`, one
 real training step of the expert (LeRobot's denoise_step + the flow-matching loss, backward, AdamW)
 with LeRobot's eager attention, with the fused attention the training uses, and that under
 `torch.autocast("cpu", torch.bfloat16)`.
@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
 
-B, CHUNK, PREFIX = 32, 16, 65
+B, CHUNK, PREFIX = 32, 16, 35
 TOK = B * CHUNK
 # (name, M, K, N, count per training step): y[M, N] = x[M, K] @ w[K, N]; 30 expert layers, 15 of them
 # cross-attention (K/V projected from the VLM's cached 192-wide K/V), 15 self-attention.

@@ -113,11 +113,15 @@ def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key
 def fused_attention(policy):
     """Within the block the expert's attention is `sdpa_attention`; always restored, even on error."""
     vwe = policy.model.vlm_with_expert
+    before = vars(vwe).get("eager_attention_forward")  # nested blocks restore what the outer one set
     vwe.eager_attention_forward = types.MethodType(sdpa_attention, vwe)
     try:
         yield
     finally:
-        del vwe.eager_attention_forward
+        if before is None:
+            del vwe.eager_attention_forward
+        else:
+            vwe.eager_attention_forward = before
 
 
 def flow_matching_loss(policy, cache, targets, pad, rows, noise, t) -> torch.Tensor:
