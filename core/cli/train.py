@@ -22,6 +22,9 @@ def register(sub) -> None:
                    help="train on frames with a fresh camera image plus every N-th frame in between")
     p.add_argument("--dataset", nargs="*", default=None,
                    help="train on these recorded datasets (from `vlalens record-demos`) instead of recording")
+    p.add_argument("--attention", choices=("fused", "eager"), default="fused",
+                   help="the expert's attention while training: one fused SDPA (default, ~1.2x a step) or LeRobot's "
+                        "eager one (what the shipped checkpoint was trained with; equal to rounding)")
     p.set_defaults(func=run)
     p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
     p.add_argument("--suite", default="libero_object")
@@ -78,6 +81,7 @@ def run(args) -> int:
     work = Path(args.work) if args.work else cache_dir() / "train-embedded"
     meta = train_embedded(work, Path(args.out) if args.out else ASSET_DIR, args.suite, args.task, args.episodes,
                           args.steps, batch=args.batch, seed=args.seed, frame_stride=args.frame_stride,
-                          datasets=[Path(d) for d in args.dataset] if args.dataset else None)
+                          datasets=[Path(d) for d in args.dataset] if args.dataset else None,
+                          fused=args.attention == "fused")
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

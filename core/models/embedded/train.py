@@ -100,9 +100,9 @@ def _collate(cache, rows):
 
 def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
     """LeRobot's `eager_attention_forward` (expand K/V to all heads, fp32 softmax) as one fused
-    scaled_dot_product_attention with grouped K/V: equal to ~1e-6, and forward + backward ~3x faster on
-    this CPU at the expert's shapes (benchmarks/bench_bf16.py --step). Training only: inference keeps
-    LeRobot's own attention, so rollouts are unchanged."""
+    scaled_dot_product_attention with grouped K/V: equal to ~1e-6; the attention's forward + backward is
+    ~3x faster on this CPU, a whole training step ~1.2x (benchmarks/bench_bf16.py --step). Training only:
+    inference keeps LeRobot's own attention, so rollouts are unchanged."""
     q, k, v = (x.transpose(1, 2).float() for x in (query_states, key_states, value_states))
     out = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=attention_mask[:, None],
                                                            enable_gqa=True)
@@ -147,8 +147,8 @@ def trainable_parameters(policy):
 def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: float = 3e-4, seed: int = 0,
                  log=None, fused: bool = True) -> list[float]:
     """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up.
-    `cache` as `pad_cache` returns it; `fused`: through `sdpa_attention` (bf16 autocast was measured
-    slower than fp32 with it, 0.75x: benchmarks/bench_bf16.py --step)."""
+    `cache` as `pad_cache` returns it; `fused`: through `sdpa_attention` (bf16 autocast on top of it was
+    measured slower than fp32: benchmarks/bench_bf16.py --step)."""
     cfg = policy.config
     inner = policy.model
     params = trainable_parameters(policy)
@@ -212,7 +212,7 @@ def export(policy, stats: dict, meta: dict, out_dir: Path) -> Path:
 
 def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
                    seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
-                   datasets: list[Path] | None = None) -> dict:
+                   datasets: list[Path] | None = None, fused: bool = True) -> dict:
     """The whole recipe: scripted demos -> LeRobotDataset(s) -> cached prefixes -> expert -> assets.
     `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -272,7 +272,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
             if step % 20 == 0:
                 bar.set_postfix(loss=f"{loss:.4f}")
 
-        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=seed, log=log)
+        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=seed, log=log, fused=fused)
     bar.close()
     t_train = time.time() - t0 - t_record - t_cache
     meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,
@@ -280,6 +280,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
             "environment_state": list(LiberoSim.ENVIRONMENT_STATE),
             "recipe": {"episodes": sum(d.meta.total_episodes for d in dss), "steps": steps, "batch": batch,
                        "seed": seed, "image_stride": image_stride, "frame_stride": frame_stride,
+                       "attention": "fused" if fused else "eager",
                        "train_frames": len(targets), "dataset_frames": n_frames},
             "record": rec, "loss_first50": float(np.mean(losses[:50])), "loss_last50": float(np.mean(losses[-50:])),
             "minutes": {"record": t_record / 60, "cache": t_cache / 60, "train": t_train / 60}}
