@@ -103,10 +103,13 @@ def ratio_of_ratios_with_ci(a_open, a_closed, b_open, b_closed, n_boot: int = 20
     if len(ao) == 0 or len(bo) == 0:
         return math.nan, math.nan, math.nan
 
+    def ratio(a: float, b: float) -> float:  # x/0 and inf/inf have no ratio: nan (dropped by bootstrap_ci)
+        return math.nan if b == 0 or (math.isinf(a) and math.isinf(b)) else a / b
+
     def stat(i, j):
         i, j = i.astype(int), j.astype(int)
-        return pooled_ratio(ao[i], ac[i]) / pooled_ratio(bo[j], bc[j])
+        return ratio(pooled_ratio(ao[i], ac[i]), pooled_ratio(bo[j], bc[j]))
 
     ia, ib = np.arange(len(ao), dtype=np.float64), np.arange(len(bo), dtype=np.float64)
     lo, hi = bootstrap_ci(stat, [ia, ib], n_boot=n_boot, seed=seed)
-    return pooled_ratio(ao, ac) / pooled_ratio(bo, bc), lo, hi
+    return ratio(pooled_ratio(ao, ac), pooled_ratio(bo, bc)), lo, hi

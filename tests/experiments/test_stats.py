@@ -52,6 +52,8 @@ def test_open_ratio_pooled():
     x, lo, hi = ratio_of_ratios_with_ci([3, 3], [1, 1], [1, 2], [3, 3], n_boot=200, seed=0)
     assert x == 6.0 and lo <= x <= hi
     assert math.isnan(ratio_of_ratios_with_ci([3], [1], [], [])[0])  # no control: no number
+    assert math.isnan(ratio_of_ratios_with_ci([3], [1], [0], [2])[0])  # the control never opened: no ratio
+    assert ratio_of_ratios_with_ci([3], [1], [1], [0])[0] == 0.0  # a finite ratio against a never-closed control
 
 
 def test_metrics_known_trajectory():

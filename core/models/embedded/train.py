@@ -254,6 +254,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
         bar.close()
         for key in cache:
             cache[key] += part[key]
+        del part  # pad_cache frees the frames it copies only if nothing else holds them
         t, p = chunk_targets(ds, chunk)
         targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
         pads.append(p[frames])
