@@ -9,7 +9,7 @@ and for neuron i of layer l
 
 is the first-order estimate of how much the metric m changes when that neuron alone is patched from
 its "−" value to its "+" value on the "−" prompt (attribution patching: one backward pass scores
-every neuron). `patching_check` measures the real patch for a sample and reports the correlation.
+every neuron). core.analysis.patching measures the real patch for a sample and reports the correlation.
 
 Positions: the sum runs over every prefix token (image, language, state). A neuron steer edits all
 positions too, and with SmolVLA's bidirectional prefix the image and state tokens read the manner
@@ -126,12 +126,12 @@ def contrast_prompts(task: str, contrast=None) -> tuple[str, str]:
     return tuple(t.format(t=base) if "{t}" in t else t + base for t in (pos, neg))
 
 
-def _task_of(obs: dict) -> str:
+def task_of(obs: dict) -> str:
     t = obs["task"]
     return t[0] if isinstance(t, (list, tuple)) else t
 
 
-def _with_task(obs: dict, text: str) -> dict:
+def with_task(obs: dict, text: str) -> dict:
     return {**obs, "task": [text] if isinstance(obs["task"], (list, tuple)) else text}
 
 
@@ -230,7 +230,7 @@ class _Tap:
         return act + leaf
 
 
-def _pass(model, obs, metric, noise, names) -> tuple[float, dict]:
+def metric_pass(model, obs, metric, noise, names) -> tuple[float, dict]:
     """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], valid mask [T])."""
     taps = {n: _Tap() for n in names}
     with torch.enable_grad(), model.hooks(list(taps.items()), editing=False):
@@ -248,14 +248,14 @@ def _pass(model, obs, metric, noise, names) -> tuple[float, dict]:
 
 
 @torch.no_grad()
-def _prefix_acts(model, obs, names) -> dict:
+def prefix_acts(model, obs, names) -> dict:
     """Activations only (the prefix pass: VLM points do not depend on the noise)."""
     with model.run_with_cache(names) as cache:
         model.run_prefix(obs)
     return {n: cache[n][0][0].float() for n in names}
 
 
-def _check_aligned(m_pos, m_neg, task):
+def check_aligned(m_pos, m_neg, task):
     if m_pos is not None and m_neg is not None and m_pos.shape != m_neg.shape:
         raise ValueError(f"contrast prompts for {task!r} tokenise to {int(m_pos.sum())} vs {int(m_neg.sum())} "
                          f"tokens: attribution patching pairs positions one to one; use words of equal length")
@@ -325,25 +325,25 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
     m_pos, m_neg = [], []
     t0 = time.perf_counter()
     for i, obs in enumerate(frames):
-        p_text, n_text = contrast_prompts(_task_of(obs), contrast)
-        o_pos, o_neg = _with_task(obs, p_text), _with_task(obs, n_text)
+        p_text, n_text = contrast_prompts(task_of(obs), contrast)
+        o_pos, o_neg = with_task(obs, p_text), with_task(obs, n_text)
         if rank == "actdiff":
-            a_pos, a_neg = _prefix_acts(model, o_pos, names), _prefix_acts(model, o_neg, names)
+            a_pos, a_neg = prefix_acts(model, o_pos, names), prefix_acts(model, o_neg, names)
             mask = model._pad_mask[0].bool()
             for n in names:
-                _check_aligned(a_pos[n], a_neg[n], _task_of(obs))
+                check_aligned(a_pos[n], a_neg[n], task_of(obs))
                 diff = (a_pos[n] - a_neg[n])[mask].mean(0)
                 acc[n][2] += diff
                 acc[n][3] += (diff > 0).float()
             continue
         noise = frame_noise(model, noise_seed + i)
-        mn, neg = _pass(model, o_neg, fn, noise, all_names)
-        mp, pos = _pass(model, o_pos, fn, noise, all_names)
+        mn, neg = metric_pass(model, o_neg, fn, noise, all_names)
+        mp, pos = metric_pass(model, o_pos, fn, noise, all_names)
         m_neg.append(mn)
         m_pos.append(mp)
         for n in names:
             (an, gn, mask), (ap, gp, mask_p) = neg[n], pos[n]
-            _check_aligned(mask_p, mask, _task_of(obs))
+            check_aligned(mask_p, mask, task_of(obs))
             delta = ap - an
             valid = mask if mask is not None else torch.ones(len(an), dtype=torch.bool)
             acc[n] += torch.stack([(gn * delta).sum(0), (gn + gp).sum(0) / 2, delta[valid].mean(0),
@@ -390,84 +390,9 @@ def _frame_rows(acc: torch.Tensor, rank: str, kind: str, layer: int):
                              grad=np.nan if rank == "actdiff" else grad, act_diff=diff, sign_agree=agree, ref=ref))
 
 
-# ----- checking the linear estimate ------------------------------------------------------------
-
-def check_sample(df, n: int, seed: int = 0) -> list[dict]:
-    """n neuron rows: the top n//2 by score plus n - n//2 drawn at random from the rest."""
-    neurons = df[df["kind"] == "neuron"]
-    top = neurons.head(n // 2)
-    rest = neurons.iloc[n // 2:]
-    rnd = rest.sample(min(n - len(top), len(rest)), random_state=seed) if len(rest) else rest
-    return [dict(layer=int(r.layer), neuron=int(r.neuron), top=i < len(top))
-            for i, r in enumerate(list(top.itertuples()) + list(rnd.itertuples()))]
-
-
-def _patch(index: int, value: torch.Tensor):
-    def fn(act, ctx):
-        out = act.clone()
-        out[0, :, index] = value.to(act.dtype)
-        return out
-
-    return fn
-
-
-def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int = 0, log=None) -> dict:
-    """Linear estimate Σ_t ∂m/∂a·Δa vs real activation patching (the neuron's "−" activation replaced
-    by its "+" one at every position, chunk recomputed, metric difference) for each neuron row
-    (dicts or a DataFrame with layer, neuron), on each frame. Frame i uses noise seed noise_seed + i,
-    as in `attribute`, so the estimate is the one attribute averaged. Correlations over neurons of the
-    per-neuron means across frames; `pairs` over every (neuron, frame)."""
-    from scipy import stats
-
-    fn = metric_fn(metric)
-    rows = rows.to_dict("records") if hasattr(rows, "to_dict") else list(rows)
-    rows = [r for r in rows if r.get("kind", "neuron") == "neuron"]
-    if len(rows) < 3:
-        raise ValueError(f"patching check needs at least 3 neuron rows, got {len(rows)}")
-    names = sorted({hook_name("vlm", int(r["layer"]), "mlp.act") for r in rows})
-    est = np.zeros((len(rows), len(frames)))
-    real = np.zeros_like(est)
-    t0 = time.perf_counter()
-    for f, obs in enumerate(frames):
-        p_text, n_text = contrast_prompts(_task_of(obs), contrast)
-        o_pos, o_neg = _with_task(obs, p_text), _with_task(obs, n_text)
-        noise = frame_noise(model, noise_seed + f)
-        _, neg = _pass(model, o_neg, fn, noise, names)
-        pos = _prefix_acts(model, o_pos, names)
-        with torch.no_grad():
-            base = float(fn(action_chunk(model, o_neg, noise)))
-        for k, r in enumerate(rows):
-            name, i = hook_name("vlm", int(r["layer"]), "mlp.act"), int(r["neuron"])
-            act, grad, _ = neg[name]
-            _check_aligned(pos[name], act, _task_of(obs))
-            est[k, f] = float((grad[:, i] * (pos[name][:, i] - act[:, i])).sum())
-            with torch.no_grad(), model.hooks([(name, _patch(i, pos[name][:, i]))]):
-                real[k, f] = float(fn(action_chunk(model, o_neg, noise))) - base
-        if log:
-            log(f"[check] frame {f + 1}/{len(frames)}: {len(rows)} patches ({time.perf_counter() - t0:.0f} s)")
-    e, r_ = est.mean(1), real.mean(1)
-
-    def corr(a, b):
-        if np.std(a) == 0 or np.std(b) == 0:
-            return dict(pearson=float("nan"), spearman=float("nan"))
-        return dict(pearson=float(stats.pearsonr(a, b)[0]), spearman=float(stats.spearmanr(a, b)[0]))
-
-    top = np.array([bool(r.get("top", False)) for r in rows])
-    out = dict(n_neurons=len(rows), n_frames=len(frames), **corr(e, r_),
-               pairs=corr(est.ravel(), real.ravel()),
-               sign_agreement=float(np.mean(np.sign(e) == np.sign(r_))),
-               slope=float(np.polyfit(e, r_, 1)[0]) if np.std(e) > 0 else float("nan"),
-               wall_s=round(time.perf_counter() - t0, 1),
-               rows=[dict(layer=int(r["layer"]), neuron=int(r["neuron"]), top=bool(t), estimate=float(a),
-                          actual=float(b)) for r, t, a, b in zip(rows, top, e, r_)])
-    if top.any() and (~top).any():
-        out["top_only"] = corr(e[top], r_[top])
-    return out
-
-
 def log_stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-__all__ = ["METRICS", "RANKS", "DEFAULT_CONTRAST", "attribute", "gather_frames", "patching_check", "check_sample",
-           "action_chunk", "frame_noise", "contrast_prompts", "base_instruction", "metric_fn", "parse_layers"]
+__all__ = ["METRICS", "RANKS", "DEFAULT_CONTRAST", "attribute", "gather_frames", "action_chunk", "frame_noise",
+           "contrast_prompts", "base_instruction", "metric_fn", "parse_layers"]

@@ -140,7 +140,7 @@ def attribute(args) -> int:
     import sys
     import time
 
-    from core.analysis import attribution as A
+    from core.analysis import attribution as A, patching as P
 
     A.metric_fn(args.metric)
     for flag, v, lo in (("--frames", args.frames, 1), ("--check", args.check, 0),
@@ -162,8 +162,8 @@ def attribute(args) -> int:
                          sae=args.sae, noise_seed=args.noise_seed, log=A.log_stderr)
         check = None
         if args.check and args.rank != "actdiff":
-            sample = A.check_sample(df, args.check, seed=args.seed)
-            check = A.patching_check(model, args.metric, frames[: args.check_frames], sample, contrast=args.contrast,
+            sample = P.check_sample(df, args.check, seed=args.seed)
+            check = P.patching_check(model, args.metric, frames[: args.check_frames], sample, contrast=args.contrast,
                                      noise_seed=args.noise_seed, log=A.log_stderr)
     meta = dict(df.attrs, frames_from=("dataset" if args.dataset else "synthetic" if args.synthetic else "rollouts"),
                 datasets=args.dataset or [], frames_s=round(t_frames, 1), total_s=round(time.perf_counter() - t0, 1))

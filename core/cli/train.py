@@ -23,8 +23,8 @@ def register(sub) -> None:
     p.add_argument("--dataset", nargs="*", default=None,
                    help="train on these recorded datasets (from `vlalens record-demos`) instead of recording")
     p.add_argument("--attention", choices=("fused", "eager"), default="fused",
-                   help="the expert's attention while training: one fused SDPA (default, ~1.2x a step) or LeRobot's "
-                        "eager one (what the shipped checkpoint was trained with; equal to rounding)")
+                   help="the expert's attention while training: one fused SDPA (default; 1.18x an isolated step, no "
+                        "faster in the one full run) or LeRobot's eager one (the shipped checkpoint's; equal to rounding)")
     p.set_defaults(func=run)
     p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
     p.add_argument("--suite", default="libero_object")

@@ -77,7 +77,9 @@ def policy_weights(model) -> Path | None:
         return materialize(verbose=False) / "model.safetensors"
     p = Path(str(name)).expanduser()
     if p.is_dir():
-        if (p / "expert.safetensors").exists() and (p / "meta.json").exists():  # a train-embedded --out dir
+        from core.models import is_expert_dir
+
+        if is_expert_dir(p):
             from core.models.embedded.build import materialize
 
             return materialize(verbose=False, asset_dir=p) / "model.safetensors"

@@ -4,8 +4,8 @@ offline) plus CSV files next to it.
 Tables follow seed B's Tables 1–3 (condition, avg displacement m/step mean ± sd, max height mean ± sd,
 d_spd vs baseline, success k/n), with bootstrap 95 % CIs on every d, a Wilson interval on success, and
 d vs the matched random-draw distribution (all rollouts of the condition's control — its `control:` key,
-else the first random:… condition — at the same task and α). The figure is seed A's Fig. 3: open/closed
-gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
+else the first random:… condition — at the same task and α), and for the open/closed ratio that ratio ÷
+the control's and ÷ the baseline's. The figure is seed A's Fig. 3: open/closed gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
 """
 
 from __future__ import annotations
@@ -124,11 +124,12 @@ def _pct(row) -> str:
     return "" if p is None or math.isnan(p) else f" (above {p:.0f} % of {int(row['n_draws'])} draws)"
 
 
-def _times(row, key) -> str:
+def _ratio(row, key, unit: str = "") -> str:
+    """An open/closed-style ratio with its CI (`key`, `key_lo`, `key_hi`), "—" where there is none."""
     x, lo, hi = row.get(key, math.nan), row.get(f"{key}_lo", math.nan), row.get(f"{key}_hi", math.nan)
     if x is None or math.isnan(x):
         return "—"
-    return f"{x:.2f}×" + ("" if math.isnan(lo) else f" [{lo:.2f}, {hi:.2f}]")
+    return f"{x:.2f}{unit}" + ("" if math.isnan(lo) else f" [{lo:.2f}, {hi:.2f}]")
 
 
 def _table(s) -> str:
@@ -137,12 +138,11 @@ def _table(s) -> str:
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for _, r in s.iterrows():
         succ = f"{r.success_k}/{r.n}" + ("" if r.n == 0 else f" [{r.success_lo:.2f}, {r.success_hi:.2f}]")
-        ratio = _fmt(r.open_ratio, 2) + ("" if math.isnan(r.open_ratio_lo) else
-                                         f" [{r.open_ratio_lo:.2f}, {r.open_ratio_hi:.2f}]")
         spd_ci = "" if math.isnan(r.mean_disp_lo) else f" [{_fmt(r.mean_disp_lo)}, {_fmt(r.mean_disp_hi)}]"
         cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}{spd_ci}",
                  f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base"),
-                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, ratio, _times(r, "ratio_vs_rand"),
+                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, _ratio(r, "open_ratio"),
+                 _ratio(r, "ratio_vs_rand", "×"),
                  str(r.failed)]
         out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
     return "\n".join(out + ["</table>"])

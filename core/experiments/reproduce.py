@@ -22,7 +22,6 @@ one number with `pattern`; a one-run ratio has no CI, so it is checked against t
 
 from __future__ import annotations
 
-import functools
 import math
 import operator
 import re
@@ -193,16 +192,14 @@ def _quick_sweep(table: dict, out: Path) -> Path:
     return quick
 
 
-@functools.lru_cache(maxsize=None)
-def _run_command(cmd: str) -> subprocess.CompletedProcess:
-    """One run per benchmark command and `reproduce` call: several cells read numbers from the same output."""
-    return subprocess.run([sys.executable, *cmd.split()], capture_output=True, text=True, cwd=REPO)
-
-
-def _bench(table: str, cell: dict) -> Check:
-    cmd = cell["command"]
+def _bench(table: str, cell: dict, runs: dict | None = None) -> Check:
+    """One benchmark cell; `runs` holds each command's output for the `reproduce` call, so cells that read
+    several numbers from one benchmark run it once."""
+    cmd, runs = cell["command"], {} if runs is None else runs
     t0 = time.perf_counter()
-    r = _run_command(cmd)
+    if cmd not in runs:
+        runs[cmd] = subprocess.run([sys.executable, *cmd.split()], capture_output=True, text=True, cwd=REPO)
+    r = runs[cmd]
     m = re.search(cell["pattern"], r.stdout)
     v = float(m.group(1)) if m else math.nan
     ok = None
@@ -231,6 +228,7 @@ def reproduce(only: list[str] | None = None, out: str | Path = "runs/reproduce",
         raise ValueError(f"--only {unknown[0]!r}: no such table; known: {', '.join(tables)}")
     out = Path(out)
     checks: list[Check] = []
+    runs: dict[str, subprocess.CompletedProcess] = {}
     for name in names:
         t = tables[name]
         t0 = time.perf_counter()
@@ -248,7 +246,7 @@ def reproduce(only: list[str] | None = None, out: str | Path = "runs/reproduce",
                 log(f"   warning: {w}")
         else:
             log(f"\n== {name}: {t.get('title', '')}")
-        got += [_bench(name, c) for c in t.get("cells") or [] if "command" in c]
+        got += [_bench(name, c, runs) for c in t.get("cells") or [] if "command" in c]
         log(f"   {'cell':<34} {'claimed':>10}  {'measured [95 % CI]':<30} {'n':>4}  verdict")
         for c in got:
             log("   " + c.line())

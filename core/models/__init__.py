@@ -19,6 +19,11 @@ from pathlib import Path
 EMBEDDED = "embedded"
 
 
+def is_expert_dir(path: Path) -> bool:
+    """A `vlalens train-embedded --out DIR` (or assets/embedded): the expert's weights and its meta.json."""
+    return (path / "expert.safetensors").exists() and (path / "meta.json").exists()
+
+
 def checkpoint_kind(name_or_dir: str) -> tuple[str, str]:
     """("smolvla" | "llama_vla" | "embedded" | "hub", path or hub id) for a model argument, or LoadError."""
     from core.files import HUB_ID, LoadError, existing_dir, read_json
@@ -30,8 +35,8 @@ def checkpoint_kind(name_or_dir: str) -> tuple[str, str]:
     root = existing_dir(name_or_dir)
     if (root / MARKER).exists():
         return "llama_vla", str(root)
-    if (root / "expert.safetensors").exists() and (root / "meta.json").exists():
-        return "embedded", str(root)  # a `vlalens train-embedded --out DIR`
+    if is_expert_dir(root):
+        return "embedded", str(root)
     if not (root / "config.json").exists():
         raise LoadError(f"{root}: not a checkpoint (no config.json of a LeRobot SmolVLA, no {MARKER} of a LlamaVLA)")
     cfg = read_json(root / "config.json", "config")

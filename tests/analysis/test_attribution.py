@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from core import cli
-from core.analysis import attribution as A
+from core.analysis import attribution as A, patching as P
 from core.steering import apply_steers
 
 TASK = "pick up the alphabet soup and place it in the basket"
@@ -27,7 +27,7 @@ def ranked(tiny_model, frames):
 
 def metric_on(model, obs, text, noise, hooks=(), steer=None, metric="speed"):
     with torch.no_grad(), apply_steers(model, steer), model.hooks(list(hooks)):
-        return float(A.METRICS[metric](A.action_chunk(model, A._with_task(obs, text), noise)))
+        return float(A.METRICS[metric](A.action_chunk(model, A.with_task(obs, text), noise)))
 
 
 def set_neuron(index, values):
@@ -65,13 +65,13 @@ def test_attribution_equals_finite_differences(tiny_model, frames, ranked):
     metric far more: h = 0.1, truncation measured < 0.1 %. Tolerance: round-off bound + 2 % / + 1 %."""
     obs = frames[0]
     per_frame = A.attribute(tiny_model, "speed", [obs]).set_index(["layer", "neuron"])
-    pos, neg = A.contrast_prompts(A._task_of(obs))
+    pos, neg = A.contrast_prompts(A.task_of(obs))
     noise = A.frame_noise(tiny_model, 0)
     top = ranked.head(3)[["layer", "neuron"]].values.tolist()
     for k, (layer, i) in enumerate(top + [[0, 5], [2, 77]]):
         name = f"vlm.L{layer}.mlp.act"
-        a_pos = A._prefix_acts(tiny_model, A._with_task(obs, pos), [name])[name][:, i]
-        a_neg = A._prefix_acts(tiny_model, A._with_task(obs, neg), [name])[name][:, i]
+        a_pos = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[name][:, i]
+        a_neg = A.prefix_acts(tiny_model, A.with_task(obs, neg), [name])[name][:, i]
         row = per_frame.loc[(layer, i)]
         if k < len(top):  # elsewhere the attribution is at round-off level
             h = 1.0
@@ -95,7 +95,7 @@ def test_add_steer_in_sign_direction_raises_the_metric(tiny_model, frames, ranke
         deltas = []
         for k, obs in enumerate(frames):
             noise = A.frame_noise(tiny_model, k)
-            for text in A.contrast_prompts(A._task_of(obs)):
+            for text in A.contrast_prompts(A.task_of(obs)):
                 base = metric_on(tiny_model, obs, text, noise)
                 up = metric_on(tiny_model, obs, text, noise, steer=f"add:L{r.layer}:{r.neuron}@{r.sign * alpha}")
                 down = metric_on(tiny_model, obs, text, noise, steer=f"add:L{r.layer}:{r.neuron}@{-r.sign * alpha}")
@@ -110,9 +110,9 @@ def test_actdiff_rank_is_the_mean_activation_difference(tiny_model, frames):
     name = "vlm.L1.mlp.act"
     want = 0
     for obs in frames:
-        pos, neg = A.contrast_prompts(A._task_of(obs))
-        d = A._prefix_acts(tiny_model, A._with_task(obs, pos), [name])[name] - \
-            A._prefix_acts(tiny_model, A._with_task(obs, neg), [name])[name]
+        pos, neg = A.contrast_prompts(A.task_of(obs))
+        d = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[name] - \
+            A.prefix_acts(tiny_model, A.with_task(obs, neg), [name])[name]
         want = want + d[tiny_model._pad_mask[0].bool()].mean(0) / len(frames)
     got = df.sort_values("neuron")
     torch.testing.assert_close(torch.tensor(got["act_diff"].to_numpy(), dtype=torch.float32), want)
@@ -144,7 +144,7 @@ def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
     r = rows.reindex(rows["grad"].abs().sort_values(ascending=False).index).iloc[0]
     obs, noise, h = frames[0], A.frame_noise(tiny_model, 0), 0.1
     slope = 0
-    for text in A.contrast_prompts(A._task_of(obs)):
+    for text in A.contrast_prompts(A.task_of(obs)):
         f = [metric_on(tiny_model, obs, text, noise,
                        [("vlm.L1.resid_post", SaeEdit(sae, e, features=[int(r["feature"])]))]) for e in (h, -h)]
         slope += (f[0] - f[1]) / (2 * h) / 2
@@ -152,7 +152,7 @@ def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
 
 
 def test_patching_check_reports_correlations(tiny_model, frames, ranked):
-    check = A.patching_check(tiny_model, "speed", frames[:1], A.check_sample(ranked, 8))
+    check = P.patching_check(tiny_model, "speed", frames[:1], P.check_sample(ranked, 8))
     assert check["n_neurons"] == 8 and check["n_frames"] == 1 and len(check["rows"]) == 8
     assert sum(r["top"] for r in check["rows"]) == 4
     assert check["pearson"] > 0.9  # patching a single neuron of this model is close to linear

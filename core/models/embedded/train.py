@@ -76,8 +76,8 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
 
 def pad_cache(cache: dict) -> dict:
     """The cached prefixes as three padded tensors: keys/values [layer, frame, token, head, dim] (fp16) and
-    masks [frame, token]. One index then gathers a batch (the per-row copies were ~10 % of a step).
-    Empties the lists as it copies: the full recipe's cache is ~12 GB, and two copies would not fit."""
+    masks [frame, token]. One index then gathers a batch instead of a copy per row. Empties the lists as it
+    copies: the full recipe's padded cache is 6.3 GB, and a second copy beside the training does not fit."""
     keys, values, masks = cache["keys"], cache["values"], cache["masks"]
     n, T = len(masks), max(m.shape[0] for m in masks)
     L, _, H, D = keys[0].shape
@@ -100,9 +100,9 @@ def _collate(cache, rows):
 
 def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
     """LeRobot's `eager_attention_forward` (expand K/V to all heads, fp32 softmax) as one fused
-    scaled_dot_product_attention with grouped K/V: equal to ~1e-6; the attention's forward + backward is
-    ~3x faster on this CPU, a whole training step ~1.2x (benchmarks/bench_bf16.py --step). Training only:
-    inference keeps LeRobot's own attention, so rollouts are unchanged."""
+    scaled_dot_product_attention with grouped K/V: equal to ~1e-6; an isolated training step 1.18x faster
+    (benchmarks/bench_bf16.py --step), though the one full run measured no faster than eager (README).
+    Training only: inference keeps LeRobot's own attention, so rollouts are unchanged."""
     q, k, v = (x.transpose(1, 2).float() for x in (query_states, key_states, value_states))
     out = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=attention_mask[:, None],
                                                            enable_gqa=True)
@@ -178,7 +178,7 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
             sched.step()
             losses.append(float(loss))
             if log:
-                log(step, float(loss))
+                log(step, losses[-1])
     inner.eval()
     for p in params:
         p.requires_grad_(False)
