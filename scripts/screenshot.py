@@ -68,7 +68,11 @@ def main() -> None:
             page.locator("#vlalens-spec").fill(args.spec)
             _wait(lambda: app.controls.spec.value == args.spec, 30, f"the typed spec {args.spec!r}")
             page.get_by_role("button", name="apply spec").click()
-            _wait(lambda: app.controls.current_spec() == args.spec, 60, f"the applied spec {args.spec!r}")
+            # The dashboard holds one steer per neuron or feature: a cluster spec applies in that canonical form.
+            from app.state import state_from_spec
+
+            applied = state_from_spec(args.spec).spec()
+            _wait(lambda: app.controls.current_spec() == applied, 60, f"the applied spec {applied!r}")
             page.get_by_role("button", name="run", exact=True).click()
             _wait(lambda: _steps_shown(page) >= args.steps // 2, 300, "the rollout's midpoint")
             out = Path(args.out)
