@@ -19,9 +19,9 @@ tables:
       - {cell: "α=32", condition: sae_open_close, alpha: 32, claimed: 532}
 
   fig3_lite:
-    title: "Seed A Fig. 3 lite: the open neurons and their matched random pairs beside the vector"
+    title: "Seed A Fig. 3 lite: the vector and the open neurons, each beside its matched random control"
     readme: "SAE latent steering"
-    sweep: assets/sweeps/seed_a_gripper_lite.yaml       # 100 rollouts, horizon 160 (paired draws: all 10 inits)
+    sweep: assets/sweeps/seed_a_gripper_lite.yaml       # 130 rollouts, horizon 160 (paired draws: all 10 inits)
     metric: open_ratio
     cells:
       - {cell: "open neurons α=−8", condition: open_neurons, alpha: -8, claimed: 0.71}
@@ -30,6 +30,12 @@ tables:
       - {cell: "random pairs α=−8", condition: random_open, alpha: -8, claimed: 0.76}
       - {cell: "random pairs α=8", condition: random_open, alpha: 8, claimed: 0.95}
       - {cell: "random pairs α=16", condition: random_open, alpha: 16, claimed: 1.94}
+      - {cell: "vector α=−8", condition: sae_open_close, alpha: -8, claimed: 0.73}
+      - {cell: "vector α=8", condition: sae_open_close, alpha: 8, claimed: 0.92}
+      - {cell: "vector α=16", condition: sae_open_close, alpha: 16, claimed: 2.80}
+      - {cell: "random vectors α=−8", condition: random_vector, alpha: -8, claimed: 0.80}
+      - {cell: "random vectors α=8", condition: random_vector, alpha: 8, claimed: 0.67}
+      - {cell: "random vectors α=16", condition: random_vector, alpha: 16, claimed: 0.83}
 
   embedded:
     title: "The embedded policy on its task (quick: init states 0–4 of each instruction)"

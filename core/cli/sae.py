@@ -139,14 +139,13 @@ def cmd_coact(args) -> int:
     from core.models import load_model
     from core.sae.coactivation import coactivation_figure, coactivation_table, disentangle_report, intended_of
     from core.sae.collect import instructions, observations_for, policy_residuals
-    from core.sae.intervene import sae_hooks
     from core.steering.spec import parse_spec
 
-    steers = [s for s in parse_spec(args.spec) if s.kind == "sae"]
+    steers = [s for s in parse_spec(args.spec) if s.kind in ("sae", "random_vector")]
     if len(steers) != 1:
-        raise ValueError(f"--spec must hold exactly one sae: steer, got {args.spec!r}")
+        raise ValueError(f"--spec must hold exactly one sae: or random-vector: steer, got {args.spec!r}")
     model = load_model(args.model)
-    (hook, edit), = sae_hooks(model, steers[0], record=True)
+    (hook, edit), = steers[0].hooks(model, record=True)
     obs = _recorded(args) or observations_for(model, instructions(args.n, args.seed), seed=args.seed)
     with model.hooks([(hook, edit)]):
         for o in obs:
@@ -240,7 +239,7 @@ def register(subparsers) -> None:
 
     c = sub.add_parser("coact", help="co-activation of an SAE steer (seed A Fig. 4), optionally disentangled")
     common(c, layer=False)
-    c.add_argument("--spec", required=True, help='e.g. "sae:L16:v=open_close@4"')
+    c.add_argument("--spec", required=True, help="an sae: steer, e.g. sae:L16:v=open_close@4, or a random-vector: control, e.g. random-vector:L16:~open_close@4#0")
     c.add_argument("--n", type=int, default=16, help="observations")
     c.add_argument("--dataset", nargs="*", default=None,
                    help="use recorded frames (real scenes and instructions) instead of synthetic observations")

@@ -96,19 +96,15 @@ def policy_weights(model) -> Path | None:
 
 
 def steer_files(steers) -> tuple[list[Path], list[Path]]:
-    """(SAE weight files, vector files) the SAE steers of a spec use, in spec order."""
-    from core.sae.saes import resolve_sae_dir
-    from core.sae.vector import resolve_vector
-    from core.steering.spec import SaeSteer, parse_spec
+    """(SAE weight files, vector files) the steers of a spec read (`Steer.files`), in spec order."""
+    from core.steering.spec import parse_spec
 
     steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
     saes, vectors = [], []
     for s in steers:
-        if not isinstance(s, SaeSteer):
-            continue
-        saes.append(resolve_sae_dir(s.sae or None, layer=None if s.sae else s.layer) / "sae_weights.safetensors")
-        if s.vector:
-            vectors.append(resolve_vector(s.vector))
+        f = s.files()
+        saes += f.get("sae", [])
+        vectors += f.get("vector", [])
     return saes, vectors
 
 

@@ -4,8 +4,9 @@ offline) plus CSV files next to it.
 Tables follow seed B's Tables 1–3 (condition, avg displacement m/step mean ± sd, max height mean ± sd,
 d_spd vs baseline, success k/n), with bootstrap 95 % CIs on every d, a Wilson interval on success, and
 d vs the matched random-draw distribution (all rollouts of the condition's control — its `control:` key,
-else the first random:… condition — at the same task and α), and for the open/closed ratio that ratio ÷
-the control's and ÷ the baseline's. The figure is seed A's Fig. 3: open/closed gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
+else the first condition with random draws of a kind that controls this one's: `random:` for neurons and
+concepts, `random-vector:` for SAE vectors — at the same task and α), and for the open/closed ratio that
+ratio ÷ the control's and ÷ the baseline's. The figure is seed A's Fig. 3: open/closed gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
 """
 
 from __future__ import annotations
@@ -25,8 +26,30 @@ def _baseline_name(df) -> str | None:
     return "baseline" if "baseline" in names else (names[0] if names else None)
 
 
-def _random_names(df) -> list[str]:
-    return list(dict.fromkeys(df.loc[df["spec"].str.contains(r"(?:^|;)random:", regex=True), "condition"]))
+def _kinds(spec) -> tuple[set[str], set[str]]:
+    """(kinds a spec's steers are, kinds its random draws control); unparsable specs (failed rows) -> empty."""
+    from core.steering.spec import SpecError, parse_spec
+
+    try:
+        steers = parse_spec(spec)
+    except SpecError:
+        return set(), set()
+    return {s.kind for s in steers}, {k for s in steers if s.drawable for k in s.controls}
+
+
+def _random_names(df) -> dict[str, set[str]]:
+    """Conditions with random draws -> the steer kinds they are a control for, in table order."""
+    out: dict[str, set[str]] = {}
+    for cond, spec in df[["condition", "spec"]].drop_duplicates().itertuples(index=False):
+        controls = _kinds(spec)[1]
+        if controls:
+            out.setdefault(cond, set()).update(controls)
+    return out
+
+
+def _default_control(randoms: dict[str, set[str]], spec) -> list[str]:
+    kinds = _kinds(spec)[0]
+    return next(([name] for name, ctl in randoms.items() if ctl & kinds), [])
 
 
 def condition_order(df, base: str | None, plan: list[str] | None = None) -> list[str]:
@@ -55,7 +78,7 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
             same_alpha = (gok["alpha"] == alpha) if not pd.isna(alpha) else gok["alpha"].isna()
             c = gok[(gok["condition"] == cond) & same_alpha]
             all_c = g[(g["condition"] == cond) & ((g["alpha"] == alpha) if not pd.isna(alpha) else g["alpha"].isna())]
-            ctrl_names = [x for x in all_c["control"].dropna().unique()] or randoms[:1]
+            ctrl_names = [x for x in all_c["control"].dropna().unique()] or _default_control(randoms, all_c["spec"].iloc[0])
             ctrl = gok[gok["condition"].isin(ctrl_names) & same_alpha] if cond not in randoms else gok.iloc[:0]
             k, n = int(c["success"].sum()), len(c)
             row = dict(suite=suite, task=int(task), condition=cond, alpha=alpha,

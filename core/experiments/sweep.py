@@ -161,7 +161,7 @@ def load_sweep(path: str | Path) -> list[Job]:
         draws = c.get("draws")
         if draws is not None:
             if not any(s.drawable for s in steers):
-                raise SweepError(f"{where}.draws: only a condition with a random:… steer can have draws")
+                raise SweepError(f"{where}.draws: only a condition with a random:… or random-vector:… steer can have draws")
             if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
                 raise SweepError(f"{where}.draws: {draws!r} is invalid: expected an int >= 1")
         paired = c.get("pair_draws", False)

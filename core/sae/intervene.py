@@ -102,8 +102,9 @@ def steer_sae(steer):
     return _cached_sae(path)
 
 
-def sae_hooks(model, steer, record: bool = False) -> list[tuple[str, SaeEdit]]:
-    """[(hook_name, fn)] applying one `SaeSteer` to `model` (HookedVLA or LlamaVLA); validates first."""
+def sae_hooks(model, steer, record: bool = False, vector: torch.Tensor | None = None) -> list[tuple[str, SaeEdit]]:
+    """[(hook_name, fn)] applying one `SaeSteer` to `model` (HookedVLA or LlamaVLA); validates first.
+    `vector` [d_sae] replaces the steer's own (a random-vector control's draw)."""
     from core.sae.vector import load_vector
 
     if not math.isfinite(steer.alpha):
@@ -118,8 +119,10 @@ def sae_hooks(model, steer, record: bool = False) -> list[tuple[str, SaeEdit]]:
     check_width(sae, model.info.d_model, hook)
     if hook not in model.hook_names():
         raise ValueError(f"hook point {hook!r} not in the model; valid VLM layers are 0..{model.info.n_vlm_layers - 1}")
-    vector = None
-    if steer.vector:
+    if vector is not None:
+        if vector.shape != (sae.cfg.d_sae,):
+            raise ValueError(f"vector has shape {tuple(vector.shape)}, SAE {sae.source} has d_sae={sae.cfg.d_sae}")
+    elif steer.vector:
         vec = load_vector(steer.vector)
         if vec.v.shape[0] != sae.cfg.d_sae:
             raise ValueError(f"vector {steer.vector!r} has {vec.v.shape[0]} latents but SAE {sae.source} has {sae.cfg.d_sae}")

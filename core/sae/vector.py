@@ -104,3 +104,27 @@ def load_vector(name_or_path: str) -> SteeringVector:
     except json.JSONDecodeError as e:
         raise LoadError(f"corrupt steering vector file {p}: metadata is not JSON ({e})") from None
     return SteeringVector(v=v, layer=layer, sae=sae, table=table, meta=dict(meta, path=str(p)))
+
+
+def matched_random_vector(v: torch.Tensor, W_dec: torch.Tensor, seed: int) -> torch.Tensor:
+    """The matched random control for steering vector `v` [d_sae] under decoder `W_dec` [d_sae, d]: v's
+    nonzero values, shuffled onto as many features drawn (seeded) from outside v's support, then
+    scaled so the residual edit α·(v_r @ W_dec) is exactly as long as α·(v @ W_dec). Same sparsity,
+    same value spread, same push size; only the direction (which features) is random."""
+    import numpy as np
+
+    v = v.float()
+    support = torch.nonzero(v).flatten()
+    if support.numel() == 0:
+        raise ValueError("the steering vector is all zeros: nothing to match")
+    others = np.setdiff1d(np.arange(v.shape[0]), support.numpy())
+    if others.size < support.numel():
+        raise ValueError(f"the vector uses {support.numel()} of {v.shape[0]} features: too few left to draw from")
+    rng = np.random.default_rng(seed)
+    idx = torch.from_numpy(rng.choice(others, size=support.numel(), replace=False))
+    vals = v[support][torch.from_numpy(rng.permutation(support.numel()))]
+    out = torch.zeros_like(v)
+    out[idx] = vals
+    W = W_dec.float()
+    target, got = (v @ W).norm(), (out @ W).norm()
+    return out * (target / got) if got > 0 else out

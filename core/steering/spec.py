@@ -1,7 +1,7 @@
 """The steering spec: one string grammar shared by the CLI, the API, results files and the dashboard.
 
     spec      := steer (";" steer)*
-    steer     := neuron | random | concept | prompt | sae | "none"
+    steer     := neuron | random | concept | prompt | sae | random-vector | "none"
     neuron    := ("clamp" | "add") ":" ref ("," ref)* "@" alpha options?
     ref       := ["expert."] "L" layer ":" index ["-"]   e.g. L25:1187, L25:1187-, expert.L3:40
                  "-" = the value vector's negative side: clamp sets it to -alpha, add adds -alpha
@@ -18,6 +18,9 @@
     sae       := "sae:L" layer ":" (features | "v=" vector) "@" alpha options?
                  features := "F" i ("," "F" i)*         e.g. sae:L16:F345@8
                  vector   := name or path               e.g. sae:L16:v=open_close@4
+    random-vector := "random-vector:L" layer ":~" vector "@" alpha "#" seed options?
+                 random-vector:L16:~open_close@4#3 = the matched random control for sae:L16:v=open_close@4:
+                 v's values on as many other features (seed 3), scaled to the same decoded edit length
     options   := "[" key "=" value ("," key "=" value)* "]"
                  pos=all|last (token positions), steps=a-b (control steps a..b),
                  mode=add|set (sae features), err=keep|drop (sae reconstruction error), sae=path
@@ -35,10 +38,11 @@ from core.steering.kinds.concept import ConceptSteer
 from core.steering.kinds.neuron import NeuronSteer
 from core.steering.kinds.prompt import PromptSteer
 from core.steering.kinds.random import RandomSteer
+from core.steering.kinds.random_vector import RandomVectorSteer
 from core.steering.kinds.sae import SaeSteer
 from core.steering.registry import Steer, steer_class
 
-__all__ = ["ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "SaeSteer", "SpecError",
+__all__ = ["ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
            "Steer", "Window", "format_spec", "format_steer", "parse_ref", "parse_spec", "resolve_spec", "with_alpha"]
 
 

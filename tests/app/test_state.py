@@ -62,12 +62,29 @@ def test_spec_round_trips_through_the_state(spec):
     "random:5/L21-26@5#3",
     "sae:L16:v=open_close@8",
     "sae:L16:F3@8[mode=set]",
+    "random-vector:L16:~open_close@8#2",                    # a vector's matched random control
     "clamp:L25:1187@5;sae:L16:F3@8",                        # two modes at once: the second is kept whole
     'prompt:"go fast, ";concept:slow/2@-4',
 ])
 def test_every_spec_kind_applies_fully(spec):
     st = state_from_spec(spec)
     assert st.spec() == spec
+
+
+def test_every_registered_kind_example_applies_fully():
+    """A new steer kind reaches the dashboard without a widget: its example survives the state (a
+    neuron cluster as one steer per neuron, the dashboard's canonical form: the same clamps)."""
+    from dataclasses import replace
+
+    from core.steering.registry import steer_kinds
+    from core.steering.spec import parse_spec
+
+    def per_neuron(spec):
+        return [replace(s, neurons=(r,)).format() if s.kind == "neuron" else s.format()
+                for s in parse_spec(spec) for r in (s.neurons if s.kind == "neuron" else (None,))]
+
+    for cls in steer_kinds().values():
+        assert per_neuron(state_from_spec(cls.example).spec()) == per_neuron(cls.example), cls.kind
 
 
 def test_sae_vector_spec_fills_the_vector_and_its_intended_features():

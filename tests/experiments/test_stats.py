@@ -94,3 +94,28 @@ def test_summarize_known_table():
     assert s.loc["baseline", "success_hi"] == pytest.approx(wilson(1, 3)[1])
     assert s.loc["baseline", "open_ratio"] == 3.0 and math.isnan(s.loc["rnd", "d_spd_rand"])
     assert s.loc["fast", "ratio_vs_rand"] == 1.0 and math.isnan(s.loc["rnd", "ratio_vs_rand"])  # same 3:1 everywhere
+
+
+def test_default_control_matches_the_steer_kind():
+    """A cell without `control:` is compared with random draws of a kind that controls it: neurons with
+    random:…, an SAE vector with random-vector:…, a prompt with none."""
+    import pandas as pd
+
+    from core.experiments.report import summarize
+
+    rows = []
+    def add(cond, spec, alpha, disp, draw=None):
+        rows.append(dict(rollout_id=f"r{len(rows)}", suite="libero_object", task=0, condition=cond, spec=spec,
+                         alpha=alpha, draw=draw, control=None, success=False, mean_disp=disp, max_height=0.5,
+                         open_steps=2, closed_steps=1, error=None))
+    for x in (1.0, 2.0, 3.0):
+        add("neurons", "clamp:L25:1187@5", 5.0, x)
+        add("vector", "sae:L16:v=open_close@5", 5.0, x + 1)
+        add("prompt", 'prompt:"move fast, "', np.nan, x)
+    for d, x in enumerate((0.0, 1.0, 2.0)):
+        add("rnd_neurons", f"random:L25@5#{d}", 5.0, x, draw=d)
+        add("rnd_vector", f"random-vector:L16:~open_close@5#{d}", 5.0, x + 10, draw=d)
+    s = summarize(pd.DataFrame(rows), n_boot=50).set_index("condition")
+    assert s.loc["neurons", "d_spd_rand"] == pytest.approx(cohens_d([1, 2, 3], [0, 1, 2]))
+    assert s.loc["vector", "d_spd_rand"] == pytest.approx(cohens_d([2, 3, 4], [10, 11, 12]))
+    assert math.isnan(s.loc["prompt", "d_spd_rand"]) and math.isnan(s.loc["rnd_vector", "d_spd_rand"])

@@ -23,3 +23,23 @@ def test_vector_command_json(tmp_path, capsys):
 def test_list_and_help(capsys):
     assert main(["sae", "list", "--json"]) == 0
     assert "saes" in json.loads(capsys.readouterr().out)
+
+
+def test_coact_of_a_vector_and_of_its_random_control(tmp_path, capsys, tiny_llama, tiny_sae_dir):
+    """`sae coact` takes the random-vector control too: its intended features are its own draw, none
+    of the vector's."""
+    from core.models.llama_vla import save_llama_vla
+    from core.sae.vector import save_vector, steering_vector
+
+    model_dir = save_llama_vla(tiny_llama, tmp_path / "model")
+    zp, zn = torch.zeros(20, 128), torch.zeros(20, 128)
+    zp[:, 7], zn[:, 9] = 2.0, 1.0
+    vec = save_vector(steering_vector(zp, zn, layer=1, sae=str(tiny_sae_dir)), tmp_path / "oc.safetensors")
+    intended = {}
+    for spec in (f"sae:L1:v={vec}@4[sae={tiny_sae_dir}]", f"random-vector:L1:~{vec}@4#0[sae={tiny_sae_dir}]"):
+        assert main(["sae", "coact", "--model", str(model_dir), "--n", "2", "--spec", spec, "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)
+        assert res["rows"] > 0 and res["spec"] == spec
+        intended[spec.split(":")[0]] = {r["feature"] for r in res["table"] if r["intended"]}
+    assert intended["sae"] <= {7, 9} and intended["sae"]
+    assert intended["random-vector"] and not intended["random-vector"] & {7, 9}

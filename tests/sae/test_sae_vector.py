@@ -49,3 +49,31 @@ def test_vector_save_resolve_apply(tmp_path, tiny_llama, tiny_sae_dir):
     ((hook, edit),) = sae_hooks(tiny_llama, steer)
     x = torch.randn(1, 4, 64)
     assert torch.allclose(edit(x) - x, (2 * vec.v) @ edit.sae.W_dec, atol=1e-4)
+
+
+def test_random_vector_is_matched_and_seeded(tmp_path, tiny_llama, tiny_sae_dir):
+    """random-vector: same values on other features, same decoded push size, a new direction per draw."""
+    from core.sae.vector import matched_random_vector
+    from core.steering.spec import format_spec
+
+    zp, zn = _planted(d=128)
+    path = save_vector(steering_vector(zp, zn, layer=1, sae=str(tiny_sae_dir)), tmp_path / "oc.safetensors")
+    v = load_vector(str(path)).v
+    spec = f"random-vector:L1:~{path}@2#3[sae={tiny_sae_dir}]"
+    (steer,) = parse_spec(spec)
+    assert format_spec([steer]) == spec and steer.drawable and steer.with_draw(5).seed == 5
+    assert steer.files()["vector"] == [path]
+    ((hook, edit),) = steer.hooks(tiny_llama)
+    W = edit.sae.W_dec.float()
+    r = edit.vector.float()
+    support, rsupport = set(torch.nonzero(v).flatten().tolist()), set(torch.nonzero(r).flatten().tolist())
+    assert len(rsupport) == len(support) and not rsupport & support
+    assert torch.isclose((r @ W).norm(), (v @ W).norm(), rtol=1e-4)
+    # Same values up to the one norm-matching scale.
+    scale = (v @ W).norm() / (matched_random_vector(v, torch.eye(128), 3) @ W).norm()
+    assert torch.allclose(torch.sort(r[r != 0] / scale).values, torch.sort(v[v != 0]).values, atol=1e-5)
+    x = torch.randn(1, 4, 64)
+    assert torch.allclose(edit(x) - x, (2 * r) @ W, atol=1e-4)  # applied exactly as sae:…:v= applies v
+    assert torch.equal(steer.hooks(tiny_llama)[0][1].vector, edit.vector)  # seeded: the same draw again
+    other = steer.with_draw(4).hooks(tiny_llama)[0][1].vector
+    assert not torch.equal(other, edit.vector)

@@ -18,7 +18,7 @@ from core.steering.spec import SpecError, format_spec, parse_spec
 
 
 def test_built_in_kinds_are_registered():
-    assert set(steer_kinds()) == {"neuron", "random", "prompt", "sae", "concept"}
+    assert set(steer_kinds()) == {"neuron", "random", "prompt", "sae", "concept", "random_vector"}
 
 
 def test_unknown_kind_lists_the_kinds():

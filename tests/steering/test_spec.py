@@ -92,7 +92,7 @@ def test_concept_and_ranges_parse():
     ("concept:fast/3@5[op=mul]", "op='mul'"),
     ("sae:L1:G3@1", "feature 'G3'"),
     ("sae:L1:v=x@1[mode=set]", "mode=set applies to features"),
-    ("foo:bar", "steer kind 'foo'.*expected one of clamp, add, concept, prompt, random, sae, none"),
+    ("foo:bar", "steer kind 'foo'.*expected one of clamp, add, concept, prompt, random, sae, random-vector, none"),
     ("clamp:L1:1@1[pos=mid]", "pos='mid'"),
     ("clamp:L1:1@1[steps=5-4]", "steps '5-4'.*a <= b"),
     ("clamp:L1:1@1[color=red]", "option 'color=red'"),
@@ -102,3 +102,16 @@ def test_concept_and_ranges_parse():
 def test_errors_name_the_bad_value(bad, message):
     with pytest.raises(SpecError, match=message.replace("[", r"\[").replace("(", r"\(")):
         parse_spec(bad)
+
+
+def test_random_vector_spec_errors_name_the_bad_part():
+    import pytest
+
+    from core.steering.spec import SpecError, parse_spec
+
+    for bad, needle in (("random-vector:L16:~open_close@16", "#seed"),
+                        ("random-vector:L16:open_close@16#0", "~<vector>"),
+                        ("random-vector:16:~open_close@16#0", "L<layer>"),
+                        ("random-vector:L16:~open_close@16#0[err=x]", "err='x'")):
+        with pytest.raises(SpecError, match=needle.replace("[", r"\[").replace("(", r"\(")):
+            parse_spec(bad)

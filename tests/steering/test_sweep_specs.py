@@ -83,7 +83,7 @@ def test_pair_draws_spread_over_episodes(tmp_path):
     ("{name: r, spec: 'random:L1@5#0', draws: 2, pair_draws: 'yes'}",
      "conditions[1].pair_draws: 'yes' is invalid: expected true or false"),
     ("{name: r, spec: 'concept:fast/3@5', draws: 2, pair_draws: true}",
-     "only a condition with a random:… steer can have draws"),
+     "only a condition with a random:… or random-vector:… steer can have draws"),
     ("{name: r, spec: 'concept:quick/3@5'}", "concept 'quick'"),
 ])
 def test_bad_pair_draws_name_the_value(tmp_path, cond, message):
