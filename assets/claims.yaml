@@ -88,8 +88,8 @@ tables:
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",
          pattern: 'ratio projection / GEMM: ([0-9.]+)', claimed: 1.10, target: "<= 1.5"}
       - {cell: "dashboard + browser steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 8.74, target: ">= 10"}
+         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 12.90, target: ">= 10"}
       - {cell: "dashboard + browser / headless steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.71, target: ">= 0.9"}
+         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.79, target: ">= 0.9"}
       - {cell: "what-if latency (s)", command: "benchmarks/bench_dashboard.py",
-         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.51, target: "<= 1"}
+         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.37, target: "<= 1"}
