@@ -176,7 +176,7 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
             torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
             opt.step()
             sched.step()
-            losses.append(float(loss))
+            losses.append(loss.item())
             if log:
                 log(step, losses[-1])
     inner.eval()
