@@ -70,6 +70,8 @@ tables:
       - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00178}
       - {cell: "sae_fast_slow α=-8", condition: sae_fast_slow, alpha: -8, claimed: 0.00612}
       - {cell: "sae_fast_slow α=8", condition: sae_fast_slow, alpha: 8, claimed: 0.00644}
+      - {cell: "random_vector α=-8", condition: random_vector, alpha: -8, claimed: 0.00618}
+      - {cell: "random_vector α=8", condition: random_vector, alpha: 8, claimed: 0.00599}
       - {cell: "random_fast α=-10", condition: random_fast, alpha: -10, claimed: 0.00597}
       - {cell: "random_fast α=5", condition: random_fast, alpha: 5, claimed: 0.00635}
       - {cell: "random_fast α=10", condition: random_fast, alpha: 10, claimed: 0.00585}
