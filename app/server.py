@@ -66,6 +66,8 @@ class Dashboard(Experiments):
         live = gui.add_panel()
         with live.add_tab("Live"):
             self.whatif = WhatIfView(self.server, gui)
+            self.whatif.controls.on_update(lambda _: self.preview())
+            self.ids.name(self.whatif.controls, "vlalens-whatif-controls")
             self.metrics = MetricsPanel(gui)
             self.coact = CoactivationPanel(gui, on_pick=self._pick_sae)
             self.camera = CameraPanel(gui)
@@ -214,19 +216,26 @@ class Dashboard(Experiments):
         seed = int(self.controls.seed.value)
         instruction = self.controls.instruction.value.strip() or None
 
+        draws = int(self.whatif.controls.value)
+
         def fn(w):
             from core.experiments.whatif import preview
+            from core.steering.spec import SpecError, matched_control
 
             if w.sim is None:
                 return None
             obs = w.observation()
             if instruction:
                 obs["task"] = [instruction]
-            step = getattr(self, "_step", 0) if w._live is not None else 0
+            step = getattr(self, "_step", 0) if w._live is not None else w.sim.steps  # the step this observation is at
             # The unsteered chunk depends on the observation and noise only: reuse it while they stay.
             key = (id(w.sim), w.sim.steps, self._counter, seed, obs["task"][0])
             base = self._base_chunk[1] if self._base_chunk[0] == key else None
-            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base)
+            try:
+                n = draws if draws and matched_control(spec) else 0
+            except SpecError:
+                n = 0  # this spec has no matched control (a prompt, SAE features): paths without it
+            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base, control_draws=n)
             self._base_chunk = (key, res.base)
             return res, step
 

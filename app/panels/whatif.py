@@ -1,5 +1,7 @@
 """What-if preview view: the steered and the unsteered predicted eef paths in 3D (core.experiments.whatif
-computes them), each point coloured by the predicted gripper command, plus a one-line summary."""
+computes them), each point coloured by the predicted gripper command, plus a one-line summary. With
+"random controls" > 0 the spec's matched random controls (same layers, signs, size) are drawn in grey:
+a steer whose path moves no further than theirs is not specific."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ import html
 
 import numpy as np
 
-STEERED, BASE = (255, 120, 0), (60, 110, 220)  # orange = with the spec, blue = without
+STEERED, BASE, CONTROL = (255, 120, 0), (60, 110, 220), (150, 150, 150)  # with / without the spec / random
 OPEN, CLOSE = np.array([40, 200, 60]), np.array([200, 30, 160])  # gripper command −1 open … +1 close
 
 
@@ -31,6 +33,8 @@ class WhatIfView:
         self.server, self.root = server, root
         self.summary = gui.add_html("<div id='vlalens-whatif' style='font:11px monospace'><i>what-if: move an α "
                                     "to see the steered (orange) and unsteered (blue) predicted paths</i></div>")
+        self.controls = gui.add_number("random controls", 0, min=0, max=5, step=1,
+                                       hint="also draw N matched random controls of the spec (one chunk each)")
         self.drawn = 0  # paths drawn so far (tests, benchmark)
         self.last = None  # (WhatIf, step) last drawn
         self.last_latency_s = None  # spec change seen by the server -> paths queued to the clients
@@ -43,6 +47,10 @@ class WhatIfView:
                                                     thickness=3.0, thickness_units="screen")
                 self.server.scene.add_point_cloud(f"{self.root}/{name}/grip", path[1:], gripper_colors(grip),
                                                   point_size=0.007, point_shape="circle")
+            self.server.scene.remove_by_name(f"{self.root}/control")
+            for i, path in enumerate(res.control_paths):
+                self.server.scene.add_line_segments(f"{self.root}/control/{i}", _segments(path), CONTROL,
+                                                    thickness=1.5, thickness_units="screen")
         self.drawn += 1
         self.last, self.last_latency_s = (res, step), latency_s
         step_txt = "" if step is None else f" at step {step}"
@@ -52,7 +60,16 @@ class WhatIfView:
             f" <span style='color:rgb{STEERED}'>■ steered</span> vs <span style='color:rgb{BASE}'>■ unsteered</span>"
             f" (same noise): end points {res.divergence() * 100:.1f} cm apart; gripper: steered "
             f"{_grip_text(res.steered_gripper)}, unsteered {_grip_text(res.base_gripper)}; {len(res.base)} steps, "
-            f"{res.wall_s:.2f} s compute{lat}<br><span style='color:#888'>{html.escape(res.spec)}</span></div>")
+            f"{res.wall_s:.2f} s compute{lat}{self._control_text(res)}<br>"
+            f"<span style='color:#888'>{html.escape(res.spec)}</span></div>")
+
+    @staticmethod
+    def _control_text(res) -> str:
+        if not res.control_paths:
+            return ""
+        cm = ", ".join(f"{d * 100:.1f}" for d in res.control_divergences())
+        return (f"<br><span style='color:rgb{CONTROL}'>■ matched random</span> ({len(res.control_paths)}): end points "
+                f"{cm} cm from unsteered")
 
     def clear(self) -> None:
         self.server.scene.remove_by_name(self.root)

@@ -32,6 +32,8 @@ def register(sub) -> None:
     p = sub.add_parser("whatif", help="steered vs unsteered action chunk at one observation (same noise): no rollout")
     p.add_argument("--steer", action="append", required=True, metavar="SPEC")
     p.add_argument("--at", type=int, default=0, help="unsteered control steps run before the preview (default 0)")
+    p.add_argument("--control-draws", type=int, default=0, metavar="N",
+                   help="also N draws of the spec's matched random control (same layers, signs, size), one chunk each")
     episode_args(p, steps=None)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_whatif, out=None)
@@ -110,6 +112,12 @@ def cmd_whatif(args) -> int:
 
     if args.at < 0:
         raise ValueError(f"--at={args.at} is invalid: expected an int >= 0")
+    if args.control_draws < 0:
+        raise ValueError(f"--control-draws={args.control_draws} is invalid: expected an int >= 0")
+    if args.control_draws:
+        from core.steering.spec import matched_control
+
+        matched_control(";".join(args.steer))  # a spec without a control fails here, before any load
     args.steps = max(args.at, 1)
     with contextlib.redirect_stdout(sys.stderr):
         spec, model, sim, instruction = _setup(args)
@@ -122,7 +130,8 @@ def cmd_whatif(args) -> int:
             obs = sim.observation()
             if instruction:
                 obs["task"] = [instruction]
-            res = preview(model, obs, sim.eef_pos, spec, noise_seed=args.seed, step=args.at)
+            res = preview(model, obs, sim.eef_pos, spec, noise_seed=args.seed, step=args.at,
+                          control_draws=args.control_draws)
         finally:
             sim.close()
 
@@ -133,7 +142,9 @@ def cmd_whatif(args) -> int:
 
     out = {"spec": res.spec, "init": args.init, "seed": args.seed, "at": args.at, "wall_s": res.wall_s,
            "divergence_m": res.divergence(), "base": side(res.base, res.base_path),
-           "steered": side(res.steered, res.steered_path)}
+           "steered": side(res.steered, res.steered_path),
+           "controls": [dict(spec=c, divergence_m=d, **side(a, p)) for c, d, a, p in
+                        zip(res.control_specs, res.control_divergences(), res.controls, res.control_paths)]}
     if args.json:
         print(json.dumps(out))
         return 0
@@ -143,6 +154,8 @@ def cmd_whatif(args) -> int:
         d = out[name]
         print(f"{name:>10} {d['speed']:>8.4f} {d['path_m']:>8.4f} {d['gripper_mean']:>+8.3f}  {d['end']}")
     print(f"end points {out['divergence_m'] * 100:.1f} cm apart")
+    for c in out["controls"]:
+        print(f"  matched random {c['spec']}: end point {c['divergence_m'] * 100:.1f} cm from the unsteered one")
     return 0
 
 

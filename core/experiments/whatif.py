@@ -10,7 +10,7 @@ The gripper command (action[6]: −1 open, +1 close) comes with each path point.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,7 +24,10 @@ class WhatIf:
     base: np.ndarray  # [chunk, action_dim] unsteered, same noise
     steered_path: np.ndarray  # [chunk + 1, 3] eef positions, the first is the current one
     base_path: np.ndarray
-    wall_s: float  # both chunks, seconds
+    wall_s: float  # all chunks, seconds
+    control_specs: list = field(default_factory=list)  # matched random controls, draw 0, 1, …
+    controls: list = field(default_factory=list)  # [chunk, action_dim] actions under each control
+    control_paths: list = field(default_factory=list)
 
     @property
     def steered_gripper(self) -> np.ndarray:
@@ -37,6 +40,11 @@ class WhatIf:
     def divergence(self) -> float:
         """Metres between the two paths' end points (0 = the steer changes nothing here)."""
         return float(np.linalg.norm(self.steered_path[-1] - self.base_path[-1]))
+
+    def control_divergences(self) -> list[float]:
+        """The same distance for each matched random control: how far a random steer of the same
+        size moves the path here (a steer is specific only if it moves it further)."""
+        return [float(np.linalg.norm(p[-1] - self.base_path[-1])) for p in self.control_paths]
 
 
 def eef_path(actions: np.ndarray, eef_pos, scale: float = POS_SCALE) -> np.ndarray:
@@ -55,25 +63,35 @@ def chunk_noise(model, noise_seed: int):
 
 
 def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int | None = None,
-            base: np.ndarray | None = None) -> WhatIf:
+            base: np.ndarray | None = None, control_draws: int = 0) -> WhatIf:
     """Both chunks at `obs` (a LeRobot observation from core.sim) under the same noise. `step` is the
     control step the steer's window sees (None = inside every window). A prompt steer changes the
     instruction of the steered chunk only. `base`: the unsteered chunk of an earlier preview at the
-    same observation and noise seed (it does not depend on the spec), so moving an α costs one chunk."""
+    same observation and noise seed (it does not depend on the spec), so moving an α costs one chunk.
+    `control_draws` > 0: also the spec's matched random control (core.steering.spec.matched_control),
+    draws 0…n−1, one chunk each, same noise."""
     import time
 
     from core.steering.apply import apply_steers, steered_instruction
-    from core.steering.spec import format_spec, parse_spec
+    from core.steering.spec import format_spec, matched_control, parse_spec
 
+    if isinstance(control_draws, bool) or not isinstance(control_draws, int) or control_draws < 0:
+        raise ValueError(f"control_draws={control_draws!r} is invalid: expected an int >= 0")
     steers = parse_spec(spec)
+    control_specs = [matched_control(steers, d) for d in range(control_draws)]
     spec = format_spec(steers)
     noise = chunk_noise(model, noise_seed)
     task = obs["task"][0] if isinstance(obs.get("task"), (list, tuple)) else obs.get("task", "")
     t0 = time.perf_counter()
     if base is None:
         base = model.predict_chunk(dict(obs), step=step, noise=noise.clone())
-    with apply_steers(model, steers):
-        steered = model.predict_chunk(dict(obs, task=[steered_instruction(task, steers)]), step=step,
-                                      noise=noise.clone())
+
+    def chunk(st):
+        with apply_steers(model, st):
+            return model.predict_chunk(dict(obs, task=[steered_instruction(task, st)]), step=step, noise=noise.clone())
+
+    steered = chunk(steers)
+    controls = [chunk(parse_spec(c)) for c in control_specs]
     wall = time.perf_counter() - t0
-    return WhatIf(spec, steered, base, eef_path(steered, eef_pos), eef_path(base, eef_pos), wall)
+    return WhatIf(spec, steered, base, eef_path(steered, eef_pos), eef_path(base, eef_pos), wall, control_specs,
+                  controls, [eef_path(c, eef_pos) for c in controls])

@@ -62,6 +62,11 @@ class Steer(ABC):
         """The dashboard's α multiplier."""
         return self if self.alpha is None else self.with_alpha(self.alpha * factor)
 
+    def control(self, draw: int = 0) -> Steer | None:
+        """Draw `draw` of this steer's matched random control (same layers, signs, size, α), or None
+        when the kind has none: what a sweep's `control:` condition and the what-if's grey paths run."""
+        return None
+
     def with_draw(self, draw: int) -> Steer:
         raise SpecError(f"{self.format()!r}: a {self.kind} steer has no random draws")
 

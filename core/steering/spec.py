@@ -42,7 +42,7 @@ from core.steering.kinds.random_vector import RandomVectorSteer
 from core.steering.kinds.sae import SaeSteer
 from core.steering.registry import Steer, steer_class
 
-__all__ = ["ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
+__all__ = ["matched_control", "ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
            "Steer", "Window", "format_spec", "format_steer", "parse_ref", "parse_spec", "resolve_spec", "with_alpha"]
 
 
@@ -89,3 +89,19 @@ def resolve_spec(model, steers: list[Steer] | str | None) -> str:
     if steers is None or isinstance(steers, str):
         steers = parse_spec(steers)
     return format_spec([s.resolve(model) for s in steers])
+
+
+def matched_control(steers: list[Steer] | str, draw: int = 0) -> str:
+    """The spec's matched random control, draw `draw`: every steer that has one (`Steer.control`)
+    replaced by it, the rest (a prompt) kept, so the control differs only in what is random."""
+    if isinstance(steers, str):
+        steers = parse_spec(steers)
+    out, replaced = [], False
+    for s in steers:
+        c = s.control(draw)
+        replaced = replaced or c is not None
+        out.append(c if c is not None else s)
+    if not replaced:
+        kinds = "neuron clamps (clamp:), concept clamps (concept:) and SAE vectors (sae:…:v=)"
+        raise SpecError(f"{format_spec(list(steers))!r} has no matched random control: only {kinds} have one")
+    return format_spec(out)

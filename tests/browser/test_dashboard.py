@@ -150,6 +150,23 @@ def test_slider_change_draws_whatif_paths(page, dashboard):
     assert dashboard.whatif.last_latency_s < max(WHATIF_TARGET_S, 2.5 * chunk + 0.3)
 
 
+def test_whatif_draws_the_matched_random_controls(page, dashboard):
+    """"random controls" = 2: the spec's matched random controls as grey paths beside the steered one,
+    their distances in the summary; back to 0, they are gone."""
+    _apply(page, dashboard, "clamp:L25:1187-@5")
+    box = page.locator("#vlalens-whatif-controls")
+    box.fill("2")
+    box.press("Enter")
+    _wait(lambda: dashboard.whatif.last is not None and len(dashboard.whatif.last[0].control_paths) == 2, 120,
+          "two control paths", got=lambda: dashboard.whatif.last and dashboard.whatif.last[0].control_specs)
+    res, _ = dashboard.whatif.last
+    assert res.spec == "clamp:L25:1187-@5" and res.control_specs == ["random:L25-@5#0", "random:L25-@5#1"]
+    _wait(lambda: "matched random" in page.locator("#vlalens-whatif").inner_text(), 20, "controls in the summary")
+    box.fill("0")
+    box.press("Enter")
+    _wait(lambda: not dashboard.whatif.last[0].control_paths, 120, "no control paths at 0")
+
+
 def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
     from PIL import Image
 

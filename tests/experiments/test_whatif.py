@@ -43,10 +43,38 @@ def test_cli_whatif_prints_both_paths(tiny_smolvla_dir, capsys):
     from core.cli import main
 
     assert main(["whatif", "--model", str(tiny_smolvla_dir), "--steer", "clamp:L1:3@50", "--init", "1", "--at", "2",
-                 "--json"]) == 0
+                 "--control-draws", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["spec"] == "clamp:L1:3@50" and out["at"] == 2 and out["divergence_m"] > 0
+    assert [c["spec"] for c in out["controls"]] == ["random:L1@50#0", "random:L1@50#1"]
+    assert all(c["divergence_m"] >= 0 and set(c) >= {"speed", "end"} for c in out["controls"])
     assert set(out["base"]) == set(out["steered"]) == {"speed", "end", "path_m", "gripper_mean"}
     assert out["base"] != out["steered"]
     assert main(["whatif", "--steer", "none", "--at", "-1"]) == 2  # bad input: one line, before any load
     assert "--at=-1 is invalid" in capsys.readouterr().err
+    assert main(["whatif", "--steer", 'prompt:"go "', "--control-draws", "1"]) == 2
+    assert "has no matched random control" in capsys.readouterr().err
+
+
+def test_matched_random_control_paths(tiny_model):
+    """control_draws: the matched random control's chunks under the same noise, one per draw, each a
+    different random neuron in the steered neuron's layer; the unsteered and steered chunks unchanged."""
+    from core.steering.spec import resolve_spec
+
+    obs = tiny_model.example_observation(seed=1)
+    eef = [0.0, 0.1, 1.0]
+    plain = preview(tiny_model, obs, eef, "clamp:L1:3-@50", noise_seed=3)
+    res = preview(tiny_model, obs, eef, "clamp:L1:3-@50", noise_seed=3, control_draws=2)
+    np.testing.assert_array_equal(res.steered, plain.steered)
+    np.testing.assert_array_equal(res.base, plain.base)
+    assert res.control_specs == ["random:L1-@50#0", "random:L1-@50#1"]
+    assert len(res.controls) == len(res.control_paths) == len(res.control_divergences()) == 2
+    drawn = [resolve_spec(tiny_model, c) for c in res.control_specs]
+    assert drawn[0] != drawn[1] and all(d.startswith("clamp:L1:") and d.endswith("-@50") for d in drawn)
+    assert all(np.abs(c - res.base).max() > 0 for c in res.controls)  # a random clamp at 50 moves it too
+    import pytest
+
+    with pytest.raises(ValueError, match="no matched random control"):
+        preview(tiny_model, obs, eef, 'prompt:"go "', control_draws=1)
+    with pytest.raises(ValueError, match="control_draws=-1 is invalid"):
+        preview(tiny_model, obs, eef, "clamp:L1:3@5", control_draws=-1)

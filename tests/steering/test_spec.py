@@ -115,3 +115,37 @@ def test_random_vector_spec_errors_name_the_bad_part():
                         ("random-vector:L16:~open_close@16#0[err=x]", "err='x'")):
         with pytest.raises(SpecError, match=needle.replace("[", r"\[").replace("(", r"\(")):
             parse_spec(bad)
+
+
+def test_matched_control_of_each_kind():
+    from core.steering.spec import matched_control
+
+    assert matched_control("clamp:L27:230,L21:282@5", 3) == "random:L27,L21@5#3"
+    assert matched_control("clamp:L25:1187-,L27:188-@10[steps=0-20]") == "random:L25-,L27-@10#0[steps=0-20]"
+    assert matched_control("concept:fast/3/L21-26@10", 2) == "random:~fast/3/L21-26@10#2"
+    assert matched_control("sae:L16:v=open_close@8[sae=/x]", 1) == "random-vector:L16:~open_close@8#1[sae=/x]"
+    assert matched_control('prompt:"go ";clamp:L25:1187-@5') == 'prompt:"go ";random:L25-@5#0'  # the prompt stays
+    import pytest
+
+    from core.steering.spec import SpecError
+
+    for none in ("sae:L16:F3@8", "add:L25:1187@5", "clamp:expert.L3:40@2", 'prompt:"go "', "random:5@5#0"):
+        with pytest.raises(SpecError, match="has no matched random control"):
+            matched_control(none)
+
+
+def test_shipped_sweeps_name_the_matched_control_of_each_cell():
+    """Every `control:` in the shipped sweeps runs exactly the cell's matched random control."""
+    import yaml
+
+    from core.paths import REPO
+    from core.steering.spec import matched_control
+
+    checked = 0
+    for f in sorted((REPO / "assets" / "sweeps").glob("*.yaml")):
+        conds = {c["name"]: c for c in yaml.safe_load(f.read_text())["conditions"]}
+        for c in conds.values():
+            if c.get("control"):
+                assert conds[c["control"]]["spec"] == matched_control(c["spec"]), (f.name, c["name"])
+                checked += 1
+    assert checked >= 6

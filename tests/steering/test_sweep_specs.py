@@ -25,11 +25,12 @@ def test_speed_study_cells():
     assert {(j.suite, j.task, j.horizon) for j in jobs} == {("libero_object", 0, 400)}
     cells = Counter(j.condition for j in jobs)
     assert cells == {"baseline": 10, "prompt_quickly": 10, "prompt_slowly": 10, "keyword_fast": 30,
-                     "attributed_fast": 30, "sae_fast_slow": 20, "random_fast": 30, "random_attributed": 20}
+                     "attributed_fast": 30, "sae_fast_slow": 20, "random_fast": 30, "random_attributed": 20,
+                     "random_vector": 20}
     assert {j.spec for j in jobs if j.condition == "prompt_quickly"} == {'prompt:"quickly "'}
     assert {j.alpha for j in jobs if j.condition == "keyword_fast"} == {-10, 5, 10}
     # Paired: at each alpha, init i runs draw i, so the 10 inits see 10 different random clusters.
-    for cond, alphas in (("random_fast", (-10, 5, 10)), ("random_attributed", (-10, 10))):
+    for cond, alphas in (("random_fast", (-10, 5, 10)), ("random_attributed", (-10, 10)), ("random_vector", (-8, 8))):
         rand = [j for j in jobs if j.condition == cond]
         for alpha in alphas:
             assert sorted((j.init, j.draw) for j in rand if j.alpha == alpha) == [(i, i) for i in range(10)]

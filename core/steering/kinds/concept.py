@@ -100,3 +100,12 @@ class ConceptSteer(Steer):
 
     def hooks(self, model, record: bool = False) -> list:
         return self.resolve(model).hooks(model, record)
+
+    def control(self, draw: int = 0):
+        """`random:~concept/k@α#draw`: the layers and signs of this cluster on the model at hand."""
+        from core.steering.kinds.random import RandomSteer
+
+        if self.op != "clamp":
+            return None
+        rng = f"/L{self.layer_range[0]}-{self.layer_range[1]}" if self.layer_range else ""
+        return RandomSteer(self.alpha, int(draw), match=f"{self.concept}/{self.count}{rng}", window=self.window)

@@ -79,3 +79,12 @@ class SaeSteer(Steer):
         from core.sae.intervene import sae_hooks
 
         return sae_hooks(model, self, record=record)
+
+    def control(self, draw: int = 0):
+        """A vector's matched random vector (`random-vector:L16:~v@α#draw`); feature steers have none."""
+        from core.steering.kinds.random_vector import RandomVectorSteer
+
+        if not self.vector or self.mode != "add":
+            return None
+        return RandomVectorSteer(self.layer, self.vector, self.alpha, int(draw), keep_error=self.keep_error,
+                                 sae=self.sae, window=self.window)
