@@ -14,9 +14,11 @@ class Experiments:
     def compare(self) -> None:
         """Baseline then steered from one seed and init: core.experiments.compare (what `vlalens compare`
         runs) in the worker, each rollout live in the 3D view; the steered one shows the baseline as a
-        translucent ghost, the deltas appear under the live metrics, and both rollouts go into the
-        dashboard's results dir (export writes the pair as one side-by-side video)."""
+        translucent ghost, the deltas appear under the live metrics, and the rollouts go into the
+        dashboard's results dir (export writes the pair as one side-by-side video). "random controls" N
+        adds N rollouts of the spec's matched random control, ranked against in the delta table."""
         from core.experiments.compare import compare
+        from core.steering.spec import SpecError, matched_control
 
         spec = self.controls.current_spec()
         if spec == "none":
@@ -24,19 +26,25 @@ class Experiments:
             return
         ghost = bool(self.controls.ghost.value)
         self.view.remove_ghost()
+        draws = int(self.whatif.controls.value)
+        try:
+            matched_control(spec)
+        except SpecError:
+            draws = 0  # this spec has no matched control: the pair alone
 
         def fn(w):
             c = self.controls
             cmp = compare(self.model, w.sim, spec, seed=int(c.seed.value), steps=int(c.steps.value),
-                          instruction=self._instruction(), out=self.results_dir, run=self._live_runner(w, ghost))
+                          instruction=self._instruction(), out=self.results_dir, run=self._live_runner(w, ghost),
+                          control_draws=draws)
             self.last_compare = cmp
             return cmp
 
         def done(cmp, error):
             self._ghost_steps = {}
             if cmp is not None:
-                self.metrics.show_delta(cmp.base_metrics, cmp.steered_metrics)
-            self._experiment_done("compare", error, 2)
+                self.metrics.show_delta(cmp.base_metrics, cmp.steered_metrics, cmp.control_metrics)
+            self._experiment_done("compare", error, 2 + draws)
 
         self._experiment_start("compare")
         self.worker.call(fn, done)

@@ -64,11 +64,23 @@ class MetricsPanel:
             f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
             f"success {'yes' if v['success'] else 'no'}</div>")
 
-    def show_delta(self, base: dict, steered: dict) -> None:
-        """Compare: steered − baseline for each rollout metric."""
+    def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None) -> None:
+        """Compare: steered − baseline for each rollout metric; with matched random controls, their
+        mean and how many of them the steered rollout exceeds (one episode: a rank, not a statistic)."""
         keys = ("mean_disp", "max_height", "open_ratio", "success", "steps")
+        controls = controls or []
+
+        def ctrl(k):
+            vals = [c.get(k) for c in controls]
+            if not controls or any(v is None or not np.isfinite(float(v)) for v in vals) or steered.get(k) is None:
+                return "<td>—</td><td>—</td>"
+            above = sum(float(steered[k]) > float(v) for v in vals)
+            return f"<td>{format_metric(float(np.mean(vals)))}</td><td>{above}/{len(vals)}</td>"
+
+        head = "<th>random (mean)</th><th>steered above</th>" if controls else ""
         rows = "".join(
             f"<tr><td>{k}</td><td>{format_metric(base.get(k))}</td><td>{format_metric(steered.get(k))}</td>"
-            f"<td>{format_metric(metric_delta(steered.get(k), base.get(k)))}</td></tr>" for k in keys)
-        self.delta.content = ("<table style='font:12px monospace'><tr><th>metric</th><th>baseline</th><th>steered</th>"
-                              f"<th>Δ</th></tr>{rows}</table>")
+            f"<td>{format_metric(metric_delta(steered.get(k), base.get(k)))}</td>{ctrl(k) if controls else ''}</tr>"
+            for k in keys)
+        self.delta.content = ("<table id='vlalens-delta' style='font:12px monospace'><tr><th>metric</th><th>baseline</th>"
+                              f"<th>steered</th><th>Δ</th>{head}</tr>{rows}</table>")

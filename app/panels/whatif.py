@@ -34,7 +34,8 @@ class WhatIfView:
         self.summary = gui.add_html("<div id='vlalens-whatif' style='font:11px monospace'><i>what-if: move an α "
                                     "to see the steered (orange) and unsteered (blue) predicted paths</i></div>")
         self.controls = gui.add_number("random controls", 0, min=0, max=5, step=1,
-                                       hint="also draw N matched random controls of the spec (one chunk each)")
+                                       hint="N matched random controls of the spec: grey what-if paths (one chunk each) and, "
+                                            "in compare, N more rollouts ranked against")
         self.drawn = 0  # paths drawn so far (tests, benchmark)
         self.last = None  # (WhatIf, step) last drawn
         self.last_latency_s = None  # spec change seen by the server -> paths queued to the clients

@@ -20,6 +20,8 @@ def register(sub) -> None:
     p = sub.add_parser("compare", help="baseline vs steered rollout from one seed and init; prints both and the deltas")
     p.add_argument("--steer", action="append", required=True, metavar="SPEC",
                    help="steering spec, repeatable (joined with ';'): clamp:L25:1187@5, sae:L16:v=open_close@4")
+    p.add_argument("--control-draws", type=int, default=0, metavar="N",
+                   help="also N rollouts of the spec's matched random control (draws 0..N-1)")
     _episode_args(p)
     p.set_defaults(func=cmd_compare)
 
@@ -78,14 +80,25 @@ def _fmt(v) -> str:
     return "–" if v is None else (f"{v:+.4g}" if isinstance(v, float) else str(v))
 
 
+def _check_control_draws(args) -> None:
+    """Bad --control-draws, or a spec without a matched control, fail before any load."""
+    if args.control_draws < 0:
+        raise ValueError(f"--control-draws={args.control_draws} is invalid: expected an int >= 0")
+    if args.control_draws:
+        from core.steering.spec import matched_control
+
+        matched_control(";".join(args.steer))
+
+
 def cmd_compare(args) -> int:
     from core.experiments.compare import METRICS, compare
 
+    _check_control_draws(args)
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it clean
         spec, model, sim, instruction = _setup(args)
         try:
             cmp = compare(model, sim, spec, init=args.init, seed=args.seed, steps=args.steps,
-                          instruction=instruction, out=args.out)
+                          instruction=instruction, out=args.out, control_draws=args.control_draws)
         finally:
             sim.close()
     s = cmp.summary()
@@ -98,6 +111,12 @@ def cmd_compare(args) -> int:
     for k in METRICS:
         b, st = (_value(s[side][k]) for side in ("baseline", "steered"))
         print(f"{k:>12} {b:>10} {st:>10} {_fmt(s['deltas'][k]):>10}")
+    if s["controls"]:
+        above = s["steered_above_controls"]
+        print(f"matched random controls ({len(s['controls'])}; one episode: a rank, not a statistic):")
+        for c in s["controls"]:
+            print(f"  {c['spec']}: " + ", ".join(f"{k} {_value(c[k])}" for k in METRICS))
+        print("steered above " + ", ".join(f"{k} {above[k]}/{len(s['controls'])}" for k in METRICS if above[k] is not None))
     if args.out:
         print(f"rollouts {s['baseline_id']} (baseline), {s['steered_id']} (steered) in {args.out}")
     return 0
@@ -112,12 +131,7 @@ def cmd_whatif(args) -> int:
 
     if args.at < 0:
         raise ValueError(f"--at={args.at} is invalid: expected an int >= 0")
-    if args.control_draws < 0:
-        raise ValueError(f"--control-draws={args.control_draws} is invalid: expected an int >= 0")
-    if args.control_draws:
-        from core.steering.spec import matched_control
-
-        matched_control(";".join(args.steer))  # a spec without a control fails here, before any load
+    _check_control_draws(args)
     args.steps = max(args.at, 1)
     with contextlib.redirect_stdout(sys.stderr):
         spec, model, sim, instruction = _setup(args)
@@ -170,7 +184,7 @@ def cmd_multiplier_sweep(args) -> int:
         spec, model, sim, instruction = _setup(args)
         try:
             res = multiplier_sweep(model, sim, spec, mults, init=args.init, seed=args.seed, steps=args.steps,
-                                   instruction=instruction, out=args.out)
+                                   instruction=instruction, out=args.out, control_draws=args.control_draws)
         finally:
             sim.close()
     table = res.table()

@@ -3,7 +3,10 @@
 
 - compare: the unsteered baseline, then the steered rollout, from the same seed and init state;
   the metric deltas are steered − baseline. A pair is listed in DIR/compare.json for `vlalens export`
-  (one side-by-side video per pair).
+  (one side-by-side video per pair). With `control_draws` N, also N draws of the spec's matched random
+  control (`matched_control`): rows of condition "control" with their draw, the steered row naming it
+  as its control, so `vlalens report DIR` gives d vs random; the summary says where the steered
+  metric falls among the controls'.
 - the α-multiplier sweep: one spec with every α scaled by each multiplier (the dashboard's global ×),
   plus the baseline; rows have condition "multiplier" and the multiplier in the `alpha` column (the
   exact scaled spec is in `spec`), so the report's open/closed-ratio figure is ratio vs multiplier.
@@ -91,18 +94,34 @@ class Comparison:
     base_metrics: dict = field(default_factory=dict)
     steered_metrics: dict = field(default_factory=dict)
     ids: tuple[str, str] = ("", "")
+    control_specs: list = field(default_factory=list)  # matched random controls, draw 0, 1, …
+    control_metrics: list = field(default_factory=list)
 
     @property
     def deltas(self) -> dict:
         return metric_deltas(self.base_metrics, self.steered_metrics)
 
+    def above_controls(self) -> dict:
+        """Per metric: how many of the controls' values the steered one exceeds (k of N; None without
+        controls or where a value is missing). One episode: a rank, not a statistic."""
+        out = {}
+        for k in METRICS:
+            vals = [m.get(k) for m in self.control_metrics]
+            s = self.steered_metrics.get(k)
+            ok = self.control_metrics and s is not None and all(v is not None for v in vals)
+            out[k] = int(sum(float(s) > float(v) for v in vals)) if ok else None
+        return out
+
     def summary(self) -> dict:
-        """JSON-ready: the episode, both metric sets and the deltas (what `vlalens compare --json` prints)."""
+        """JSON-ready: the episode, the metric sets and the deltas (what `vlalens compare --json` prints)."""
         e = self.episode
         return dict(spec=self.spec, model=e.model, suite=e.suite, task=e.task, init=e.init, seed=e.seed,
                     steps=e.steps, baseline_id=self.ids[0], steered_id=self.ids[1],
                     baseline=jsonable({k: self.base_metrics.get(k) for k in METRICS}),
-                    steered=jsonable({k: self.steered_metrics.get(k) for k in METRICS}), deltas=self.deltas)
+                    steered=jsonable({k: self.steered_metrics.get(k) for k in METRICS}), deltas=self.deltas,
+                    controls=[dict(spec=c, **jsonable({k: m.get(k) for k in METRICS}))
+                              for c, m in zip(self.control_specs, self.control_metrics)],
+                    steered_above_controls=self.above_controls() if self.control_metrics else {})
 
 
 def episode_of(model, sim, init: int | None = None, seed: int = 0, steps: int = 100,
@@ -158,14 +177,18 @@ def read_pairs(results_dir: str | Path) -> list[dict]:
 
 def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps: int = 100,
             instruction: str | None = None, out: str | Path | None = None, run: Callable | None = None,
-            record_poses: bool = True) -> Comparison:
-    """Baseline (no steering) then `spec`, same sim, init state and seed. With `out`, both rollouts go
-    into that ResultStore (conditions "baseline" and "steered") and the pair into its compare.json."""
-    from core.steering.spec import format_spec, parse_spec
+            record_poses: bool = True, control_draws: int = 0) -> Comparison:
+    """Baseline (no steering) then `spec`, same sim, init state and seed, then `control_draws` draws of
+    its matched random control. With `out`, the rollouts go into that ResultStore (conditions
+    "baseline", "steered", "control") and the pair into its compare.json."""
+    from core.steering.spec import format_spec, matched_control, parse_spec
 
     spec = format_spec(parse_spec(spec))  # canonical, and a bad spec fails before anything runs
     if spec == "none":
         raise ValueError("spec='none': compare needs a steer to compare with the baseline")
+    if isinstance(control_draws, bool) or not isinstance(control_draws, int) or control_draws < 0:
+        raise ValueError(f"control_draws={control_draws!r} is invalid: expected an int >= 0")
+    control_specs = [matched_control(spec, d) for d in range(control_draws)]  # no control: fails here
     ep = episode_of(model, sim, init, seed, steps, instruction)
     run = run or _runner(model, sim, ep, record_poses)
     store = ResultStore(out) if out is not None else None
@@ -174,10 +197,19 @@ def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps
     _check_stopped(base, "the baseline")
     steered = run(spec, ids[1])
     _check_stopped(steered, "the steered rollout")
-    cmp = Comparison(spec, ep, base, steered, dict(base.metrics), dict(steered.metrics), ids)
+    controls = []
+    for d, c in enumerate(control_specs):
+        controls.append(run(c, ep.rollout_id(c, "control")))
+        _check_stopped(controls[-1], f"control draw {d}")
+    cmp = Comparison(spec, ep, base, steered, dict(base.metrics), dict(steered.metrics), ids, control_specs,
+                     [dict(ro.metrics) for ro in controls])
     if store is not None:
-        for ro, cond in ((base, "baseline"), (steered, "steered")):
-            store.write(rollout_row(ro, ep, cond), ro.steps, ro.poses)
+        rows = [(base, rollout_row(base, ep, "baseline")), (steered, rollout_row(steered, ep, "steered"))]
+        if controls:
+            rows[1][1]["control"] = "control"
+        rows += [(ro, dict(rollout_row(ro, ep, "control"), draw=d)) for d, ro in enumerate(controls)]
+        for ro, row in rows:
+            store.write(row, ro.steps, ro.poses)
         store.compact()
         _write_pair(store.root, dict(baseline=ids[0], steered=ids[1], spec=spec, init=ep.init, seed=ep.seed))
     return cmp

@@ -52,6 +52,25 @@ def test_compare_then_export_writes_the_pair_as_one_video(app):
     assert (app.export_dir / f"compare-{cmp.ids[0]}-{cmp.ids[1]}" / "side_by_side.mp4").stat().st_size > 0
 
 
+def test_compare_with_random_controls_ranks_the_steer_among_them(app):
+    """"random controls" 2: compare runs the pair and two matched random rollouts, live, into the store;
+    the delta table ranks the steered rollout among them. A spec without a control runs the pair alone."""
+    app.whatif.controls.value = 2
+    try:
+        app.controls.load_spec("clamp:L1:3@20")
+        _finish(app, app.compare)
+        cmp = app.last_compare
+        assert cmp.control_specs == ["random:L1@20#0", "random:L1@20#1"] and len(cmp.control_metrics) == 2
+        df = ResultStore(app.results_dir).rollouts()
+        assert sorted(df.loc[df["condition"] == "control", "draw"]) == [0, 1]
+        assert "steered above" in app.metrics.delta.content and "/2" in app.metrics.delta.content
+        app.controls.load_spec("add:L1:3@2")  # add: has no matched control
+        _finish(app, app.compare)
+        assert app.last_compare.control_specs == [] and "steered above" not in app.metrics.delta.content
+    finally:
+        app.whatif.controls.value = 0
+
+
 def test_sweep_goes_through_the_result_store(app):
     app.controls.load_spec("add:L1:3@2")
     _finish(app, app.sweep)

@@ -86,3 +86,29 @@ def test_cli_compare_prints_both_metric_sets_and_deltas(tiny_smolvla_dir, capsys
     assert len(read_pairs(tmp_path)) == 1
     assert main(["compare", "--steer", "clamp:L1:3@x"]) == 2  # a bad spec: one line, before any load
     assert "alpha 'x'" in capsys.readouterr().err
+    assert main(["compare", "--steer", "sae:L16:F3@8", "--control-draws", "2"]) == 2
+    assert "has no matched random control" in capsys.readouterr().err
+
+
+def test_compare_with_matched_random_controls_feeds_the_report(tiny_model, sim, tmp_path):
+    """control_draws: N rollouts of the matched random control beside the pair; the store's rows name
+    the control, so `vlalens report` places the steered cell among the random draws."""
+    from core.experiments.report import summarize
+
+    c = compare(tiny_model, sim, "clamp:L1:3-,L2:5@40", init=0, seed=1, steps=STEPS, out=tmp_path, control_draws=3)
+    assert c.control_specs == [f"random:L1-,L2@40#{d}" for d in range(3)]
+    assert len(c.control_metrics) == 3
+    above = c.above_controls()
+    assert all(v is None or 0 <= v <= 3 for v in above.values()) and above["mean_disp"] is not None
+    rows = ResultStore(tmp_path).rollouts()
+    ctrl = rows[rows["condition"] == "control"]
+    assert sorted(ctrl["draw"]) == [0, 1, 2] and set(rows.loc[rows["condition"] == "steered", "control"]) == {"control"}
+    assert ctrl["resolved"].nunique() == 3  # three different random pairs
+    s = summarize(rows, n_boot=50).set_index("condition")
+    # One steered rollout: no d (it needs two per group), but its rank among the draws.
+    assert s.loc["steered", "n_draws"] == 3 and s.loc["steered", "spd_pct_of_draws"] in (0, 100 / 3, 200 / 3, 100)
+    summary = c.summary()
+    json.dumps(summary)
+    assert [x["spec"] for x in summary["controls"]] == c.control_specs
+    with pytest.raises(ValueError, match="no matched random control"):
+        compare(tiny_model, sim, 'prompt:"go "', steps=STEPS, control_draws=1)  # before any rollout
