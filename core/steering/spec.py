@@ -20,7 +20,8 @@
                  vector   := name or path               e.g. sae:L16:v=open_close@4
     random-vector := "random-vector:L" layer ":~" vector "@" alpha "#" seed options?
                  random-vector:L16:~open_close@4#3 = the matched random control for sae:L16:v=open_close@4:
-                 v's values on as many other features (seed 3), scaled to the same decoded edit length
+                 v's values on as many other features (seed 3), scaled to the same decoded edit length;
+                 random-vector:L16:~F345@8#3 = the same for sae:L16:F345@8 (one other feature)
     options   := "[" key "=" value ("," key "=" value)* "]"
                  pos=all|last (token positions), steps=a-b (control steps a..b),
                  mode=add|set (sae features), err=keep|drop (sae reconstruction error), sae=path
@@ -102,6 +103,6 @@ def matched_control(steers: list[Steer] | str, draw: int = 0) -> str:
         replaced = replaced or c is not None
         out.append(c if c is not None else s)
     if not replaced:
-        kinds = "neuron clamps (clamp:), concept clamps (concept:) and SAE vectors (sae:…:v=)"
+        kinds = "VLM neuron clamps and adds, concepts, and SAE vectors and added SAE features"
         raise SpecError(f"{format_spec(list(steers))!r} has no matched random control: only {kinds} have one")
     return format_spec(out)

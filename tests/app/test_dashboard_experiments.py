@@ -64,7 +64,7 @@ def test_compare_with_random_controls_ranks_the_steer_among_them(app):
         df = ResultStore(app.results_dir).rollouts()
         assert sorted(df.loc[df["condition"] == "control", "draw"]) == [0, 1]
         assert "steered above" in app.metrics.delta.content and "/2" in app.metrics.delta.content
-        app.controls.load_spec("add:L1:3@2")  # add: has no matched control
+        app.controls.load_spec('prompt:"go "')  # a prompt has no matched control
         _finish(app, app.compare)
         assert app.last_compare.control_specs == [] and "steered above" not in app.metrics.delta.content
     finally:

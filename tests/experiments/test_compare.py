@@ -86,7 +86,7 @@ def test_cli_compare_prints_both_metric_sets_and_deltas(tiny_smolvla_dir, capsys
     assert len(read_pairs(tmp_path)) == 1
     assert main(["compare", "--steer", "clamp:L1:3@x"]) == 2  # a bad spec: one line, before any load
     assert "alpha 'x'" in capsys.readouterr().err
-    assert main(["compare", "--steer", "sae:L16:F3@8", "--control-draws", "2"]) == 2
+    assert main(["compare", "--steer", "sae:L16:F3@8[mode=set]", "--control-draws", "2"]) == 2
     assert "has no matched random control" in capsys.readouterr().err
 
 

@@ -77,3 +77,22 @@ def test_random_vector_is_matched_and_seeded(tmp_path, tiny_llama, tiny_sae_dir)
     assert torch.equal(steer.hooks(tiny_llama)[0][1].vector, edit.vector)  # seeded: the same draw again
     other = steer.with_draw(4).hooks(tiny_llama)[0][1].vector
     assert not torch.equal(other, edit.vector)
+
+
+def test_random_features_control_matches_a_feature_steer(tiny_llama, tiny_sae_dir):
+    """random-vector:…:~F3,F5 — the control for sae:…:F3,F5@α: two other features, the decoded edit as
+    long as α·(W_dec[3] + W_dec[5])."""
+    from core.steering.spec import format_spec, matched_control
+
+    spec = f"sae:L1:F3,F5@2[sae={tiny_sae_dir}]"
+    ctrl = matched_control(spec, 4)
+    assert ctrl == f"random-vector:L1:~F3,F5@2#4[sae={tiny_sae_dir}]" and format_spec(parse_spec(ctrl)) == ctrl
+    ((_, edit),) = parse_spec(ctrl)[0].hooks(tiny_llama)
+    W = edit.sae.W_dec.float()
+    r = edit.vector.float()
+    assert set(torch.nonzero(r).flatten().tolist()).isdisjoint({3, 5}) and int((r != 0).sum()) == 2
+    assert torch.isclose((r @ W).norm(), (W[3] + W[5]).norm(), rtol=1e-4)
+    import pytest
+
+    with pytest.raises(IndexError, match="out of range"):
+        parse_spec(f"random-vector:L1:~F999@2#0[sae={tiny_sae_dir}]")[0].hooks(tiny_llama)

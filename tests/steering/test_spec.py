@@ -129,7 +129,10 @@ def test_matched_control_of_each_kind():
 
     from core.steering.spec import SpecError
 
-    for none in ("sae:L16:F3@8", "add:L25:1187@5", "clamp:expert.L3:40@2", 'prompt:"go "', "random:5@5#0"):
+    assert matched_control("add:L25:1187-@3") == "random:L25-@3#0[op=add]"
+    assert matched_control("concept:slow/2@4[op=add]", 1) == "random:~slow/2@4#1[op=add]"
+    assert matched_control("sae:L16:F345,F12@8", 2) == "random-vector:L16:~F345,F12@8#2"
+    for none in ("sae:L16:F3@8[mode=set]", "clamp:expert.L3:40@2", 'prompt:"go "', "random:5@5#0"):
         with pytest.raises(SpecError, match="has no matched random control"):
             matched_control(none)
 
@@ -149,3 +152,19 @@ def test_shipped_sweeps_name_the_matched_control_of_each_cell():
                 assert conds[c["control"]]["spec"] == matched_control(c["spec"]), (f.name, c["name"])
                 checked += 1
     assert checked >= 6
+
+
+def test_random_add_draws_resolve_to_adds(tiny_model):
+    from core.steering.spec import format_spec, parse_spec, resolve_spec
+
+    spec = "random:L1-,L2@3#0[op=add]"
+    assert format_spec(parse_spec(spec)) == spec
+    got = resolve_spec(tiny_model, spec)
+    assert got.startswith("add:L1:") and ",L2:" in got and got.endswith("@3")
+    assert resolve_spec(tiny_model, "random:L1-,L2@3#0").replace("clamp:", "add:") == got  # same draw, other op
+    import pytest
+
+    from core.steering.spec import SpecError
+
+    with pytest.raises(SpecError, match="op='x'"):
+        parse_spec("random:L1@3#0[op=x]")

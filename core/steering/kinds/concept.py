@@ -105,7 +105,6 @@ class ConceptSteer(Steer):
         """`random:~concept/k@α#draw`: the layers and signs of this cluster on the model at hand."""
         from core.steering.kinds.random import RandomSteer
 
-        if self.op != "clamp":
-            return None
         rng = f"/L{self.layer_range[0]}-{self.layer_range[1]}" if self.layer_range else ""
-        return RandomSteer(self.alpha, int(draw), match=f"{self.concept}/{self.count}{rng}", window=self.window)
+        return RandomSteer(self.alpha, int(draw), match=f"{self.concept}/{self.count}{rng}", window=self.window,
+                           op=self.op)

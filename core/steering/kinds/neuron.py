@@ -72,15 +72,15 @@ class NeuronSteer(Steer):
         return out
 
     def control(self, draw: int = 0):
-        """One random neuron in each of this cluster's layers, same signs (`random:L25-,L27@α#draw`);
-        clamps of VLM neurons only (random draws clamp, in the VLM)."""
+        """One random neuron in each of this cluster's layers, same signs and op (`random:L25-,L27@α#draw`);
+        VLM neurons only (random draws come from the VLM)."""
         from core.steering.kinds.random import RandomSteer
 
-        if self.op != "clamp" or any(r.module != "vlm" for r in self.neurons):
+        if any(r.module != "vlm" for r in self.neurons):
             return None
         signs = tuple(r.sign for r in self.neurons)
         return RandomSteer(self.alpha, int(draw), layers=tuple(r.layer for r in self.neurons),
-                           signs=signs if -1 in signs else (), window=self.window)
+                           signs=signs if -1 in signs else (), window=self.window, op=self.op)
 
 
 def _edit(index: torch.Tensor, value: torch.Tensor, op: str, window: Window):

@@ -1,10 +1,11 @@
-"""`random:` — random neurons clamped to sign·α: the matched control for a neuron cluster.
+"""`random:` — random neurons clamped to sign·α (op=add: sign·α added): the matched control for a neuron cluster.
 
     random:5@5#3              5 neurons drawn (seed 3) from the steerable VLM layers
     random:5/L21-26@5#3       … from layers 21..26 (inclusive)
     random:L25-,L27-,L24-@10#3  one neuron in each listed layer, with that sign (a cluster's pattern)
     random:~fast/3@10#3       the pattern of `concept:fast/3` on the model at hand (same draw as
                               listing its layers and signs), so a control matches on any checkpoint
+    random:L25-@3#0[op=add]   add sign·α instead of clamping (the control for an `add:` steer)
 
 A draw resolves to concrete neurons with a seeded numpy generator, so a results row names exactly
 what was clamped (`resolve`), and draw d of a sweep is seed d (`with_draw`)."""
@@ -34,6 +35,7 @@ class RandomSteer(Steer):
     signs: tuple[int, ...] = ()  # one per entry of `layers`; () = all +1
     match: str = ""  # a concept cluster ("fast/3", "fast/3/L21-26") whose layers and signs to copy
     window: Window = field(default_factory=Window)
+    op: str = "clamp"  # or "add", like the steer it controls
 
     kind: ClassVar[str] = "random"
     words: ClassVar[tuple[str, ...]] = ("random",)
@@ -43,13 +45,16 @@ class RandomSteer(Steer):
 
     @classmethod
     def parse(cls, word: str, body: str, text: str) -> RandomSteer:
-        body, opts = split_options(body, text, {"pos", "steps"})
+        body, opts = split_options(body, text, {"pos", "steps", "op"})
         head, tail = split_alpha(body, text)
         alpha, sep, seed = tail.partition("#")
         if not sep:
             raise SpecError(f"{text!r} needs '#seed', e.g. random:5@5#0")
+        op = opts.get("op", "clamp")
+        if op not in ("clamp", "add"):
+            raise SpecError(f"op={op!r} in {text!r}: expected 'clamp' or 'add'")
         common = dict(alpha=parse_alpha(alpha, text), seed=parse_int(seed, "seed", text),
-                      window=parse_window(opts, text))
+                      window=parse_window(opts, text), op=op)
         if head.startswith("~"):
             from core.steering.kinds.concept import ConceptSteer
 
@@ -78,7 +83,8 @@ class RandomSteer(Steer):
             head = ",".join(f"L{l}{'-' if s < 0 else ''}" for l, s in zip(self.layers, signs))
         else:
             head = str(self.count) + (f"/L{self.layer_range[0]}-{self.layer_range[1]}" if self.layer_range else "")
-        return f"random:{head}@{format_alpha(self.alpha)}#{self.seed}{format_options(self.window)}"
+        extra = [f"op={self.op}"] if self.op != "clamp" else []
+        return f"random:{head}@{format_alpha(self.alpha)}#{self.seed}{format_options(self.window, extra)}"
 
     def validate(self, model) -> None:
         if not math.isfinite(self.alpha):
@@ -116,7 +122,7 @@ class RandomSteer(Steer):
                     chosen.add((int(layer), idx))
                     refs.append(NeuronRef(int(layer), idx, sign=sign))
                     break
-        return NeuronSteer("clamp", tuple(refs), self.alpha, self.window)
+        return NeuronSteer(self.op, tuple(refs), self.alpha, self.window)
 
     def matched_cluster(self):
         """The concept steer whose pattern a `random:~…` steer copies."""
