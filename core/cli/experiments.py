@@ -184,7 +184,7 @@ def cmd_multiplier_sweep(args) -> int:
         spec, model, sim, instruction = _setup(args)
         try:
             res = multiplier_sweep(model, sim, spec, mults, init=args.init, seed=args.seed, steps=args.steps,
-                                   instruction=instruction, out=args.out, control_draws=args.control_draws)
+                                   instruction=instruction, out=args.out)
         finally:
             sim.close()
     table = res.table()

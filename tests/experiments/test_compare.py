@@ -112,3 +112,15 @@ def test_compare_with_matched_random_controls_feeds_the_report(tiny_model, sim, 
     assert [x["spec"] for x in summary["controls"]] == c.control_specs
     with pytest.raises(ValueError, match="no matched random control"):
         compare(tiny_model, sim, 'prompt:"go "', steps=STEPS, control_draws=1)  # before any rollout
+
+
+def test_cli_multiplier_sweep_prints_one_row_per_multiplier(tiny_smolvla_dir, capsys, tmp_path):
+    """`vlalens multiplier-sweep` end to end (its own model load and env)."""
+    from core.cli import main
+
+    assert main(["multiplier-sweep", "--model", str(tiny_smolvla_dir), "--steer", "add:L1:3@4", "--multipliers", "0,1",
+                 "--steps", str(STEPS), "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [r["multiplier"] for r in out["rows"]] == [None, 0.0, 1.0] and out["rows"][2]["spec"] == "add:L1:3@4"
+    assert main(["multiplier-sweep", "--steer", "add:L1:3@4", "--multipliers", "a"]) == 2
+    assert "--multipliers='a' is invalid" in capsys.readouterr().err
