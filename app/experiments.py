@@ -18,7 +18,6 @@ class Experiments:
         dashboard's results dir (export writes the pair as one side-by-side video). "random controls" N
         adds N rollouts of the spec's matched random control, ranked against in the delta table."""
         from core.experiments.compare import compare
-        from core.steering.spec import SpecError, matched_control
 
         spec = self.controls.current_spec()
         if spec == "none":
@@ -26,11 +25,7 @@ class Experiments:
             return
         ghost = bool(self.controls.ghost.value)
         self.view.remove_ghost()
-        draws = int(self.whatif.controls.value)
-        try:
-            matched_control(spec)
-        except SpecError:
-            draws = 0  # this spec has no matched control: the pair alone
+        draws = self._control_draws(spec)
 
         def fn(w):
             c = self.controls
@@ -43,7 +38,8 @@ class Experiments:
         def done(cmp, error):
             self._ghost_steps = {}
             if cmp is not None:
-                self.metrics.show_delta(cmp.base_metrics, cmp.steered_metrics, cmp.control_metrics)
+                self.metrics.show_delta(cmp.base_metrics, cmp.steered_metrics, cmp.control_metrics,
+                                        cmp.above_controls())
             self._experiment_done("compare", error, 2 + draws)
 
         self._experiment_start("compare")

@@ -66,8 +66,8 @@ class Dashboard(Experiments):
         live = gui.add_panel()
         with live.add_tab("Live"):
             self.whatif = WhatIfView(self.server, gui)
-            self.whatif.controls.on_update(lambda _: self.preview())
-            self.ids.name(self.whatif.controls, "vlalens-whatif-controls")
+            self.whatif.random_controls.on_update(lambda _: self.preview())
+            self.ids.name(self.whatif.random_controls, "vlalens-whatif-controls")
             self.metrics = MetricsPanel(gui)
             self.coact = CoactivationPanel(gui, on_pick=self._pick_sae)
             self.camera = CameraPanel(gui)
@@ -216,11 +216,10 @@ class Dashboard(Experiments):
         seed = int(self.controls.seed.value)
         instruction = self.controls.instruction.value.strip() or None
 
-        draws = int(self.whatif.controls.value)
+        draws = self._control_draws(spec)
 
         def fn(w):
             from core.experiments.whatif import preview
-            from core.steering.spec import SpecError, matched_control
 
             if w.sim is None:
                 return None
@@ -231,11 +230,8 @@ class Dashboard(Experiments):
             # The unsteered chunk depends on the observation and noise only: reuse it while they stay.
             key = (id(w.sim), w.sim.steps, self._counter, seed, obs["task"][0])
             base = self._base_chunk[1] if self._base_chunk[0] == key else None
-            try:
-                n = draws if draws and matched_control(spec) else 0
-            except SpecError:
-                n = 0  # this spec has no matched control (a prompt, SAE features): paths without it
-            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base, control_draws=n)
+            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base,
+                          control_draws=draws)
             self._base_chunk = (key, res.base)
             return res, step
 
@@ -246,6 +242,17 @@ class Dashboard(Experiments):
                 self.whatif.draw(*result, latency_s=time.perf_counter() - t_asked)
 
         self.worker.side("whatif", fn, done)
+
+    def _control_draws(self, spec: str) -> int:
+        """The "random controls" N for `spec` (what-if paths, compare rollouts); 0 when the spec has no
+        matched control (a prompt alone, expert neurons, mode=set): then it runs without them."""
+        from core.steering.spec import SpecError, matched_control
+
+        n = int(self.whatif.random_controls.value)
+        try:
+            return n if n and matched_control(spec) else 0
+        except SpecError:
+            return 0
 
     def _effect(self, metric: str, contrast, done) -> None:
         seed = int(self.controls.seed.value)

@@ -64,18 +64,19 @@ class MetricsPanel:
             f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
             f"success {'yes' if v['success'] else 'no'}</div>")
 
-    def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None) -> None:
+    def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None,
+                   above: dict | None = None) -> None:
         """Compare: steered − baseline for each rollout metric; with matched random controls, their
-        mean and how many of them the steered rollout exceeds (one episode: a rank, not a statistic)."""
+        mean and how many of them the steered rollout exceeds (`above`, Comparison.above_controls; one
+        episode: a rank, not a statistic)."""
         keys = ("mean_disp", "max_height", "open_ratio", "success", "steps")
-        controls = controls or []
+        controls, above = controls or [], above or {}
 
         def ctrl(k):
             vals = [c.get(k) for c in controls]
-            if not controls or any(v is None or not np.isfinite(float(v)) for v in vals) or steered.get(k) is None:
+            if any(v is None or not np.isfinite(float(v)) for v in vals) or above.get(k) is None:
                 return "<td>—</td><td>—</td>"
-            above = sum(float(steered[k]) > float(v) for v in vals)
-            return f"<td>{format_metric(float(np.mean(vals)))}</td><td>{above}/{len(vals)}</td>"
+            return f"<td>{format_metric(float(np.mean(vals)))}</td><td>{above[k]}/{len(vals)}</td>"
 
         head = "<th>random (mean)</th><th>steered above</th>" if controls else ""
         rows = "".join(

@@ -33,7 +33,7 @@ class WhatIfView:
         self.server, self.root = server, root
         self.summary = gui.add_html("<div id='vlalens-whatif' style='font:11px monospace'><i>what-if: move an α "
                                     "to see the steered (orange) and unsteered (blue) predicted paths</i></div>")
-        self.controls = gui.add_number("random controls", 0, min=0, max=5, step=1,
+        self.random_controls = gui.add_number("random controls", 0, min=0, max=5, step=1,
                                        hint="N matched random controls of the spec: grey what-if paths (one chunk each) and, "
                                             "in compare, N more rollouts ranked against")
         self.drawn = 0  # paths drawn so far (tests, benchmark)

@@ -82,12 +82,11 @@ def _fmt(v) -> str:
 
 def _check_control_draws(args) -> None:
     """Bad --control-draws, or a spec without a matched control, fail before any load."""
+    from core.steering.spec import matched_controls
+
     if args.control_draws < 0:
         raise ValueError(f"--control-draws={args.control_draws} is invalid: expected an int >= 0")
-    if args.control_draws:
-        from core.steering.spec import matched_control
-
-        matched_control(";".join(args.steer))
+    matched_controls(";".join(args.steer), args.control_draws)
 
 
 def cmd_compare(args) -> int:

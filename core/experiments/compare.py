@@ -181,14 +181,12 @@ def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps
     """Baseline (no steering) then `spec`, same sim, init state and seed, then `control_draws` draws of
     its matched random control. With `out`, the rollouts go into that ResultStore (conditions
     "baseline", "steered", "control") and the pair into its compare.json."""
-    from core.steering.spec import format_spec, matched_control, parse_spec
+    from core.steering.spec import format_spec, matched_controls, parse_spec
 
     spec = format_spec(parse_spec(spec))  # canonical, and a bad spec fails before anything runs
     if spec == "none":
         raise ValueError("spec='none': compare needs a steer to compare with the baseline")
-    if isinstance(control_draws, bool) or not isinstance(control_draws, int) or control_draws < 0:
-        raise ValueError(f"control_draws={control_draws!r} is invalid: expected an int >= 0")
-    control_specs = [matched_control(spec, d) for d in range(control_draws)]  # no control: fails here
+    control_specs = matched_controls(spec, control_draws)  # a spec without a control fails here
     ep = episode_of(model, sim, init, seed, steps, instruction)
     run = run or _runner(model, sim, ep, record_poses)
     store = ResultStore(out) if out is not None else None
@@ -204,9 +202,8 @@ def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps
     cmp = Comparison(spec, ep, base, steered, dict(base.metrics), dict(steered.metrics), ids, control_specs,
                      [dict(ro.metrics) for ro in controls])
     if store is not None:
-        rows = [(base, rollout_row(base, ep, "baseline")), (steered, rollout_row(steered, ep, "steered"))]
-        if controls:
-            rows[1][1]["control"] = "control"
+        rows = [(base, rollout_row(base, ep, "baseline")),
+                (steered, dict(rollout_row(steered, ep, "steered"), control="control" if controls else None))]
         rows += [(ro, dict(rollout_row(ro, ep, "control"), draw=d)) for d, ro in enumerate(controls)]
         for ro, row in rows:
             store.write(row, ro.steps, ro.poses)

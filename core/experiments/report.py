@@ -34,7 +34,7 @@ def _kinds(spec) -> tuple[set[str], set[str]]:
         steers = parse_spec(spec)
     except SpecError:
         return set(), set()
-    return {s.kind for s in steers}, {k for s in steers if s.drawable for k in s.controls}
+    return {s.kind for s in steers}, {k for s in steers if s.drawable for k in s.control_for}
 
 
 def _random_names(df) -> dict[str, set[str]]:

@@ -73,12 +73,10 @@ def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int
     import time
 
     from core.steering.apply import apply_steers, steered_instruction
-    from core.steering.spec import format_spec, matched_control, parse_spec
+    from core.steering.spec import format_spec, matched_controls, parse_spec
 
-    if isinstance(control_draws, bool) or not isinstance(control_draws, int) or control_draws < 0:
-        raise ValueError(f"control_draws={control_draws!r} is invalid: expected an int >= 0")
     steers = parse_spec(spec)
-    control_specs = [matched_control(steers, d) for d in range(control_draws)]
+    control_specs = matched_controls(steers, control_draws)
     spec = format_spec(steers)
     noise = chunk_noise(model, noise_seed)
     task = obs["task"][0] if isinstance(obs.get("task"), (list, tuple)) else obs.get("task", "")

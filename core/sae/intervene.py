@@ -119,10 +119,7 @@ def sae_hooks(model, steer, record: bool = False, vector: torch.Tensor | None = 
     check_width(sae, model.info.d_model, hook)
     if hook not in model.hook_names():
         raise ValueError(f"hook point {hook!r} not in the model; valid VLM layers are 0..{model.info.n_vlm_layers - 1}")
-    if vector is not None:
-        if vector.shape != (sae.cfg.d_sae,):
-            raise ValueError(f"vector has shape {tuple(vector.shape)}, SAE {sae.source} has d_sae={sae.cfg.d_sae}")
-    elif steer.vector:
+    if vector is None and steer.vector:
         vec = load_vector(steer.vector)
         if vec.v.shape[0] != sae.cfg.d_sae:
             raise ValueError(f"vector {steer.vector!r} has {vec.v.shape[0]} latents but SAE {sae.source} has {sae.cfg.d_sae}")

@@ -26,7 +26,7 @@ class Steer(ABC):
     words: ClassVar[tuple[str, ...]]  # spec words this kind parses: ("clamp", "add") for "neuron"
     example: ClassVar[str]  # one canonical spec, for error messages and docs
     drawable: ClassVar[bool] = False  # `with_draw` makes a new seeded draw (sweep `draws:`)
-    controls: ClassVar[tuple[str, ...]] = ()  # a drawable kind: the kinds it is the matched random control for
+    control_for: ClassVar[tuple[str, ...]] = ()  # a drawable kind: the kinds it is the matched random control for
     alpha: float | None
 
     @classmethod

@@ -43,7 +43,7 @@ from core.steering.kinds.random_vector import RandomVectorSteer
 from core.steering.kinds.sae import SaeSteer
 from core.steering.registry import Steer, steer_class
 
-__all__ = ["matched_control", "ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
+__all__ = ["matched_control", "matched_controls", "ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
            "Steer", "Window", "format_spec", "format_steer", "parse_ref", "parse_spec", "resolve_spec", "with_alpha"]
 
 
@@ -106,3 +106,12 @@ def matched_control(steers: list[Steer] | str, draw: int = 0) -> str:
         kinds = "VLM neuron clamps and adds, concepts, and SAE vectors and added SAE features"
         raise SpecError(f"{format_spec(list(steers))!r} has no matched random control: only {kinds} have one")
     return format_spec(out)
+
+
+def matched_controls(steers: list[Steer] | str, n: int) -> list[str]:
+    """Draws 0…n−1 of the matched random control (what `control_draws=n` runs); n = 0 → []."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError(f"control_draws={n!r} is invalid: expected an int >= 0")
+    if isinstance(steers, str):
+        steers = parse_spec(steers)
+    return [matched_control(steers, d) for d in range(n)]

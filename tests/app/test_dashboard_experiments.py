@@ -55,7 +55,7 @@ def test_compare_then_export_writes_the_pair_as_one_video(app):
 def test_compare_with_random_controls_ranks_the_steer_among_them(app):
     """"random controls" 2: compare runs the pair and two matched random rollouts, live, into the store;
     the delta table ranks the steered rollout among them. A spec without a control runs the pair alone."""
-    app.whatif.controls.value = 2
+    app.whatif.random_controls.value = 2
     try:
         app.controls.load_spec("clamp:L1:3@20")
         _finish(app, app.compare)
@@ -68,7 +68,7 @@ def test_compare_with_random_controls_ranks_the_steer_among_them(app):
         _finish(app, app.compare)
         assert app.last_compare.control_specs == [] and "steered above" not in app.metrics.delta.content
     finally:
-        app.whatif.controls.value = 0
+        app.whatif.random_controls.value = 0
 
 
 def test_sweep_goes_through_the_result_store(app):

@@ -41,7 +41,7 @@ class RandomSteer(Steer):
     words: ClassVar[tuple[str, ...]] = ("random",)
     example: ClassVar[str] = "random:L25-,L27-,L24-@10#0"
     drawable: ClassVar[bool] = True
-    controls: ClassVar[tuple[str, ...]] = ("neuron", "concept")
+    control_for: ClassVar[tuple[str, ...]] = ("neuron", "concept")
 
     @classmethod
     def parse(cls, word: str, body: str, text: str) -> RandomSteer:

@@ -39,7 +39,7 @@ class RandomVectorSteer(Steer):
     words: ClassVar[tuple[str, ...]] = ("random-vector",)
     example: ClassVar[str] = "random-vector:L16:~open_close@16#0"
     drawable: ClassVar[bool] = True
-    controls: ClassVar[tuple[str, ...]] = ("sae",)
+    control_for: ClassVar[tuple[str, ...]] = ("sae",)
 
     @classmethod
     def parse(cls, word: str, body: str, text: str) -> RandomVectorSteer:
