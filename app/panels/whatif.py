@@ -1,6 +1,6 @@
 """What-if preview view: the steered and the unsteered predicted eef paths in 3D (core.experiments.whatif
 computes them), each point coloured by the predicted gripper command, plus a one-line summary. With
-"random controls" > 0 the spec's matched random controls (same layers, signs, size) are drawn in grey:
+"random controls" > 0 the spec's matched random controls (same layers, signs, size) are drawn in black:
 a steer whose path moves no further than theirs is not specific."""
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ import html
 
 import numpy as np
 
-STEERED, BASE, CONTROL = (255, 120, 0), (60, 110, 220), (150, 150, 150)  # with / without the spec / random
+# With / without the spec / matched random: near-black, since a light grey vanished on LIBERO's grey floor.
+STEERED, BASE, CONTROL = (255, 120, 0), (60, 110, 220), (30, 30, 30)
 OPEN, CLOSE = np.array([40, 200, 60]), np.array([200, 30, 160])  # gripper command −1 open … +1 close
 
 
@@ -34,7 +35,7 @@ class WhatIfView:
         self.summary = gui.add_html("<div id='vlalens-whatif' style='font:11px monospace'><i>what-if: move an α "
                                     "to see the steered (orange) and unsteered (blue) predicted paths</i></div>")
         self.random_controls = gui.add_number("random controls", 0, min=0, max=5, step=1,
-                                       hint="N matched random controls of the spec: grey what-if paths (one chunk each) and, "
+                                       hint="N matched random controls of the spec: black what-if paths (one chunk each) and, "
                                             "in compare, N more rollouts ranked against")
         self.drawn = 0  # paths drawn so far (tests, benchmark)
         self.last = None  # (WhatIf, step) last drawn
@@ -51,7 +52,7 @@ class WhatIfView:
             self.server.scene.remove_by_name(f"{self.root}/control")
             for i, path in enumerate(res.control_paths):
                 self.server.scene.add_line_segments(f"{self.root}/control/{i}", _segments(path), CONTROL,
-                                                    thickness=1.5, thickness_units="screen")
+                                                    thickness=2.5, thickness_units="screen")
         self.drawn += 1
         self.last, self.last_latency_s = (res, step), latency_s
         step_txt = "" if step is None else f" at step {step}"

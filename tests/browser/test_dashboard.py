@@ -151,7 +151,7 @@ def test_slider_change_draws_whatif_paths(page, dashboard):
 
 
 def test_whatif_draws_the_matched_random_controls(page, dashboard):
-    """"random controls" = 2: the spec's matched random controls as grey paths beside the steered one,
+    """"random controls" = 2: the spec's matched random controls as black paths beside the steered one,
     their distances in the summary; back to 0, they are gone."""
     _apply(page, dashboard, "clamp:L25:1187-@5")
     box = page.locator("#vlalens-whatif-controls")
