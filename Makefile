@@ -1,10 +1,11 @@
 # The two commands of the README: `make run` (dashboard on the embedded default) and `make test`;
-# `make reproduce` checks the README's figures, `make screenshot` refreshes its screenshot.
+# `make reproduce` checks the measured figures, `make figures` / `make docs` rebuild the docs' images and
+# CLI reference, `make screenshot` refreshes the dashboard screenshot.
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-all bench setup reproduce screenshot train-embedded
+.PHONY: run test test-all bench setup reproduce screenshot train-embedded docs figures
 setup: $(STAMP)
 
 $(STAMP): pyproject.toml scripts/setup.sh
@@ -20,11 +21,21 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest -q -m ''
 
-# Rerun the README's measured tables (quick versions) and check each claim in assets/claims.yaml against
-# the interval measured now; fails where one falls outside. Not part of `make test` (tens of minutes).
+# Rerun the measured tables and check each claim in assets/claims.yaml against the interval measured now;
+# fails where a claim the project says it meets falls outside (a target recorded as missed is reported, not
+# failed). Not part of `make test` (about an hour). Docs: docs/reproducibility.md.
 # One table: make reproduce ONLY=fig3
 reproduce: $(STAMP)
 	$(VENV)/bin/vlalens reproduce $(if $(ONLY),--only $(ONLY))
+
+# docs/cli.md from the argparse parser (tests/docs/test_cli_reference.py fails when it is stale).
+docs: $(STAMP)
+	$(PY) scripts/cli_docs.py
+
+# The results pages' images (docs/img/) from assets/claims.yaml and docs/results/data/; a results dir instead:
+# make figures SRC=runs/reproduce/fig3
+figures: $(STAMP)
+	$(VENV)/bin/vlalens figures $(SRC) --out docs/img
 
 # The README's dashboard screenshot, refreshed on purpose (tests never write tracked files).
 screenshot: $(STAMP)

@@ -10,10 +10,11 @@ applies as none" bug).
 
 from __future__ import annotations
 
+import html
 import threading
 
 from app.state import MODES, SteeringState, state_from_spec
-from core.sim.libero import SUITES
+from core.sim.libero import MAX_STEPS, SUITES
 
 NO_VECTOR, DEFAULT_SAE = "–", "default for the layer"
 
@@ -34,8 +35,9 @@ def _sae_names() -> list[str]:
 
 class Controls:
     def __init__(self, gui, n_layers: int, suite: str, task: int, init: int, seed: int, steps: int,
-                 on_state_change=None, ids=None):
+                 on_state_change=None, ids=None, check=None):
         self.gui, self.lock = gui, threading.Lock()
+        self.check = check  # check(spec) raises naming the bad value: the model-side checks the CLI makes
         self.state = SteeringState(layer=min(16, n_layers - 1))
         self.on_state_change = on_state_change  # on_state_change(spec) after every sync
         self.ids = ids  # DomIds: stable element ids for tests and the URL bridge
@@ -50,7 +52,7 @@ class Controls:
         with gui.add_folder("Steering"):
             self.spec = gui.add_text("spec", initial_value="none", hint="the CLI's grammar; edit and press 'apply spec'")
             self.apply_spec = gui.add_button("apply spec")
-            self.error = gui.add_markdown("")
+            self.error = gui.add_html(_error_html(""))  # refusals show here, at the spec box
             self.mode = gui.add_dropdown("mode", options=list(MODES), initial_value=self.state.mode)
             self.vector = gui.add_dropdown("SAE vector", options=[NO_VECTOR, *_vector_names()], initial_value=NO_VECTOR)
             self.vector_alpha = gui.add_slider("vector α", min=-32.0, max=32.0, step=0.5, initial_value=4.0)
@@ -70,7 +72,7 @@ class Controls:
             self.task = gui.add_number("task", initial_value=task, min=0, max=99, step=1)
             self.init = gui.add_number("init", initial_value=init, min=0, max=499, step=1)
             self.seed = gui.add_number("seed", initial_value=seed, min=0, max=2**31 - 1, step=1)
-            self.steps = gui.add_number("steps", initial_value=steps, min=1, max=990, step=1)
+            self.steps = gui.add_number("steps", initial_value=steps, min=1, max=MAX_STEPS, step=1)
             self.instruction = gui.add_text("instruction", initial_value="", hint="empty = the task's own")
             self.reset = gui.add_button("reset")
         with gui.add_folder("Replay, sweep, export", expand_by_default=False):
@@ -104,7 +106,7 @@ class Controls:
             try:
                 st.set_mode(self.mode.value)
             except ValueError as e:
-                self.error.content = f"**{e}**"
+                self.say(str(e))
             st.layer = int(self.layer.value)
             st.vector = "" if self.vector.value == NO_VECTOR else self.vector.value
             st.sae = "" if self.sae.value == DEFAULT_SAE else self.sae.value
@@ -143,15 +145,28 @@ class Controls:
         return "none"
 
     def add(self, ref: str, alpha: float = 5.0) -> None:
+        """Add one neuron or SAE feature; refused (state unchanged) if the model cannot run the result."""
         with self.lock:
+            st = self.state
+            before = (dict(st.features), list(st.extras))
             try:
-                self.state.add_feature(ref, alpha)
-                self.error.content = ""
-            except ValueError as e:
-                self.error.content = f"**{e}**"
+                st.add_feature(ref, alpha)
+                self._check(st.spec())
+            except (ValueError, IndexError, KeyError, OSError) as e:
+                st.features, st.extras = before
+                self.say(f"{ref.strip()!r} not added: {e}")
                 return
+        self.say("")
         self._rebuild_alphas()
         self.sync()
+
+    def _check(self, spec: str) -> None:
+        if self.check is not None:
+            self.check(spec)
+
+    def say(self, message: str) -> None:
+        """One line under the spec box ("" clears it)."""
+        self.error.content = _error_html(message)
 
     def _clear(self) -> None:
         with self.lock:
@@ -161,13 +176,16 @@ class Controls:
         self.sync()
 
     def load_spec(self, spec: str) -> bool:
-        """A typed spec string → state and widgets (same grammar as the CLI); every kind applies."""
+        """A typed spec string → state and widgets (same grammar as the CLI); every kind applies. A spec
+        the parser or the model refuses (`check`: a layer, neuron, feature, SAE dir or vector file the
+        CLI would refuse) leaves the steering as it was and says why under the spec box."""
         try:
             st = state_from_spec(spec)
-        except ValueError as e:
-            self.error.content = f"**{e}**"
+            self._check(st.spec())
+        except (ValueError, IndexError, KeyError, OSError) as e:
+            self.say(f"not applied: {e} · the steering stays {self.current_spec()!r}")
             return False
-        self.error.content = ""
+        self.say("")
         vec = st.vector or NO_VECTOR
         if vec not in self.vector.options:  # a path or a vector saved after start-up
             self.vector.options = [*self.vector.options, vec]
@@ -215,3 +233,8 @@ class Controls:
         for h in (self.run, self.compare, self.sweep, self.reset):
             h.disabled = busy
         self.replay.disabled = busy
+
+
+def _error_html(message: str) -> str:
+    text = f"<b>{html.escape(message)}</b>" if message else ""
+    return f"<div id='vlalens-spec-error' style='color:#c92a2a;font-size:12px;overflow-wrap:anywhere'>{text}</div>"

@@ -108,7 +108,8 @@ class Experiments:
     def export(self) -> None:
         """The latest rollout (frames as recorded live, one per chunk) and, after a compare, the pair
         as one side-by-side video: core.experiments.export, what `vlalens export` writes."""
-        from core.experiments.export import CONTROL_HZ, export_pair, export_rollout
+        from core.experiments.export import export_pair, export_rollout
+        from core.sim.libero import CONTROL_HZ
 
         if self.last is None:
             self._status("nothing to export yet: run a rollout first")
@@ -126,13 +127,16 @@ class Experiments:
         self._status(f"exported to `{out}`")
 
     def _manifest(self, ro, extras) -> dict:
-        from core.experiments.compare import jsonable
-        from core.experiments.export import provenance_of
+        """core's manifest schema (core.experiments.export.rollout_manifest), plus the live spec history."""
+        from core.experiments.export import provenance_of, rollout_manifest
+        from core.experiments.store import results_row
 
-        history = extras.get("spec_history", [])
-        return dict(model=self.model.info.name, **{**extras.get("sim", {}), "seed": extras.get("seed")},
-                    instruction=ro.instruction, base_instruction=extras.get("base_instruction"), spec=ro.spec,
-                    spec_history=[{"from_step": s, "spec": sp} for s, sp in history],
-                    spec_changed_mid_rollout=len(history) > 1, metrics=jsonable(ro.metrics), stopped=ro.stopped,
-                    frames_note="policy camera images at each action-chunk start (the frames the policy saw)",
-                    provenance=getattr(ro, "provenance", None) or provenance_of(self.model, ro.spec))
+        sim, history = extras.get("sim", {}), extras.get("spec_history", [])
+        row = results_row(ro.rollout_id, self.model.info.name, sim.get("suite"), sim.get("task"), sim.get("init"),
+                          extras.get("seed"), ro.spec, rollout=ro)
+        if not getattr(ro, "provenance", None):
+            row.update(provenance_of(self.model, ro.spec))
+        return rollout_manifest(row, "policy camera images at each action-chunk start (the frames the policy saw)",
+                                base_instruction=extras.get("base_instruction"), stopped=ro.stopped,
+                                spec_history=[{"from_step": s, "spec": sp} for s, sp in history],
+                                spec_changed_mid_rollout=len(history) > 1)

@@ -11,7 +11,7 @@ KEYS = ("mean_disp", "max_height", "open_ratio", "success")
 
 
 def sweep_report_html(table: list[dict]) -> str:
-    """One row per cell of `SweepResult.table()`: the baseline, then each α multiplier, with the
+    """One row per cell of `MultiplierSweep.table()`: the baseline, then each α multiplier, with the
     metrics and their deltas vs the baseline."""
     if not table:
         return ""

@@ -16,11 +16,14 @@ What-if: every spec change (an α moved, a feature added, a spec typed) asks the
 (core.experiments.whatif) at the current observation; the two predicted paths are drawn in 3D.
 
 Browser tabs: all GUI and scene state lives in `server.gui`/`server.scene`, so every tab sees the same
-session (one robot, one rollout); a new tab gets the current state replayed. Bind 127.0.0.1 unless --host.
+session (one robot, one rollout); a new tab gets the current state replayed. Bind 127.0.0.1: viser has no
+authentication, so a host beyond loopback needs allow_remote, and then spec paths are confined to the
+asset and cache dirs (core.paths.confine_paths; docs/sharing.md).
 """
 
 from __future__ import annotations
 
+import html
 import threading
 import time
 from pathlib import Path
@@ -31,6 +34,7 @@ from app.experiments import Experiments
 from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
+from app.panels.direction import DirectionPanel
 from app.panels.effect import EffectPanel
 from app.panels.metrics import MetricsPanel
 from app.panels.vocab import VocabPanel
@@ -38,15 +42,21 @@ from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
 
+NOTHING_TO_STOP = " · *stop: nothing is running*"
 SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws
 
 
 class Dashboard(Experiments):
     def __init__(self, model, suite="libero_object", task=0, init=0, seed=0, steps=100, host="127.0.0.1",
                  port=8080, face_budget=50_000, sim_factory=None, export_dir="runs/dashboard", load=True,
-                 scene_period_s=SCENE_PERIOD_S, whatif=True):
+                 scene_period_s=SCENE_PERIOD_S, whatif=True, allow_remote=False):
         import viser
 
+        from core.paths import check_host, confine_paths, is_loopback
+
+        check_host(host, allow_remote)
+        self.remote = not is_loopback(host)
+        confine_paths(self.remote)  # before the first request: a remote tab types specs too
         self.model, self.export_dir = model, Path(export_dir)
         self.scene_period_s, self.whatif_enabled = scene_period_s, whatif
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -61,7 +71,7 @@ class Dashboard(Experiments):
         gui.main_panel.set_width(330)
         self.ids = DomIds()
         self.controls = Controls(gui, model.info.n_vlm_layers, suite, task, init, seed, steps,
-                                 on_state_change=self._spec_changed, ids=self.ids)
+                                 on_state_change=self._spec_changed, ids=self.ids, check=self.check_spec)
         self.ids.attach(gui)
         live = gui.add_panel()
         with live.add_tab("Live"):
@@ -80,6 +90,8 @@ class Dashboard(Experiments):
             self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add)
         with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
+        with analyse.add_tab("Direction"):
+            self.direction = DirectionPanel(gui, model, on_add=self._add_steer)
         analyse.dock_right()  # its own column between the 3D view and Live, folded to a rail until opened
         analyse.minimize()
         self.panels = dict(live=live, analyse=analyse)
@@ -95,6 +107,7 @@ class Dashboard(Experiments):
         self._replay: Replay | None = None
         self._counter = 0
         self._stop_t, self.stop_latency_s = None, None
+        self._status_lock = threading.RLock()
         self.done_event = threading.Event()  # set whenever a rollout job finishes (tests, benchmark)
         c = self.controls
         c.run.on_click(lambda _: self.run())
@@ -153,7 +166,7 @@ class Dashboard(Experiments):
             if self._stop_t is not None:  # server-side stop latency: click received → rollout ended
                 self.stop_latency_s, self._stop_t = time.perf_counter() - self._stop_t, None
             if error:
-                self._status(f"**{label} failed:** {error}")
+                self._status(f"**{label} {'stopped' if 'RolloutStopped' in error else 'failed'}:** {error}")
             else:
                 ro, extras = result
                 extras["seed"] = int(c.seed.value)
@@ -189,7 +202,13 @@ class Dashboard(Experiments):
         self.metrics.add(rec)
         if frame is not None:
             self.camera.show(frame)
-            self.coact.update(live.latents(), self.intended(live.spec))
+            if self.camera.due():  # in this (the worker's) thread: the map reads the steered model as it acts
+                try:
+                    self.camera.show_saliency(self.model, self.worker.observation(), self.effect.metric.value,
+                                              rec["step"])
+                except Exception as e:  # shown, and the rollout goes on
+                    self.camera.caption_text(f"overlay failed: {html.escape(f'{type(e).__name__}: {e}')}")
+            self.coact.update(live.latents(), self.intended(live.spec), live.spec)
         self._step = rec["step"] + 1
 
     def intended(self, spec: str | None) -> list[int]:
@@ -200,9 +219,23 @@ class Dashboard(Experiments):
             self._intended = (spec or "", feats)
         return self._intended[1]
 
+    def check_spec(self, spec: str) -> None:
+        """Raise naming the bad steer and value: what `vlalens rollout --steer` checks before it runs
+        (core's hooks for every steer, built and thrown away: layers, neurons, features, SAE dirs, vectors)."""
+        from core.steering.apply import steer_hooks
+        from core.steering.spec import SpecError, parse_spec
+
+        for s in parse_spec(spec):
+            try:
+                steer_hooks(self.model, [s])
+            except (ValueError, IndexError, KeyError, OSError) as e:
+                raise SpecError(f"{s.format()!r}: {e}") from None
+
     # -- what-if and effect (side jobs in the worker) ----------------------------------------------
     def _spec_changed(self, spec: str) -> None:
         self.ids.set_spec(spec)  # the URL follows the spec
+        if getattr(self, "coact", None) is not None:
+            self.coact.spec_changed(spec)  # bars of another spec are marked, of no SAE steer cleared
         if self.worker is not None and spec != self._previewed:
             self.preview(spec)
 
@@ -260,28 +293,53 @@ class Dashboard(Experiments):
 
         def fn(w):
             from core.analysis.attribution import attribute
+            from core.analysis.contrasts import contrast_prompts
 
             obs = w.observation()
             if instruction:
                 obs["task"] = [instruction]
-            return attribute(self.model, metric, [obs], contrast=contrast, noise_seed=seed)
+            df = attribute(self.model, metric, [obs], contrast=contrast, noise_seed=seed)
+            df.attrs["prompts"] = list(contrast_prompts(obs["task"][0], df.attrs["contrast"]))  # the words it ran on
+            return df
 
         self.worker.side("effect", fn, done)
 
     def stop(self) -> None:
-        self._stop_t = time.perf_counter()
-        self.worker.stop()
-        self._status("stopping…")
+        """Stop what runs; the status then says what is true: "stopping…" until the job's own done
+        line replaces it, or, with nothing running, the last line plus "nothing to stop"."""
+        with self._status_lock:  # a job ending meanwhile writes its line after this, never before
+            running = self.worker.running()
+            if running:
+                self._stop_t = time.perf_counter()
+            dropped = self.worker.stop()
+            if running:
+                self.controls.status.content = "stopping…"
+            else:
+                last = self.controls.status.content.split(NOTHING_TO_STOP)[0]
+                self.controls.status.content = last + NOTHING_TO_STOP
+        for job in dropped:  # queued behind a load: never started, but their done lines still come
+            if job.done is not None:
+                job.done(None, "RolloutStopped: stopped before it started")
+
+    def _add_steer(self, spec: str) -> None:
+        """One more steer after the current ones (the direction tab's "add to steering")."""
+        cur = self.controls.current_spec()
+        self.controls.load_spec(spec if cur == "none" else f"{cur};{spec}")
 
     def _pick_sae(self, feature: str, alpha: float = 5.0) -> None:
         self.controls.add(feature, alpha)  # outside an SAE mode it joins as its own sae: steer
 
     def _status(self, text: str) -> None:
-        self.controls.status.content = text
+        with self._status_lock:
+            self.controls.status.content = text
 
     def close(self) -> None:
         self.worker.shutdown()
         self.server.stop()
+        if self.remote:
+            from core.paths import confine_paths
+
+            confine_paths(False)
 
 
 def _warm(worker) -> None:

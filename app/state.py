@@ -95,20 +95,15 @@ class SteeringState:
     def spec(self) -> str:
         return format_spec(self.steers())
 
-    def intended_features(self, n: int = 10) -> list[int]:
-        """The SAE features this steer means to move: the chosen ones, and for a vector its own top
-        features (seed A Fig. 4 marks those as intended)."""
-        out = [int(k[1:]) for k in self.features if k.startswith("F")]
-        if self.mode == "SAE vector" and self.vector:
-            from core.sae.vector import load_vector
+    def intended_features(self) -> list[int]:
+        """The SAE features this steering writes (core.sae.coactivation.intended_features, the rule
+        `vlalens sae coact` uses too)."""
+        from core.sae.coactivation import intended_features
 
-            try:
-                out += [f for f in load_vector(self.vector).top(n) if f not in out]
-            except (FileNotFoundError, OSError, ValueError):
-                pass  # an unknown vector fails loudly where it is applied, not here
-        for s in self.extras:
-            out += [f for f in getattr(s, "features", ()) if s.kind == "sae" and f not in out]
-        return out
+        try:
+            return intended_features(self.steers())
+        except (FileNotFoundError, OSError, ValueError):
+            return []  # an unknown vector fails loudly where it is applied, not here
 
 
 def state_from_spec(spec: str) -> SteeringState:

@@ -43,13 +43,20 @@ class LiveSteers:
         from core.steering.apply import steer_hooks
         from core.steering.spec import parse_spec
 
-        hooks = steer_hooks(self.model, parse_spec(spec), record=True)  # all first: a bad spec raises here
+        steers = parse_spec(spec)
+        hooks = steer_hooks(self.model, steers, record=True)  # all first: a bad spec raises here
         edits = [fn for _, fn in hooks if getattr(fn, "record", False)]  # SAE edits keep their latents
         self.close()
         self._stack.enter_context(self.model.hooks(hooks))
         self.spec, self.sae_edits, self._hooks = spec, edits, hooks
+        self.feedback_steers = [s for s in steers if hasattr(s, "on_chunk")]  # target: controllers
         self.history.append((step, spec))
         return True
+
+    def feedback(self, step: int, eef: list) -> None:
+        """Before the chunk at `step`: feedback steers (target:) set their α from the eef positions so far."""
+        for s in getattr(self, "feedback_steers", []):
+            s.on_chunk(step, eef)
 
     @contextmanager
     def suspended(self):
@@ -129,17 +136,25 @@ class RolloutWorker:
         if fresh:
             self.submit(Job("side", {"key": key}))
 
-    def stop(self) -> None:
+    def running(self) -> bool:
+        """A job runs (busy) or a rollout or experiment waits in the queue: something a stop can end."""
+        return self.busy.is_set() or any(j is not None and j.kind in ("rollout", "call") for j in list(self._jobs.queue))
+
+    def stop(self) -> list[Job]:
+        """End the running rollout or experiment and drop the queued ones (returned, never started: the
+        caller tells their `done`). Loads and side jobs stay queued."""
         self.stop_event.set()
         # Drop queued rollouts too: "stop" means stop everything this click started.
+        dropped, kept = [], []
         try:
             while True:
                 job = self._jobs.get_nowait()
-                if job.kind in ("load", "side"):
-                    self._jobs.put(job)
-                    break
+                (kept if job is None or job.kind in ("load", "side") else dropped).append(job)
         except queue.Empty:
             pass
+        for job in kept:  # in their order
+            self._jobs.put(job)
+        return dropped
 
     def shutdown(self, timeout: float = 5.0) -> None:
         self.stop_event.set()
@@ -236,9 +251,11 @@ class RolloutWorker:
         live.update(spec0, 0)
         base = instruction or self.sim.instruction
         frames: list[np.ndarray] = []
+        eef: list[tuple] = []  # eef[j] = the position before step j (the first one: after step 0)
         t0 = time.perf_counter()
 
         def step_cb(rec, poses):
+            eef.extend([(rec["eef_x"], rec["eef_y"], rec["eef_z"])] * (1 if eef else 2))
             frame = None
             if rec["chunk_start"] and (record_frames or on_step):
                 frame = policy_frame(self.sim)
@@ -249,6 +266,7 @@ class RolloutWorker:
             if self._sides:
                 self.run_sides()
             if self.model.needs_new_chunk() and not self.stop_event.is_set():
+                live.feedback(rec["step"] + 1, eef)  # a target: steer sets its α from the speed just measured
                 live.update(spec_fn(), rec["step"] + 1)  # next chunk sees the current UI state
 
         self._live = live

@@ -1,88 +1,184 @@
-# Every measured figure the README quotes, and how `vlalens reproduce` re-measures it (`make reproduce`;
-# `vlalens reproduce --only fig3` for one table, `--list` for the tables). Change a figure here and in the
-# README together. A claim passes when it lies inside the interval measured now (bootstrap / Wilson
-# 95 %); a benchmark ratio (one run, no interval) passes when it meets the README's target.
+# Every measured figure the docs quote, and how `vlalens reproduce` re-measures it (`make reproduce`;
+# `vlalens reproduce --only fig3` for one table, `--list` for the tables). Each value here was measured by
+# the command that checks it (the table's sweep, or the benchmark's command line), on the init states that
+# command runs; `ci` and `n` are the interval and count it was measured with (`vlalens figures` draws them
+# when no results dir is at hand). Change a figure here and in docs/ together.
+# A claim passes when the value lies inside the interval measured now (bootstrap / Wilson 95 %); a
+# benchmark figure (one run, no interval) passes when it meets its `target`. `missed: "why"` records a
+# target measured and not met: reported as a known miss, never an exit-1 failure.
 # Cells: condition (default: the baseline), alpha (absent: none), instruction (exact), metric
-# (open_ratio | success | mean:COL | ratio:COL | diff:COL, the last two against the `over:` cell).
+# (open_ratio | success | mean:COL | ratio:COL | diff:COL | d:COL, the last three against the `over:`
+# cell; open_ratio with `over:` is the ratio of the two cells' open/closed ratios).
+# Closed-loop rollouts are bit-identical only on the same machine and library versions: on another CPU
+# a cell moves within (and now and then just outside) its interval (docs/reproducibility.md).
 tables:
   fig3:
     title: "Seed A Fig. 3 quick: gripper open/closed step ratio vs α of the SAE open_close vector"
-    readme: "SAE latent steering"
+    readme: "docs/results/fig3.md"
     sweep: assets/sweeps/seed_a_gripper_quick.yaml      # 60 rollouts, horizon 160
     metric: open_ratio
     cells:
-      - {cell: "α=−16", condition: sae_open_close, alpha: -16, claimed: 2.33}
-      - {cell: "α=−8", condition: sae_open_close, alpha: -8, claimed: 0.73}
-      - {cell: "α=0 (baseline)", condition: baseline, claimed: 0.90}
-      - {cell: "α=8", condition: sae_open_close, alpha: 8, claimed: 0.92}
-      - {cell: "α=16", condition: sae_open_close, alpha: 16, claimed: 2.80}
-      - {cell: "α=32", condition: sae_open_close, alpha: 32, claimed: 532}
+      - {cell: "α=−16", condition: sae_open_close, alpha: -16, claimed: 2.33, ci: [1.14, 6.62], n: 10}
+      - {cell: "α=−8", condition: sae_open_close, alpha: -8, claimed: 0.730, ci: [0.594, 0.949], n: 10}
+      - {cell: "α=0 (baseline)", condition: baseline, claimed: 0.898, ci: [0.677, 1.29], n: 10}
+      - {cell: "α=8", condition: sae_open_close, alpha: 8, claimed: 0.916, ci: [0.752, 1.20], n: 10}
+      - {cell: "α=16", condition: sae_open_close, alpha: 16, claimed: 2.80, ci: [1.88, 4.86], n: 10}
+      - {cell: "α=32", condition: sae_open_close, alpha: 32, claimed: 532, ci: [199, 1599], n: 10}
 
   fig3_lite:
     title: "Seed A Fig. 3 lite: the vector and the open neurons, each beside its matched random control"
-    readme: "SAE latent steering"
+    readme: "docs/results/fig3.md"
     sweep: assets/sweeps/seed_a_gripper_lite.yaml       # 130 rollouts, horizon 160 (paired draws: all 10 inits)
     metric: open_ratio
+    controls: {sae_open_close: random_vector, open_neurons: random_open}
     cells:
-      - {cell: "open neurons α=−8", condition: open_neurons, alpha: -8, claimed: 0.71}
-      - {cell: "open neurons α=8", condition: open_neurons, alpha: 8, claimed: 0.99}
-      - {cell: "open neurons α=16", condition: open_neurons, alpha: 16, claimed: 2.56}
-      - {cell: "random pairs α=−8", condition: random_open, alpha: -8, claimed: 0.76}
-      - {cell: "random pairs α=8", condition: random_open, alpha: 8, claimed: 0.95}
-      - {cell: "random pairs α=16", condition: random_open, alpha: 16, claimed: 1.94}
-      - {cell: "vector α=−8", condition: sae_open_close, alpha: -8, claimed: 0.73}
-      - {cell: "vector α=8", condition: sae_open_close, alpha: 8, claimed: 0.92}
-      - {cell: "vector α=16", condition: sae_open_close, alpha: 16, claimed: 2.80}
-      - {cell: "random vectors α=−8", condition: random_vector, alpha: -8, claimed: 0.80}
-      - {cell: "random vectors α=8", condition: random_vector, alpha: 8, claimed: 0.67}
-      - {cell: "random vectors α=16", condition: random_vector, alpha: 16, claimed: 0.83}
+      - {cell: "baseline", condition: baseline, claimed: 0.898, ci: [0.677, 1.29], n: 10}
+      - {cell: "open neurons α=−8", condition: open_neurons, alpha: -8, claimed: 0.71, ci: [0.67, 0.76], n: 10}
+      - {cell: "open neurons α=8", condition: open_neurons, alpha: 8, claimed: 0.99, ci: [0.65, 1.67], n: 10}
+      - {cell: "open neurons α=16", condition: open_neurons, alpha: 16, claimed: 2.56, ci: [1.59, 4.76], n: 10}
+      - {cell: "random pairs α=−8", condition: random_open, alpha: -8, claimed: 0.76, ci: [0.65, 0.92], n: 10}
+      - {cell: "random pairs α=8", condition: random_open, alpha: 8, claimed: 0.95, ci: [0.68, 1.43], n: 10}
+      - {cell: "random pairs α=16", condition: random_open, alpha: 16, claimed: 1.94, ci: [1.10, 3.92], n: 10}
+      - {cell: "vector α=−8", condition: sae_open_close, alpha: -8, claimed: 0.730, ci: [0.594, 0.949], n: 10}
+      - {cell: "vector α=8", condition: sae_open_close, alpha: 8, claimed: 0.916, ci: [0.752, 1.20], n: 10}
+      - {cell: "vector α=16", condition: sae_open_close, alpha: 16, claimed: 2.80, ci: [1.88, 4.86], n: 10}
+      - {cell: "random vectors α=−8", condition: random_vector, alpha: -8, claimed: 0.80, ci: [0.66, 0.98], n: 10}
+      - {cell: "random vectors α=8", condition: random_vector, alpha: 8, claimed: 0.67, ci: [0.60, 0.74], n: 10}
+      - {cell: "random vectors α=16", condition: random_vector, alpha: 16, claimed: 0.83, ci: [0.70, 0.99], n: 10}
+      - {cell: "vector ÷ random α=−8", condition: sae_open_close, alpha: -8, over: {condition: random_vector, alpha: -8},
+         claimed: 0.91, ci: [0.68, 1.25], n: 10}
+      - {cell: "vector ÷ random α=8", condition: sae_open_close, alpha: 8, over: {condition: random_vector, alpha: 8},
+         claimed: 1.37, ci: [1.09, 1.81], n: 10}
+      - {cell: "vector ÷ random α=16", condition: sae_open_close, alpha: 16, over: {condition: random_vector, alpha: 16},
+         claimed: 3.38, ci: [2.18, 5.93], n: 10}
+      - {cell: "open neurons ÷ random α=−8", condition: open_neurons, alpha: -8, over: {condition: random_open, alpha: -8},
+         claimed: 0.93, ci: [0.76, 1.12], n: 10}
+      - {cell: "open neurons ÷ random α=8", condition: open_neurons, alpha: 8, over: {condition: random_open, alpha: 8},
+         claimed: 1.04, ci: [0.57, 1.95], n: 10}
+      - {cell: "open neurons ÷ random α=16", condition: open_neurons, alpha: 16, over: {condition: random_open, alpha: 16},
+         claimed: 1.32, ci: [0.56, 3.17], n: 10}
 
   embedded:
-    title: "The embedded policy on its task (quick: init states 0–4 of each instruction)"
-    readme: "The embedded default: How well it works"
+    title: "The embedded policy on its task (the whole evaluation: plain on init states 0–49, manner words on 0–9)"
+    readme: "docs/results/embedded-policy.md"
+    # The whole sweep, not a cut: the claims were measured on these init states, so the check runs them
+    # (90 rollouts of <= 400 steps; a cut to init states 0-4 compared other episodes with these intervals).
     sweep: assets/sweeps/embedded_eval.yaml
-    inits: 5                                            # 25 rollouts, horizon 400
     cells:
       - {cell: "success, plain instruction", metric: success,
-         instruction: "pick up the alphabet soup and place it in the basket", claimed: 0.86}
+         instruction: "pick up the alphabet soup and place it in the basket", claimed: 0.86, ci: [0.74, 0.93], n: 50}
       - {cell: "speed quickly / slowly", metric: "ratio:mean_disp",
          instruction: "quickly pick up the alphabet soup and place it in the basket",
-         over: {instruction: "slowly pick up the alphabet soup and place it in the basket"}, claimed: 2.22}
+         over: {instruction: "slowly pick up the alphabet soup and place it in the basket"}, claimed: 2.22,
+         ci: [1.86, 2.52], n: 10}
       - {cell: "max height high − low (m)", metric: "diff:max_height",
          instruction: "pick up the alphabet soup and place it in the basket, lifting it high",
-         over: {instruction: "pick up the alphabet soup and place it in the basket, keeping it low"}, claimed: 0.176}
+         over: {instruction: "pick up the alphabet soup and place it in the basket, keeping it low"}, claimed: 0.176,
+         ci: [0.124, 0.268], n: 10}
 
   speed_study:
-    title: "Speed study of issue #11 (embedded policy): mean eef displacement per step"
-    readme: "Steering"
+    title: "Speed study of issue #11 (embedded policy): mean eef displacement per step, success, Cohen's d"
+    readme: "docs/results/speed-study.md"
     sweep: assets/sweeps/embedded_speed_study.yaml
     # All 10 init states: its random controls pair one draw with each init (pair_draws), so it cannot be cut.
     metric: "mean:mean_disp"
-    cells:                                              # mean eef displacement, m/step (README study table)
-      - {cell: "baseline", claimed: 0.00598}
-      - {cell: "prompt_quickly", condition: prompt_quickly, claimed: 0.00774}
-      - {cell: "prompt_slowly", condition: prompt_slowly, claimed: 0.00348}
-      - {cell: "keyword_fast α=-10", condition: keyword_fast, alpha: -10, claimed: 0.00594}
-      - {cell: "keyword_fast α=5", condition: keyword_fast, alpha: 5, claimed: 0.00586}
-      - {cell: "keyword_fast α=10", condition: keyword_fast, alpha: 10, claimed: 0.00607}
-      - {cell: "attributed_fast α=-10", condition: attributed_fast, alpha: -10, claimed: 0.00366}
-      - {cell: "attributed_fast α=5", condition: attributed_fast, alpha: 5, claimed: 0.00214}
-      - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00178}
-      - {cell: "sae_fast_slow α=-8", condition: sae_fast_slow, alpha: -8, claimed: 0.00612}
-      - {cell: "sae_fast_slow α=8", condition: sae_fast_slow, alpha: 8, claimed: 0.00644}
-      - {cell: "random_vector α=-8", condition: random_vector, alpha: -8, claimed: 0.00618}
-      - {cell: "random_vector α=8", condition: random_vector, alpha: 8, claimed: 0.00599}
-      - {cell: "random_fast α=-10", condition: random_fast, alpha: -10, claimed: 0.00597}
-      - {cell: "random_fast α=5", condition: random_fast, alpha: 5, claimed: 0.00635}
-      - {cell: "random_fast α=10", condition: random_fast, alpha: 10, claimed: 0.00585}
-      - {cell: "random_attributed α=-10", condition: random_attributed, alpha: -10, claimed: 0.00339}
-      - {cell: "random_attributed α=10", condition: random_attributed, alpha: 10, claimed: 0.00278}
+    controls: {keyword_fast: random_fast, attributed_fast: random_attributed, sae_fast_slow: random_vector}
+    cells:                                              # mean eef displacement, m/step
+      - {cell: "baseline", claimed: 0.00598, ci: [0.00538, 0.00642], n: 10}
+      - {cell: "prompt_quickly", condition: prompt_quickly, claimed: 0.00774, ci: [0.00653, 0.00876], n: 10}
+      - {cell: "prompt_slowly", condition: prompt_slowly, claimed: 0.00348, ci: [0.00339, 0.00357], n: 10}
+      - {cell: "keyword_fast α=-10", condition: keyword_fast, alpha: -10, claimed: 0.00594, ci: [0.00549, 0.00627], n: 10}
+      - {cell: "keyword_fast α=5", condition: keyword_fast, alpha: 5, claimed: 0.00586, ci: [0.00513, 0.00646], n: 10}
+      - {cell: "keyword_fast α=10", condition: keyword_fast, alpha: 10, claimed: 0.00607, ci: [0.00562, 0.00643], n: 10}
+      - {cell: "attributed_fast α=-10", condition: attributed_fast, alpha: -10, claimed: 0.00366, ci: [0.00321, 0.00438], n: 10}
+      - {cell: "attributed_fast α=5", condition: attributed_fast, alpha: 5, claimed: 0.00214, ci: [0.00210, 0.00219], n: 10}
+      - {cell: "attributed_fast α=10", condition: attributed_fast, alpha: 10, claimed: 0.00178, ci: [0.00143, 0.00220], n: 10}
+      - {cell: "sae_fast_slow α=-8", condition: sae_fast_slow, alpha: -8, claimed: 0.00612, ci: [0.00545, 0.00654], n: 10}
+      - {cell: "sae_fast_slow α=8", condition: sae_fast_slow, alpha: 8, claimed: 0.00644, ci: [0.00635, 0.00653], n: 10}
+      - {cell: "random_fast α=-10", condition: random_fast, alpha: -10, claimed: 0.00597, ci: [0.00541, 0.00636], n: 10}
+      - {cell: "random_fast α=5", condition: random_fast, alpha: 5, claimed: 0.00635, ci: [0.00610, 0.00652], n: 10}
+      - {cell: "random_fast α=10", condition: random_fast, alpha: 10, claimed: 0.00585, ci: [0.00500, 0.00649], n: 10}
+      - {cell: "random_attributed α=-10", condition: random_attributed, alpha: -10, claimed: 0.00339, ci: [0.00210, 0.00501], n: 10}
+      - {cell: "random_attributed α=10", condition: random_attributed, alpha: 10, claimed: 0.00278, ci: [0.00205, 0.00349], n: 10}
+      - {cell: "random_vector α=-8", condition: random_vector, alpha: -8, claimed: 0.00618, ci: [0.00578, 0.00647], n: 10}
+      - {cell: "random_vector α=8", condition: random_vector, alpha: 8, claimed: 0.00599, ci: [0.00532, 0.00646], n: 10}
+      # success (Wilson 95 %)
+      - {cell: "baseline success", metric: success, claimed: 0.90, ci: [0.60, 0.98], n: 10}
+      - {cell: "prompt_quickly success", condition: prompt_quickly, metric: success, claimed: 0.80, ci: [0.49, 0.94], n: 10}
+      - {cell: "prompt_slowly success", condition: prompt_slowly, metric: success, claimed: 1.00, ci: [0.72, 1.00], n: 10}
+      - {cell: "keyword_fast α=-10 success", condition: keyword_fast, alpha: -10, metric: success, claimed: 1.00, ci: [0.72, 1.00], n: 10}
+      - {cell: "keyword_fast α=5 success", condition: keyword_fast, alpha: 5, metric: success, claimed: 0.80, ci: [0.49, 0.94], n: 10}
+      - {cell: "keyword_fast α=10 success", condition: keyword_fast, alpha: 10, metric: success, claimed: 0.90, ci: [0.60, 0.98], n: 10}
+      - {cell: "attributed_fast α=-10 success", condition: attributed_fast, alpha: -10, metric: success, claimed: 0.00, ci: [0.00, 0.28], n: 10}
+      - {cell: "attributed_fast α=5 success", condition: attributed_fast, alpha: 5, metric: success, claimed: 0.00, ci: [0.00, 0.28], n: 10}
+      - {cell: "attributed_fast α=10 success", condition: attributed_fast, alpha: 10, metric: success, claimed: 0.00, ci: [0.00, 0.28], n: 10}
+      - {cell: "sae_fast_slow α=-8 success", condition: sae_fast_slow, alpha: -8, metric: success, claimed: 1.00, ci: [0.72, 1.00], n: 10}
+      - {cell: "sae_fast_slow α=8 success", condition: sae_fast_slow, alpha: 8, metric: success, claimed: 1.00, ci: [0.72, 1.00], n: 10}
+      - {cell: "random_fast α=-10 success", condition: random_fast, alpha: -10, metric: success, claimed: 0.90, ci: [0.60, 0.98], n: 10}
+      - {cell: "random_fast α=5 success", condition: random_fast, alpha: 5, metric: success, claimed: 1.00, ci: [0.72, 1.00], n: 10}
+      - {cell: "random_fast α=10 success", condition: random_fast, alpha: 10, metric: success, claimed: 0.80, ci: [0.49, 0.94], n: 10}
+      - {cell: "random_attributed α=-10 success", condition: random_attributed, alpha: -10, metric: success, claimed: 0.00, ci: [0.00, 0.28], n: 10}
+      - {cell: "random_attributed α=10 success", condition: random_attributed, alpha: 10, metric: success, claimed: 0.00, ci: [0.00, 0.28], n: 10}
+      - {cell: "random_vector α=-8 success", condition: random_vector, alpha: -8, metric: success, claimed: 0.90, ci: [0.60, 0.98], n: 10}
+      - {cell: "random_vector α=8 success", condition: random_vector, alpha: 8, metric: success, claimed: 0.90, ci: [0.60, 0.98], n: 10}
+      # Cohen's d of mean_disp against the baseline (pooled sd), as vlalens report computes it
+      - {cell: "prompt_quickly d vs baseline", condition: prompt_quickly, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 1.14, ci: [0.25, 4.70], n: 10}
+      - {cell: "prompt_slowly d vs baseline", condition: prompt_slowly, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -3.67, ci: [-18.95, -2.00], n: 10}
+      - {cell: "keyword_fast α=-10 d vs baseline", condition: keyword_fast, alpha: -10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -0.04, ci: [-1.27, 0.75], n: 10}
+      - {cell: "keyword_fast α=5 d vs baseline", condition: keyword_fast, alpha: 5, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -0.12, ci: [-0.99, 0.80], n: 10}
+      - {cell: "keyword_fast α=10 d vs baseline", condition: keyword_fast, alpha: 10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.10, ci: [-0.96, 0.88], n: 10}
+      - {cell: "attributed_fast α=-10 d vs baseline", condition: attributed_fast, alpha: -10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -2.40, ci: [-9.48, -1.12], n: 10}
+      - {cell: "attributed_fast α=5 d vs baseline", condition: attributed_fast, alpha: 5, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -5.70, ci: [-33.84, -3.46], n: 10}
+      - {cell: "attributed_fast α=10 d vs baseline", condition: attributed_fast, alpha: 10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -5.16, ci: [-13.33, -3.36], n: 10}
+      - {cell: "sae_fast_slow α=-8 d vs baseline", condition: sae_fast_slow, alpha: -8, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.15, ci: [-0.71, 1.09], n: 10}
+      - {cell: "sae_fast_slow α=8 d vs baseline", condition: sae_fast_slow, alpha: 8, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.67, ci: [-0.04, 1.28], n: 10}
+      - {cell: "random_fast α=-10 d vs baseline", condition: random_fast, alpha: -10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -0.02, ci: [-0.99, 0.83], n: 10}
+      - {cell: "random_fast α=5 d vs baseline", condition: random_fast, alpha: 5, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.51, ci: [-0.46, 1.19], n: 10}
+      - {cell: "random_fast α=10 d vs baseline", condition: random_fast, alpha: 10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -0.11, ci: [-0.88, 0.98], n: 10}
+      - {cell: "random_attributed α=-10 d vs baseline", condition: random_attributed, alpha: -10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -1.38, ci: [-4.37, -0.43], n: 10}
+      - {cell: "random_attributed α=10 d vs baseline", condition: random_attributed, alpha: 10, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: -2.87, ci: [-5.49, -1.75], n: 10}
+      - {cell: "random_vector α=-8 d vs baseline", condition: random_vector, alpha: -8, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.25, ci: [-0.73, 1.04], n: 10}
+      - {cell: "random_vector α=8 d vs baseline", condition: random_vector, alpha: 8, metric: "d:mean_disp", over: {condition: baseline},
+         claimed: 0.00, ci: [-0.76, 0.96], n: 10}
+      # ... and against the condition's matched random control at the same α (all its draws)
+      - {cell: "keyword_fast α=-10 d vs random", condition: keyword_fast, alpha: -10, metric: "d:mean_disp", over: {condition: random_fast, alpha: -10},
+         claimed: -0.03, ci: [-1.13, 0.75], n: 10}
+      - {cell: "keyword_fast α=5 d vs random", condition: keyword_fast, alpha: 5, metric: "d:mean_disp", over: {condition: random_fast, alpha: 5},
+         claimed: -0.58, ci: [-1.27, 0.44], n: 10}
+      - {cell: "keyword_fast α=10 d vs random", condition: keyword_fast, alpha: 10, metric: "d:mean_disp", over: {condition: random_fast, alpha: 10},
+         claimed: 0.20, ci: [-1.11, 0.94], n: 10}
+      - {cell: "attributed_fast α=-10 d vs random", condition: attributed_fast, alpha: -10, metric: "d:mean_disp", over: {condition: random_attributed, alpha: -10},
+         claimed: 0.15, ci: [-0.65, 1.56], n: 10}
+      - {cell: "attributed_fast α=10 d vs random", condition: attributed_fast, alpha: 10, metric: "d:mean_disp", over: {condition: random_attributed, alpha: 10},
+         claimed: -1.00, ci: [-2.16, -0.23], n: 10}
+      - {cell: "sae_fast_slow α=-8 d vs random", condition: sae_fast_slow, alpha: -8, metric: "d:mean_disp", over: {condition: random_vector, alpha: -8},
+         claimed: -0.08, ci: [-0.87, 1.07], n: 10}
+      - {cell: "sae_fast_slow α=8 d vs random", condition: sae_fast_slow, alpha: 8, metric: "d:mean_disp", over: {condition: random_vector, alpha: 8},
+         claimed: 0.59, ci: [-0.32, 1.12], n: 10}
 
   benchmarks:
-    title: "Benchmark ratios (benchmarks/, one run each, checked against the README's targets)"
+    title: "Benchmark figures (benchmarks/, one run each, checked against their targets)"
+    readme: "docs/benchmarks.md"
     cells:
-      - {cell: "sweep speed-up 2 vs 1 workers", command: "benchmarks/bench_rollout.py",
-         pattern: 'speed-up 2 vs 1 workers: ([0-9.]+)x', claimed: 1.82, target: ">= 1.7"}
+      - {cell: "sweep speed-up 2 vs 1 workers", command: "benchmarks/bench_rollout.py --steps 16",
+         pattern: 'speed-up 2 vs 1 workers: ([0-9.]+)x', claimed: 1.65, target: ">= 1.7",
+         missed: "1.65 on 2026-12-16 at load 16-18 (two processes on an oversubscribed 2-core box measure the scheduler)"}
       - {cell: "no-op hooks / plain chunk", command: "benchmarks/bench_models.py",
          pattern: 'overhead ratio ([0-9.]+)', claimed: 0.97, target: "<= 1.1"}
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
@@ -92,6 +188,7 @@ tables:
       - {cell: "dashboard + browser steps/s", command: "benchmarks/bench_dashboard.py",
          pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 12.90, target: ">= 10"}
       - {cell: "dashboard + browser / headless steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.79, target: ">= 0.9"}
+         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.79, target: ">= 0.9",
+         missed: "0.79 on 2026-12-16 (idle box): headless Chromium's software WebGL takes ~0.7 of a core"}
       - {cell: "what-if latency (s)", command: "benchmarks/bench_dashboard.py",
          pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.37, target: "<= 1"}

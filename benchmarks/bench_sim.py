@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from core.sim.libero import CAMERAS, LiberoSim  # noqa: E402
+from core.sim.libero import CAMERAS, MAX_STEPS, LiberoSim  # noqa: E402
 
 
 def main() -> None:
@@ -28,7 +28,7 @@ def main() -> None:
     args = ap.parse_args()
 
     t = time.perf_counter()
-    sim = LiberoSim("libero_object", task=0, image_size=args.size, max_steps=990)
+    sim = LiberoSim("libero_object", task=0, image_size=args.size, max_steps=MAX_STEPS)
     build = time.perf_counter() - t
     t = time.perf_counter()
     sim.reset()
@@ -36,7 +36,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     times = {"step": [], "render": [], "stock_step": []}
     for _ in range(args.rounds):
-        if sim.steps > 990 - 3 * args.steps:
+        if sim.steps > MAX_STEPS - 3 * args.steps:
             sim.reset()
         for _ in range(args.steps):
             t = time.perf_counter()

@@ -86,6 +86,13 @@ def hub_error(name: str, error: BaseException) -> LoadError | None:
     return None
 
 
+def shape_error(path: Path, error: BaseException) -> LoadError | None:
+    """A one-line LoadError for a well-formed weights file whose tensors do not fit the model its config
+    builds (torch's "size mismatch for NAME: ..." from load_state_dict), else None."""
+    lines = [ln.strip() for ln in str(error).splitlines() if "size mismatch" in ln]
+    return LoadError(f"weights file {path} does not fit its config: {lines[0]}") if lines else None
+
+
 def first_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return text[0] if text else type(e).__name__

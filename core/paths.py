@@ -19,3 +19,55 @@ def cache_dir(*parts: str) -> Path:
     root = Path(os.environ.get("VLALENS_CACHE", Path.home() / ".cache" / "vlalens")).joinpath(*parts)
     root.mkdir(parents=True, exist_ok=True)
     return root
+
+
+# While the dashboard is served beyond loopback (viser has no authentication), a spec's file paths
+# (`sae=DIR`, a vector file) may point only into ASSETS and the cache: anyone who reaches the port types
+# specs, and a path elsewhere would load whatever file that names. The server sets it; core's file
+# resolution (core/sae/saes.py, core/sae/vector.py) checks it, so the CLI and the dashboard share one rule.
+_confined = False
+
+
+class PathNotAllowed(ValueError):
+    """A spec path outside the asset and cache dirs while they are the only ones allowed."""
+
+
+def is_loopback(host: str) -> bool:
+    """Only this machine can reach `host`: 127.0.0.0/8, ::1 or "localhost" (any other name may resolve
+    to a reachable address, and "" or 0.0.0.0 mean every interface)."""
+    import ipaddress
+
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip().strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def check_host(host: str, allow_remote: bool) -> None:
+    """viser has no authentication: a bind beyond loopback only when the user says so."""
+    if not is_loopback(host) and not allow_remote:
+        raise ValueError(f"--host {host}: beyond loopback anyone who reaches the port can drive the dashboard "
+                         f"(no authentication); share it through an SSH tunnel (docs/sharing.md) or pass "
+                         f"--allow-remote")
+
+
+def confine_paths(on: bool = True) -> None:
+    global _confined
+    _confined = bool(on)
+
+
+def paths_confined() -> bool:
+    return _confined
+
+
+def allowed_path(path: Path, what: str) -> Path:
+    """`path` when spec paths are not confined or it lies under ASSETS or the cache; else PathNotAllowed."""
+    if not _confined:
+        return path
+    real, roots = Path(path).resolve(), [ASSETS.resolve(), cache_dir().resolve()]
+    if any(real.is_relative_to(r) for r in roots):
+        return path
+    raise PathNotAllowed(f"{what} {str(path)!r} is outside the dirs a remote dashboard may read: "
+                         f"use one under {roots[0]} or {roots[1]}")

@@ -25,14 +25,6 @@ def bars_html(rows: list[tuple[str, float]], color: str = "#3a7bd5", title: str 
     return "".join(out) + "</div>"
 
 
-def metric_delta(a, b):
-    """a − b for two metric values, None when either is missing or not a number."""
-    try:
-        return float(a) - float(b)
-    except (TypeError, ValueError):
-        return None
-
-
 def format_metric(x) -> str:
     """A metric value for an HTML table cell: – for missing, 4 significant digits for floats."""
     if x is None:

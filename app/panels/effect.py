@@ -7,24 +7,21 @@ from __future__ import annotations
 import html
 
 from app.panels import bars_html
+from core.analysis.contrasts import CONTRASTS
 
 NOTHING = "–"
-# The instruction contrast each metric is read against (core.sae.pairs.AXES; same token count per pair).
-CONTRASTS = {"speed": ("quickly {t}", "slowly {t}"),
-             "vertical": ("lift the arm high and {t}", "keep the arm low and {t}"),
-             "gripper": ("open the gripper and {t}", "close the gripper and {t}")}
 
 
 def effect_rows(df, top: int = 10) -> list[tuple[str, float]]:
     """(signed ref, signed score) of the top neuron rows: `L25:1187-` = steer its negative side."""
     rows = df[df["kind"] == "neuron"].head(top)
-    return [(f"L{int(r.layer)}:{int(r.neuron)}{'-' if r.sign < 0 else ''}", float(r.sign * r.score))
-            for r in rows.itertuples()]
+    return [(r.ref, float(r.sign * r.score)) for r in rows.itertuples()]
 
 
 class EffectPanel:
     def __init__(self, gui, compute=None, on_pick=None, top: int = 10):
-        """compute(metric, contrast, done) runs the attribution (in the worker) and calls done(df, error)."""
+        """compute(metric, contrast, done) runs the attribution (in the worker) and calls done(df, error);
+        contrast None: the metric's own (core.analysis.contrasts.contrast_for, as `vlalens attribute`)."""
         self.compute_fn, self.on_pick, self.top = compute, on_pick, top
         self.metric = gui.add_dropdown("metric", options=list(CONTRASTS), initial_value="speed")
         self.button = gui.add_button("rank neurons at this frame")
@@ -38,7 +35,7 @@ class EffectPanel:
         metric = self.metric.value
         self.button.disabled = True
         self.out.content = f"<i>attributing {html.escape(metric)}…</i>"
-        self.compute_fn(metric, CONTRASTS[metric], self.show)
+        self.compute_fn(metric, None, self.show)
 
     def show(self, df, error=None) -> None:
         self.button.disabled = False
@@ -47,8 +44,9 @@ class EffectPanel:
             return
         rows = effect_rows(df, self.top)
         a = df.attrs
-        head = (f"{a.get('metric')}: “{html.escape(a['contrast'][0])}” {a.get('metric_pos') or 0.0:+.3f} vs "
-                f"“{html.escape(a['contrast'][1])}” {a.get('metric_neg') or 0.0:+.3f}; bar = sign · |attribution|, "
+        pos, neg = a.get("prompts") or a["contrast"]  # the filled-in instructions, not the {t} templates
+        head = (f"{a.get('metric')}: “{html.escape(pos)}” {a.get('metric_pos') or 0.0:+.3f} vs "
+                f"“{html.escape(neg)}” {a.get('metric_neg') or 0.0:+.3f}; bar = sign · |attribution|, "
                 f"+ raises the metric")
         self.out.content = (f"<div id='vlalens-effect'><div style='font:11px sans-serif;overflow-wrap:anywhere'>"
                             f"{head}</div>{bars_html(rows, '#9467bd', 'top neurons')}</div>")

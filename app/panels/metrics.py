@@ -9,7 +9,9 @@ import time
 
 import numpy as np
 
-from app.panels import format_metric, metric_delta
+from app.panels import format_metric
+from core.experiments.compare import ROLLOUT_METRICS, metric_deltas
+from core.experiments.rollout import gripper_counts
 
 
 class MetricsPanel:
@@ -49,11 +51,9 @@ class MetricsPanel:
             self._last_send = now
 
     def values(self) -> dict:
-        cmd = np.array(self.cmd)
-        closed = int((cmd >= 0).sum())
         return dict(steps=len(self.t), speed=float(np.mean(self.speed)) if self.speed else 0.0,
                     eef_z=self.z[-1] if self.z else 0.0, gripper=self.grip[-1] if self.grip else 0.0,
-                    open_ratio=float((cmd < 0).sum() / closed) if closed else float("inf"), success=self.success)
+                    open_ratio=gripper_counts(self.cmd)[2], success=self.success)
 
     def flush(self) -> None:
         v = self.values()
@@ -69,7 +69,7 @@ class MetricsPanel:
         """Compare: steered − baseline for each rollout metric; with matched random controls, their
         mean and how many of them the steered rollout exceeds (`above`, Comparison.above_controls; one
         episode: a rank, not a statistic)."""
-        keys = ("mean_disp", "max_height", "open_ratio", "success", "steps")
+        keys, deltas = ROLLOUT_METRICS, metric_deltas(base, steered)  # core's deltas, as `vlalens compare`
         controls, above = controls or [], above or {}
 
         def ctrl(k):
@@ -81,7 +81,7 @@ class MetricsPanel:
         head = "<th>random (mean)</th><th>steered above</th>" if controls else ""
         rows = "".join(
             f"<tr><td>{k}</td><td>{format_metric(base.get(k))}</td><td>{format_metric(steered.get(k))}</td>"
-            f"<td>{format_metric(metric_delta(steered.get(k), base.get(k)))}</td>{ctrl(k) if controls else ''}</tr>"
+            f"<td>{format_metric(deltas[k])}</td>{ctrl(k) if controls else ''}</tr>"
             for k in keys)
         self.delta.content = ("<table id='vlalens-delta' style='font:12px monospace'><tr><th>metric</th><th>baseline</th>"
                               f"<th>steered</th><th>Δ</th>{head}</tr>{rows}</table>")

@@ -4,12 +4,19 @@ negative side (a clamp to α writes −α there), the side whose tokens matched.
 
 from __future__ import annotations
 
-import re
-
 from app.panels import bars_html
+from core.models.names import NeuronRef
 
-_REF = re.compile(r"^\s*L(\d+):(\d+)(-?)\s*$")
 NOTHING = "–"
+
+
+def vlm_neuron(text: str) -> NeuronRef | None:
+    """A VLM neuron ref ("L25:1187-", the one spelling: core.models.names) or None for anything else."""
+    try:
+        ref = NeuronRef.parse(text)
+    except ValueError:
+        return None
+    return ref if ref.module == "vlm" else None
 
 
 def concept_search(weights, concept: str, top: int = 8) -> list[str]:
@@ -18,8 +25,7 @@ def concept_search(weights, concept: str, top: int = 8) -> list[str]:
     from core.analysis.concepts import search
     from core.analysis.vocab import project_all
 
-    return [h.neuron.id + ("-" if h.neuron.sign == "-" else "")
-            for h in search(project_all(weights, progress=False), concept, top=top)]
+    return [str(h.neuron) for h in search(project_all(weights, progress=False), concept, top=top)]
 
 
 class VocabPanel:
@@ -32,7 +38,7 @@ class VocabPanel:
         self.found = gui.add_dropdown("show", options=[NOTHING], initial_value=NOTHING)
         self.out = gui.add_html("")
         self.search.on_click(lambda _: self.run(self.query.value))
-        self.found.on_update(lambda _: self.project(self.found.value) if _REF.match(self.found.value) else None)
+        self.found.on_update(lambda _: self.project(self.found.value) if vlm_neuron(self.found.value) else None)
         self.picks.on_click(lambda e: self.pick(e.target.value))
 
     def weights(self):
@@ -42,10 +48,9 @@ class VocabPanel:
 
     def run(self, text: str) -> None:
         text = text.strip()
-        m = _REF.match(text)
-        if m:
-            ref = f"L{m.group(1)}:{m.group(2)}"
-            self._show([ref, ref + "-"], ref)
+        ref = vlm_neuron(text)
+        if ref:
+            self._show([ref.unsigned, ref.unsigned + "-"], ref.unsigned)
             return
         self.out.content = "<i>searching (the first search on a model projects all value vectors: ~2 min)…</i>"
         try:
@@ -69,18 +74,20 @@ class VocabPanel:
     def project(self, ref: str) -> None:
         from core.analysis.vocab import project_neuron
 
-        m = _REF.match(ref)
+        n = vlm_neuron(ref)
+        if n is None:
+            return
         try:
-            res = project_neuron(self.weights(), int(m.group(1)), int(m.group(2)), self.k)
+            res = project_neuron(self.weights(), n.layer, n.index, self.k)
         except (IndexError, ValueError) as e:
             self.out.content = f"<b>{e}</b>"
             return
-        base = f"L{m.group(1)}:{m.group(2)}"
+        base = n.unsigned
         pos = [(r["token"], r["score"]) for r in res["pos"]]
         neg = [(r["token"], r["score"]) for r in res["neg"]]
         self.out.content = (f"<div id='vlalens-vocab'>{bars_html(pos, '#2ca02c', base + ' (+)')}"
                             f"{bars_html(neg, '#d62728', base + ' (−)')}</div>")
 
     def pick(self, ref: str) -> None:
-        if self.on_pick and _REF.match(ref):
+        if self.on_pick and vlm_neuron(ref):
             self.on_pick(ref.strip(), 5.0)

@@ -1,7 +1,7 @@
 """Causal feature ranking: which VLM neurons (and SAE latents) move an action metric, by attribution patching.
 
 A contrast pair is one frame (image, state) under two instructions that differ only in a manner word
-(default "quickly …" vs "slowly …", core.sae.pairs' fast_slow pair). With the flow-matching noise
+(by default the metric's own, core.analysis.contrasts: "quickly …" vs "slowly …" for speed). With the flow-matching noise
 fixed per frame, the predicted chunk is a deterministic, differentiable function of every activation,
 and for neuron i of layer l
 
@@ -31,25 +31,26 @@ SAE latents (sae=…): at the SAE's hook point R, ∂m/∂z = J_decᵀ ∂m/∂R
 Δz = enc(R⁺) − enc(R⁻), summed over valid tokens — the linear effect of an SAE feature edit that keeps
 the reconstruction error (core.sae.intervene's default), so `sign` matches an add-feature steer.
 
-The metric is in real action units: the chunk goes through the policy's own post-processor
-(LeRobot's Unnormalizer, plain differentiable tensor ops).
+The metric is in real action units: the chunk is the model contract's differentiable
+`model.action_chunk(obs, noise)` (SmolVLA: the denoised chunk through LeRobot's own post-processor;
+LlamaVLA: the expected bin centre under the softmax over action tokens, its documented surrogate of
+the argmax), with the noise of `core.models.hooks.chunk_noise`. The valid-token mask comes with the
+hook context. A point that fires more than once per chunk (LlamaVLA: once per decoding pass) is read
+over all its fires, concatenated along the tokens.
 """
 
 from __future__ import annotations
 
-import json
-import random
 import sys
-import threading
 import time
 from typing import Callable
 
 import numpy as np
 import torch
 
-from core.models.hooks import hook_name
-from core.paths import ASSETS
-from core.sae.pairs import AXES
+from core.analysis.contrasts import DEFAULT_CONTRAST, contrast_for, contrast_prompts
+from core.models.hooks import chunk_noise, hook_name
+from core.models.names import NeuronRef
 
 # Metric of a real-unit chunk [..., chunk, action_dim] -> scalar (LIBERO: OSC delta xyz, delta axis-angle, gripper).
 METRICS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
@@ -58,9 +59,6 @@ METRICS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "gripper": lambda chunk: chunk[..., -1].mean(),  # LIBERO: −1 open, +1 close
 }
 RANKS = ("attribution", "grad", "actdiff")
-DEFAULT_CONTRAST = AXES["fast_slow"][0]  # ("quickly {t}", "slowly {t}")
-FRAME_EVERY = 16  # rollout frames: one every 2 chunks of the embedded policy (n_action_steps 8)
-FRAMES_PER_ROLLOUT = 8
 
 
 # ----- inputs ----------------------------------------------------------------------------------
@@ -95,37 +93,6 @@ def parse_layers(layers, model) -> list[int]:
     return sorted(set(int(l) for l in layers))
 
 
-def _manners() -> tuple[list[str], list[str]]:
-    """Known manner phrases: prefixes (core.sae.collect) and suffixes (the embedded task's height words)."""
-    from core.sae.collect import MANNERS
-
-    task = json.loads((ASSETS / "embedded_task.json").read_text())
-    suffixes = list(task.get("manner_words", {}).get("height", []))
-    return sorted([m for m in MANNERS if m], key=len, reverse=True), sorted(suffixes, key=len, reverse=True)
-
-
-def base_instruction(task: str) -> str:
-    """The instruction without a recorded manner phrase ("quickly pick up …, lifting it high" -> "pick up …")."""
-    text = task.strip()
-    prefixes, suffixes = _manners()
-    for p in prefixes:
-        if text.startswith(p):
-            text = text[len(p):]
-            break
-    for s in suffixes:
-        if text.endswith(s):
-            text = text[: -len(s)]
-            break
-    return text
-
-
-def contrast_prompts(task: str, contrast=None) -> tuple[str, str]:
-    """(+, −) instructions: templates with {t} (AXES style) or plain prefixes ("quickly ", "slowly ")."""
-    pos, neg = contrast or DEFAULT_CONTRAST
-    base = base_instruction(task)
-    return tuple(t.format(t=base) if "{t}" in t else t + base for t in (pos, neg))
-
-
 def task_of(obs: dict) -> str:
     t = obs["task"]
     return t[0] if isinstance(t, (list, tuple)) else t
@@ -135,124 +102,56 @@ def with_task(obs: dict, text: str) -> dict:
     return {**obs, "task": [text] if isinstance(obs["task"], (list, tuple)) else text}
 
 
-def frame_noise(model, seed: int) -> torch.Tensor:
-    """The fixed flow-matching noise of one frame: [1, chunk, max_action_dim] from a seeded generator."""
-    cfg = model.policy.config
-    g = torch.Generator().manual_seed(int(seed))
-    return torch.randn(1, cfg.chunk_size, cfg.max_action_dim, generator=g).to(model.device)
+# ----- the differentiable chunk (model.action_chunk) ------------------------------------------
 
-
-# ----- frames ----------------------------------------------------------------------------------
-
-def gather_frames(model, n: int, dataset=None, seed: int = 0, synthetic: bool = False, log=None) -> list[dict]:
-    """n observations to attribute on: recorded frames from LeRobot datasets (`dataset`: a dir or a
-    list, shuffled with `seed`), else frames of the policy's own closed-loop rollouts on the embedded
-    task (one every FRAME_EVERY steps, FRAMES_PER_ROLLOUT per rollout, one init state per rollout),
-    or with `synthetic` the model's synthetic observations (fast, off-distribution: for tests)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"frames={n!r}: expected an int >= 1")
-    task = json.loads((ASSETS / "embedded_task.json").read_text())
-    if dataset:
-        from core.sae.collect import dataset_observations
-
-        roots = [dataset] if isinstance(dataset, (str, bytes)) or not hasattr(dataset, "__iter__") else list(dataset)
-        obs = dataset_observations(roots)
-        if len(obs) < n:
-            raise ValueError(f"frames={n}: the dataset(s) {[str(r) for r in roots]} hold only {len(obs)} usable frames")
-        random.Random(seed).shuffle(obs)
-        return obs[:n]
-    if synthetic:
-        from core.sae.collect import observations_for
-
-        return observations_for(model, [task["instruction"]] * n, seed=seed)
-    return _rollout_frames(model, n, task, seed, log or (lambda s: None))
-
-
-def _rollout_frames(model, n: int, task: dict, seed: int, log) -> list[dict]:
-    from core.experiments.rollout import run_rollout
-    from core.sim.libero import policy_sim
-
-    steps = FRAME_EVERY * FRAMES_PER_ROLLOUT
-    frames: list[dict] = []
-    done = threading.Event()  # ends the last rollout as soon as it has given its frames
-    sim = policy_sim(model.info, task["suite"], task["task"], init=0, seed=seed, max_steps=steps)
-    try:
-        k = 0
-        while len(frames) < n:
-            t0 = time.perf_counter()
-
-            def grab(rec, _poses):
-                if (rec["step"] + 1) % FRAME_EVERY == 0 and len(frames) < n and not rec["success_so_far"]:
-                    frames.append(sim.observation(render=True))
-                    if len(frames) >= n:
-                        done.set()
-
-            r = run_rollout(model, sim, steps=steps, seed=seed + k, record_poses=False, on_step=grab,
-                            stop_event=done, init=k % sim.n_inits)
-            log(f"[attribute] rollout {k} (init {k % sim.n_inits}): {r.metrics['steps']} steps, "
-                f"{len(frames)}/{n} frames ({time.perf_counter() - t0:.0f} s)")
-            k += 1
-            if k > 4 * n:  # every rollout ended before its first frame
-                raise RuntimeError(f"rollouts keep ending before step {FRAME_EVERY}: no frames to attribute on")
-    finally:
-        sim.close()
-    return frames
-
-
-# ----- the differentiable chunk ----------------------------------------------------------------
-
-def action_chunk(model, obs: dict, noise: torch.Tensor) -> torch.Tensor:
-    """[chunk, action_dim] in real action units, differentiable (lerobot's predict_action_chunk is
-    no_grad): the same calls as its _get_action_chunk, then the policy's post-processor."""
-    p = model.policy
-    batch = p._prepare_batch(model.prepare(obs))
-    images, img_masks = p.prepare_images(batch)
-    state = p.prepare_state(batch)
-    actions = p.model.sample_actions(images, img_masks, batch["observation.language.tokens"],
-                                     batch["observation.language.attention_mask"], state, noise=noise)
-    actions = actions[:, :, : p.config.action_feature.shape[0]]
-    if p.config.adapt_to_pi_aloha:
-        actions = p._pi_aloha_encode_actions(actions)
-    return model.postprocessor(actions)[0]
-
-
-class _Tap:
+class Tap:
     """Hook fn recording an activation and adding a zero leaf to it, so autograd yields ∂m/∂act."""
 
-    def __init__(self):
-        self.acts, self.leaves, self.mask = [], [], None
+    def __init__(self, grad: bool = True):
+        self.grad, self.acts, self.leaves, self.masks = grad, [], [], []
 
     def __call__(self, act, ctx):
-        leaf = torch.zeros_like(act, requires_grad=True)
         self.acts.append(act.detach()[0])
+        self.masks.append(ctx.pad_mask[0].bool() if ctx.pad_mask is not None else None)
+        if not self.grad:
+            return None
+        leaf = torch.zeros_like(act, requires_grad=True)
         self.leaves.append(leaf)
-        self.mask = ctx.pad_mask[0].bool() if ctx.pad_mask is not None else None
         return act + leaf
+
+    def mask(self):
+        return None if any(m is None for m in self.masks) else torch.cat(self.masks)
 
 
 def metric_pass(model, obs, metric, noise, names) -> tuple[float, dict]:
-    """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], valid mask [T])."""
-    taps = {n: _Tap() for n in names}
+    """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], valid mask [T]).
+
+    A point that fires more than once is read over all its fires, concatenated along the tokens: a
+    decoder's later passes (LlamaVLA: one per further action token) hold further positions; a prefix
+    that is recomputed (SmolVLA with use_cache off) repeats equal activations, whose gradients then add
+    up in every sum over positions."""
+    taps = {n: Tap() for n in names}
     with torch.enable_grad(), model.hooks(list(taps.items()), editing=False):
-        m = metric(action_chunk(model, obs, noise))
+        m = metric(model.action_chunk(obs, noise))
         leaves = [leaf for t in taps.values() for leaf in t.leaves]
         grads = iter(torch.autograd.grad(m, leaves, allow_unused=True))
     out = {}
     for n, t in taps.items():
         if not t.acts:
             raise RuntimeError(f"hook point {n} never fired during the chunk")
-        # A point that fires more than once (use_cache off) sees one edit per fire: gradients add up.
-        g = sum((gi[0] if gi is not None else torch.zeros_like(t.acts[0])) for gi in (next(grads) for _ in t.leaves))
-        out[n] = (t.acts[0].float(), g.float(), t.mask)
+        g = [gi[0] if gi is not None else torch.zeros_like(a) for a, gi in zip(t.acts, (next(grads) for _ in t.leaves))]
+        out[n] = (torch.cat(t.acts).float(), torch.cat(g).float(), t.mask())
     return float(m.detach()), out
 
 
 @torch.no_grad()
-def prefix_acts(model, obs, names) -> dict:
-    """Activations only (the prefix pass: VLM points do not depend on the noise)."""
-    with model.run_with_cache(names) as cache:
+def prefix_acts(model, obs, names) -> tuple[dict, torch.Tensor | None]:
+    """({point: activation [T, d]}, valid mask [T] or None) of the prefix pass alone (VLM points do not
+    depend on the noise); the mask comes with the hook context."""
+    taps = {n: Tap(grad=False) for n in names}
+    with model.hooks(list(taps.items()), editing=False):
         model.run_prefix(obs)
-    return {n: cache[n][0][0].float() for n in names}
+    return {n: t.acts[0].float() for n, t in taps.items()}, next(iter(taps.values())).masks[0]
 
 
 def check_aligned(m_pos, m_neg, task):
@@ -316,6 +215,8 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
     if not frames:
         raise ValueError("no frames to attribute on")
     sae, sae_hook = _load_sae(sae, model)
+    if contrast is None:
+        contrast = contrast_for(metric, model) if isinstance(metric, str) else DEFAULT_CONTRAST
     names = [hook_name("vlm", l, "mlp.act") for l in layers]
     all_names = names + ([sae_hook] if sae_hook and sae_hook not in names else [])
     d = model.info.d_mlp
@@ -328,15 +229,15 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
         p_text, n_text = contrast_prompts(task_of(obs), contrast)
         o_pos, o_neg = with_task(obs, p_text), with_task(obs, n_text)
         if rank == "actdiff":
-            a_pos, a_neg = prefix_acts(model, o_pos, names), prefix_acts(model, o_neg, names)
-            mask = model._pad_mask[0].bool()
+            (a_pos, _), (a_neg, mask) = prefix_acts(model, o_pos, names), prefix_acts(model, o_neg, names)
             for n in names:
                 check_aligned(a_pos[n], a_neg[n], task_of(obs))
-                diff = (a_pos[n] - a_neg[n])[mask].mean(0)
+                valid = mask if mask is not None else torch.ones(len(a_neg[n]), dtype=torch.bool)
+                diff = (a_pos[n] - a_neg[n])[valid].mean(0)
                 acc[n][2] += diff
                 acc[n][3] += (diff > 0).float()
             continue
-        noise = frame_noise(model, noise_seed + i)
+        noise = chunk_noise(model, noise_seed + i)
         mn, neg = metric_pass(model, o_neg, fn, noise, all_names)
         mp, pos = metric_pass(model, o_pos, fn, noise, all_names)
         m_neg.append(mn)
@@ -361,7 +262,7 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
         rows.append(_frame_rows(sae_acc / nf, rank, kind="sae", layer=int(sae_hook.split(".")[1][1:])))
     df = pd.concat(rows, ignore_index=True).sort_values("score", ascending=False, kind="stable").reset_index(drop=True)
     df.attrs.update(metric=metric if isinstance(metric, str) else getattr(metric, "__name__", "custom"),
-                    rank=rank, contrast=list(contrast or DEFAULT_CONTRAST), n_frames=nf, layers=layers,
+                    rank=rank, contrast=list(contrast), n_frames=nf, layers=layers,
                     sae=getattr(sae, "source", None), sae_hook=sae_hook, noise_seed=noise_seed,
                     positions="sum over all prefix tokens (see core/analysis/attribution.py)",
                     metric_pos=float(np.mean(m_pos)) if m_pos else None,
@@ -379,11 +280,10 @@ def _frame_rows(acc: torch.Tensor, rank: str, kind: str, layer: int):
     agree = np.where(sign > 0, share_pos, 1 - share_pos)
     score = np.abs({"attribution": attr, "grad": grad, "actdiff": diff}[rank])
     idx = np.arange(len(attr))
-    sym = np.where(sign > 0, "+", "-")
-    if kind == "neuron":
-        ref = [f"L{layer}:{i}{s}" for i, s in zip(idx, sym)]
-    else:
-        ref = [f"sae:L{layer}/{i}{s}" for i, s in zip(idx, sym)]
+    if kind == "neuron":  # the one spelling of a signed neuron, as a steer names it: L25:1187-
+        ref = [str(NeuronRef(layer, int(i), sign=int(s))) for i, s in zip(idx, sign)]
+    else:  # an SAE latent and the sign of an add steer that raises the metric
+        ref = [f"sae:L{layer}:F{i}{'-' if s < 0 else ''}" for i, s in zip(idx, sign)]
     return pd.DataFrame(dict(kind=kind, layer=layer, neuron=idx if kind == "neuron" else None,
                              feature=idx if kind == "sae" else None, sign=sign, score=score,
                              attribution=np.nan if rank == "actdiff" else attr,
@@ -394,5 +294,4 @@ def log_stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-__all__ = ["METRICS", "RANKS", "DEFAULT_CONTRAST", "attribute", "gather_frames", "action_chunk", "frame_noise",
-           "contrast_prompts", "base_instruction", "metric_fn", "parse_layers"]
+__all__ = ["METRICS", "RANKS", "attribute", "metric_fn", "parse_layers"]

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from core.analysis.vocab import SIGNS, VocabProjection
+from core.models.names import NeuronRef
 from core.paths import ASSETS
 
 KEYWORDS_PATH = ASSETS / "keywords.yaml"
 TOP_N = 30  # tokens per side that count, as in the seed paper
-SIGN_CHAR = {"pos": "+", "neg": "-"}
+SIGN = {"pos": 1, "neg": -1}  # a value vector side -> NeuronRef.sign
 
 
 def normalize(token: str) -> str:
@@ -48,34 +49,21 @@ def concept_words(concept: str, keywords: dict[str, list[str]] | None = None) ->
     return list(dict.fromkeys(keywords[concept]))
 
 
-@dataclass(frozen=True, order=True)
-class Neuron:
-    layer: int
-    index: int
-    sign: str = "+"  # "+": the value vector's positive projection side, "-": its negative side
-
-    @property
-    def id(self) -> str:
-        return f"L{self.layer}:{self.index}"
-
-    def __str__(self) -> str:
-        return f"{self.id}({self.sign})"
-
-
 @dataclass
 class Hit:
-    neuron: Neuron
+    neuron: NeuronRef
     score: float
     tokens: list[str]  # the side's top-30 tokens, best first
     words: list[str]  # the distinct keyword words found there
 
     def to_json(self) -> dict:
         n = self.neuron
-        return {"layer": n.layer, "neuron": n.index, "sign": n.sign, "score": round(self.score, 4),
+        return {"ref": str(n), "layer": n.layer, "neuron": n.index, "sign": "-" if n.sign < 0 else "+",
+                "score": round(self.score, 4),
                 "tokens": self.tokens}
 
 
-def parse_layers(text: str | tuple | None, n_layers: int) -> tuple[int, int]:
+def parse_layer_range(text: str | tuple | None, n_layers: int) -> tuple[int, int]:
     """'A-B' or 'A' (inclusive) or a (a, b) tuple -> (a, b), checked against the model's layers."""
     if text is None:
         return 0, n_layers - 1
@@ -113,7 +101,7 @@ def search(proj: VocabProjection, concept: str, layers=None, top: int = 10,
            keywords: dict[str, list[str]] | None = None) -> list[Hit]:
     """The `top` best-scoring (layer, neuron, sign) sides for a concept within a layer range."""
     words = concept_words(concept, keywords)
-    a, b = parse_layers(layers, proj.n_layers)
+    a, b = parse_layer_range(layers, proj.n_layers)
     if top < 1:
         raise ValueError(f"--top {top} invalid: must be >= 1")
     scores = concept_scores(proj, words)
@@ -127,12 +115,12 @@ def search(proj: VocabProjection, concept: str, layers=None, top: int = 10,
     for neg_score, layer, idx, sign in cands[:top]:
         toks = [t["token"] for t in proj.top(layer, idx, sign, min(TOP_N, proj.k))]
         found = [w for w in dict.fromkeys(normalize(t) for t in toks) if w in set(words)]
-        hits.append(Hit(Neuron(layer, idx, SIGN_CHAR[sign]), float(-neg_score), toks, found))
+        hits.append(Hit(NeuronRef(layer, idx, sign=SIGN[sign]), float(-neg_score), toks, found))
     return hits
 
 
 def cluster(proj: VocabProjection, concept: str, k: int = 5, layers=(21, 26),
-            keywords: dict[str, list[str]] | None = None) -> list[Neuron]:
+            keywords: dict[str, list[str]] | None = None) -> list[NeuronRef]:
     """Top-k neurons for a concept across a layer range (seed paper: top-5 'fast' over L21-26).
     A neuron enters once, with its better-scoring sign."""
     out, seen = [], set()
@@ -143,14 +131,14 @@ def cluster(proj: VocabProjection, concept: str, k: int = 5, layers=(21, 26),
     return out[:k]
 
 
-def matched_random(cluster: list[Neuron], d_mlp: int, seed: int = 0, draws: int = 20,
-                   n_layers: int | None = None) -> list[list[Neuron]]:
+def matched_random(cluster: list[NeuronRef], d_mlp: int, seed: int = 0, draws: int = 20,
+                   n_layers: int | None = None) -> list[list[NeuronRef]]:
     """`draws` random clusters with the cluster's count (and signs) per layer, each drawn
     independently from np.random.default_rng([seed, draw]), never containing the cluster's own
     neurons. Draw i does not depend on how many draws are asked for."""
     if draws < 1:
         raise ValueError(f"draws {draws} invalid: must be >= 1")
-    by_layer: dict[int, list[Neuron]] = {}
+    by_layer: dict[int, list[NeuronRef]] = {}
     for n in cluster:
         if n_layers is not None and not 0 <= n.layer < n_layers:
             raise IndexError(f"layer {n.layer} of {n} out of range: valid layers are 0..{n_layers - 1}")
@@ -169,6 +157,6 @@ def matched_random(cluster: list[Neuron], d_mlp: int, seed: int = 0, draws: int 
         drawn = []
         for layer in sorted(by_layer):
             picks = rng.choice(pools[layer], size=len(by_layer[layer]), replace=False)
-            drawn += [Neuron(layer, int(i), n.sign) for i, n in zip(sorted(picks), by_layer[layer])]
+            drawn += [NeuronRef(layer, int(i), sign=n.sign) for i, n in zip(sorted(picks), by_layer[layer])]
         out.append(drawn)
     return out

@@ -12,9 +12,9 @@ import time
 import numpy as np
 import torch
 
-from core.analysis.attribution import (action_chunk, check_aligned, contrast_prompts, frame_noise, metric_fn,
-                                       metric_pass, prefix_acts, task_of, with_task)
-from core.models.hooks import hook_name
+from core.analysis.attribution import Tap, check_aligned, metric_fn, metric_pass, task_of, with_task
+from core.analysis.contrasts import contrast_for, contrast_prompts
+from core.models.hooks import chunk_noise, hook_name
 
 
 def check_sample(df, n: int, seed: int = 0) -> list[dict]:
@@ -28,12 +28,27 @@ def check_sample(df, n: int, seed: int = 0) -> list[dict]:
 
 
 def _patch(index: int, value: torch.Tensor):
+    """Set neuron `index` to `value` [T]: its activations over all fires of the point in one chunk,
+    concatenated along the tokens (as metric_pass reads them), so fire k gets its own slice."""
+    at = [0]
+
     def fn(act, ctx):
+        n = act.shape[1]
         out = act.clone()
-        out[0, :, index] = value.to(act.dtype)
+        out[0, :, index] = value[at[0]: at[0] + n].to(act.dtype)
+        at[0] += n
         return out
 
     return fn
+
+
+@torch.no_grad()
+def chunk_acts(model, obs, noise, names) -> dict:
+    """Activations [T, d] per point over one chunk computation, fires concatenated (as metric_pass)."""
+    taps = {n: Tap(grad=False) for n in names}
+    with model.hooks(list(taps.items()), editing=False):
+        model.action_chunk(obs, noise)
+    return {n: torch.cat(t.acts).float() for n, t in taps.items()}
 
 
 def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int = 0, log=None) -> dict:
@@ -45,6 +60,8 @@ def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int =
     from scipy import stats
 
     fn = metric_fn(metric)
+    if contrast is None:
+        contrast = contrast_for(metric, model) if isinstance(metric, str) else None
     rows = rows.to_dict("records") if hasattr(rows, "to_dict") else list(rows)
     rows = [r for r in rows if r.get("kind", "neuron") == "neuron"]
     if len(rows) < 3:
@@ -56,18 +73,18 @@ def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int =
     for f, obs in enumerate(frames):
         p_text, n_text = contrast_prompts(task_of(obs), contrast)
         o_pos, o_neg = with_task(obs, p_text), with_task(obs, n_text)
-        noise = frame_noise(model, noise_seed + f)
+        noise = chunk_noise(model, noise_seed + f)
         _, neg = metric_pass(model, o_neg, fn, noise, names)
-        pos = prefix_acts(model, o_pos, names)
+        pos = chunk_acts(model, o_pos, noise, names)
         with torch.no_grad():
-            base = float(fn(action_chunk(model, o_neg, noise)))
+            base = float(fn(model.action_chunk(o_neg, noise)))
         for k, r in enumerate(rows):
             name, i = hook_name("vlm", int(r["layer"]), "mlp.act"), int(r["neuron"])
             act, grad, _ = neg[name]
             check_aligned(pos[name], act, task_of(obs))
             est[k, f] = float((grad[:, i] * (pos[name][:, i] - act[:, i])).sum())
             with torch.no_grad(), model.hooks([(name, _patch(i, pos[name][:, i]))]):
-                real[k, f] = float(fn(action_chunk(model, o_neg, noise))) - base
+                real[k, f] = float(fn(model.action_chunk(o_neg, noise))) - base
         if log:
             log(f"[check] frame {f + 1}/{len(frames)}: {len(rows)} patches ({time.perf_counter() - t0:.0f} s)")
     e, r_ = est.mean(1), real.mean(1)

@@ -1,5 +1,6 @@
 """`vlalens vocab`, `vlalens neurons`, `vlalens density`: value-vector analysis of the policy's
-language model; `vlalens attribute`: neurons ranked by their effect on the actions (see core/analysis/)."""
+language model; `vlalens attribute`: neurons ranked by their effect on the actions, or (--by token) the
+effect per layer and input token group (see core/analysis/)."""
 
 from __future__ import annotations
 
@@ -47,7 +48,11 @@ def register(sub) -> None:
     p.add_argument("--synthetic", action="store_true",
                    help="synthetic frames instead of rollouts (fast; off-distribution)")
     p.add_argument("--contrast", nargs=2, metavar=("POS", "NEG"), default=None,
-                   help='the pair: prefixes or {t} templates (default "quickly " "slowly ")')
+                   help="the pair: prefixes or {t} templates (default: the metric's own, core/analysis/contrasts.py: "
+                   "speed 'quickly {t}' 'slowly {t}', vertical '{t}, lifting it high' '{t}, keeping it low', …)")
+    p.add_argument("--by", choices=["neuron", "token"], default="neuron",
+                   help="neuron: rank neurons / SAE latents; token: the attribution per layer and input token group "
+                        "(image, each instruction word, state) at the residual stream")
     p.add_argument("--rank", choices=["attribution", "grad", "actdiff"], default="attribution",
                    help="attribution: |grad·Δact| (the contrast's effect through the neuron); grad: |Σ grad| "
                         "(effect per unit of an add steer); actdiff: |mean Δact| (seed A's eq. 1)")
@@ -134,6 +139,19 @@ def density(args) -> int:
     return 0
 
 
+def model_and_frames(args):
+    """The model (--model, --device) and the frames (--frames, --dataset, --synthetic, --seed) of a command
+    that analyses the policy's chunks on frames: attribute, saliency."""
+    from core.analysis.attribution import log_stderr
+    from core.experiments.frames import gather_frames
+    from core.models import load_model
+
+    model = load_model(args.model, args.device)
+    frames = gather_frames(model, args.frames, dataset=args.dataset, seed=args.seed, synthetic=args.synthetic,
+                           log=log_stderr)
+    return model, frames
+
+
 def attribute(args) -> int:
     """`vlalens attribute`: inputs checked before the model loads; chatter to stderr (clean --json)."""
     import contextlib
@@ -142,6 +160,8 @@ def attribute(args) -> int:
 
     from core.analysis import attribution as A, patching as P
 
+    if args.by == "token":
+        return attribute_by_token(args)
     A.metric_fn(args.metric)
     for flag, v, lo in (("--frames", args.frames, 1), ("--check", args.check, 0),
                         ("--check-frames", args.check_frames, 1), ("--top", args.top, 0)):
@@ -151,19 +171,16 @@ def attribute(args) -> int:
         raise ValueError(f"--check {args.check}: expected 0 (skip) or >= 3 neurons")
     t0 = time.perf_counter()
     with contextlib.redirect_stdout(sys.stderr):
-        from core.models import load_model
-
-        model = load_model(args.model, args.device)
+        model, frames = model_and_frames(args)
         layers = A.parse_layers(args.layers, model)
-        frames = A.gather_frames(model, args.frames, dataset=args.dataset, seed=args.seed, synthetic=args.synthetic,
-                                 log=A.log_stderr)
         t_frames = time.perf_counter() - t0
         df = A.attribute(model, args.metric, frames, contrast=args.contrast, rank=args.rank, layers=layers,
                          sae=args.sae, noise_seed=args.noise_seed, log=A.log_stderr)
         check = None
         if args.check and args.rank != "actdiff":
             sample = P.check_sample(df, args.check, seed=args.seed)
-            check = P.patching_check(model, args.metric, frames[: args.check_frames], sample, contrast=args.contrast,
+            check = P.patching_check(model, args.metric, frames[: args.check_frames], sample,
+                                     contrast=tuple(df.attrs["contrast"]),
                                      noise_seed=args.noise_seed, log=A.log_stderr)
     meta = dict(df.attrs, frames_from=("dataset" if args.dataset else "synthetic" if args.synthetic else "rollouts"),
                 datasets=args.dataset or [], frames_s=round(t_frames, 1), total_s=round(time.perf_counter() - t0, 1))
@@ -208,3 +225,44 @@ def _attr_rows(df) -> list[dict]:
         row[key] = int(r[key])
         out.append(row)
     return out
+
+
+def attribute_by_token(args) -> int:
+    """`vlalens attribute --by token`: the contrast's attribution per layer and token group."""
+    import contextlib
+    import sys
+    import time
+    from pathlib import Path
+
+    from core.analysis import attribution as A, token_attribution as T
+
+    A.metric_fn(args.metric)
+    if args.frames < 1:
+        raise ValueError(f"--frames {args.frames}: expected an int >= 1")
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(sys.stderr):
+        model, frames = model_and_frames(args)
+        layers = A.parse_layers(args.layers, model)
+        df = T.attribute_tokens(model, args.metric, frames, contrast=args.contrast, layers=layers,
+                                noise_seed=args.noise_seed, log=A.log_stderr)
+    kinds = T.by_kind(df)
+    meta = dict(df.attrs, total_s=round(time.perf_counter() - t0, 1))
+    rows = df.to_dict("records")
+    if args.out:
+        Path(args.out).write_text(json.dumps(dict(meta=meta, rows=rows, kinds=kinds.to_dict("records"))))
+    if args.json:
+        print(json.dumps(dict(meta=meta, kinds=kinds.to_dict("records"))))
+        return 0
+    print(f"{args.metric}: contrast {meta['contrast']} over {meta['n_frames']} frames; language effect "
+          f"{meta['metric_pos']:.4g} (+) vs {meta['metric_neg']:.4g} (-); attribution at vlm.L{{l}}.resid_pre")
+    wide = kinds.pivot(index="layer", columns="kind", values="attribution").fillna(0.0)
+    cols = [c for c in ("text", "image", "state") if c in wide.columns]
+    print(f"{'layer':>5} {'total':>9} " + " ".join(f"{c + ' %':>8}" for c in cols) + "  top word")
+    for layer, r in wide.iterrows():
+        total = float(r.sum())
+        words = df[(df["layer"] == layer) & df["group"].str.startswith("word")]
+        top = words.loc[words["attribution"].abs().idxmax(), "group"].split(":", 1)[1] if len(words) else "-"
+        shares = " ".join(f"{(100 * r[c] / total if total else 0):>8.1f}" for c in cols)
+        print(f"{layer:>5} {total:>9.4g} {shares}  {top}")
+    print(f"{meta['total_s']:.0f} s")
+    return 0

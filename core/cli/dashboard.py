@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 
 def default_task() -> dict:
     from core.models.embedded import embedded_task
@@ -20,7 +22,10 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--steps", type=int, default=100, help="control steps per rollout (default 100)")
     p.add_argument("--port", type=int, default=8080)
-    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; 0.0.0.0 exposes it)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="bind address (default 127.0.0.1); beyond loopback only with --allow-remote (docs/sharing.md)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="serve a --host beyond loopback: no authentication, anyone who reaches the port can drive it")
     p.add_argument("--face-budget", type=int, default=50_000, help="total mesh faces sent to the browser")
     p.set_defaults(func=dashboard)
 
@@ -30,7 +35,12 @@ def dashboard(args) -> int:
         raise ValueError(f"--face-budget {args.face_budget}: expected at least 100")
     if args.steps < 1:
         raise ValueError(f"--steps {args.steps}: expected at least 1")
+    from core.paths import check_host, is_loopback
+
+    check_host(args.host, args.allow_remote)
     check_port(args.host, args.port)  # before the minute of loading: viser would quietly take the next port
+    if not is_loopback(args.host):
+        print(remote_warning(args.host, args.port), file=sys.stderr, flush=True)
     from app.server import serve
     from core.models import load_model
 
@@ -40,8 +50,15 @@ def dashboard(args) -> int:
             task[k] = getattr(args, k)
     print("[vlalens] loading the model…", flush=True)
     model = load_model(args.model, args.device)
-    serve(model, host=args.host, port=args.port, face_budget=args.face_budget, steps=args.steps, **task)
+    serve(model, host=args.host, port=args.port, face_budget=args.face_budget, steps=args.steps,
+          allow_remote=args.allow_remote, **task)
     return 0
+
+
+def remote_warning(host: str, port: int) -> str:
+    return (f"[vlalens] warning: serving on {host}:{port} with no authentication: anyone who reaches the port "
+            f"can drive rollouts, load SAE dirs and vector files (by path, under the asset and cache dirs "
+            f"only) and write exports (docs/sharing.md)")
 
 
 def check_port(host: str, port: int) -> None:

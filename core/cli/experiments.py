@@ -64,10 +64,10 @@ def _setup(args):
         raise ValueError(f"--steps={args.steps} is invalid: expected an int >= 1")
     torch.set_num_threads(args.threads)
     from core.models import load_model
-    from core.sim.libero import policy_sim
+    from core.sim.libero import MAX_STEPS, policy_sim
 
     model = load_model(args.model, device=args.device)
-    sim = policy_sim(model.info, suite, task, args.init, seed=args.seed, max_steps=min(args.steps, 990))
+    sim = policy_sim(model.info, suite, task, args.init, seed=args.seed, max_steps=min(args.steps, MAX_STEPS))
     return spec, model, sim, instruction
 
 
@@ -90,7 +90,7 @@ def _check_control_draws(args) -> None:
 
 
 def cmd_compare(args) -> int:
-    from core.experiments.compare import METRICS, compare
+    from core.experiments.compare import ROLLOUT_METRICS, compare
 
     _check_control_draws(args)
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it clean
@@ -107,15 +107,15 @@ def cmd_compare(args) -> int:
     print(f"compare {s['spec']} · {s['suite']} task {s['task']} init {s['init']} seed {s['seed']} · "
           f"{s['steps']} steps")
     print(f"{'metric':>12} {'baseline':>10} {'steered':>10} {'delta':>10}")
-    for k in METRICS:
+    for k in ROLLOUT_METRICS:
         b, st = (_value(s[side][k]) for side in ("baseline", "steered"))
         print(f"{k:>12} {b:>10} {st:>10} {_fmt(s['deltas'][k]):>10}")
     if s["controls"]:
         above = s["steered_above_controls"]
         print(f"matched random controls ({len(s['controls'])}; one episode: a rank, not a statistic):")
         for c in s["controls"]:
-            print(f"  {c['spec']}: " + ", ".join(f"{k} {_value(c[k])}" for k in METRICS))
-        print("steered above " + ", ".join(f"{k} {above[k]}/{len(s['controls'])}" for k in METRICS if above[k] is not None))
+            print(f"  {c['spec']}: " + ", ".join(f"{k} {_value(c[k])}" for k in ROLLOUT_METRICS))
+        print("steered above " + ", ".join(f"{k} {above[k]}/{len(s['controls'])}" for k in ROLLOUT_METRICS if above[k] is not None))
     if args.out:
         print(f"rollouts {s['baseline_id']} (baseline), {s['steered_id']} (steered) in {args.out}")
     return 0

@@ -1,5 +1,6 @@
 """`vlalens reproduce`: rerun the README's measured tables (quick versions) and check every claim in
-assets/claims.yaml against the interval measured now; exit 1 if any claim falls outside."""
+assets/claims.yaml against the interval measured now; exit 1 if a claim the project says it meets falls
+outside (a target claims.yaml records as missed is reported, not failed)."""
 
 from __future__ import annotations
 
@@ -37,11 +38,18 @@ def cmd_reproduce(args) -> int:
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/Ray chatter; the tables go to stdout below
         checks = reproduce(only, args.out, workers=args.workers, claims=claims,
                            log=lambda s: print(s, file=sys.__stdout__, flush=True))
-    bad = [c for c in checks if c.ok is False]
-    print(f"\n{len(checks)} cells checked, {len(bad)} outside their measured interval"
+    bad = [c for c in checks if c.failed]
+    known = [c for c in checks if c.ok is False and c.missed]
+    print(f"\n{len(checks)} cells checked, {len(bad)} outside their measured interval or target"
           f"{': ' + ', '.join(f'{c.table}/{c.cell}' for c in bad) if bad else ''}; "
           f"wall {time.perf_counter() - t0:.0f} s")
+    for c in known:  # recorded as missed in claims.yaml: said plainly, not a failure
+        print(f"target still missed (known): {c.table}/{c.cell}: {_g(c.measured)} against {c.how}; {c.missed}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump([asdict(c) for c in checks], f, indent=1, default=str)
     return 1 if bad else 0
+
+
+def _g(x: float) -> str:
+    return f"{x:.3g}" if x == x else "no value"

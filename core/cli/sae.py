@@ -137,7 +137,8 @@ def cmd_coact(args) -> int:
     import torch
 
     from core.models import load_model
-    from core.sae.coactivation import coactivation_figure, coactivation_table, disentangle_report, intended_of
+    from core.sae.coactivation import (coactivation_figure, coactivation_table, disentangle_report, intended_features,
+                                       intended_of)
     from core.sae.collect import instructions, observations_for, policy_residuals
     from core.steering.spec import parse_spec
 
@@ -153,8 +154,10 @@ def cmd_coact(args) -> int:
     z = torch.cat([r["z"] for r in edit.records])
     z_edit = torch.cat([r["z_edit"] for r in edit.records])
     v = edit.vector if edit.vector is not None else torch.zeros(edit.sae.cfg.d_sae).index_fill_(0, edit.features, 1.0)
-    df = coactivation_table(z_edit, z, intended_of(v), top=args.top)
-    res = dict(spec=args.spec, hook=hook, rows=len(z), table=df.to_dict("records"))
+    # the dashboard's rule (a random-vector control: the features of its own draw)
+    intended = intended_features(steers) if steers[0].kind == "sae" else intended_of(v)
+    df = coactivation_table(z_edit, z, intended, top=args.top)
+    res = dict(spec=args.spec, hook=hook, rows=len(z), intended=intended, table=df.to_dict("records"))
     if args.disentangle:
         resid = policy_residuals(model, obs, hook, pos="last")
         rep = disentangle_report(edit.sae, resid, v, steers[0].alpha, k=args.disentangle)

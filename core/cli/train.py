@@ -55,7 +55,7 @@ def parse_inits(text: str | None) -> range | None:
 def record_demos(args) -> int:
     from tqdm import tqdm
 
-    from core.models.embedded.demos import record
+    from core.training.demos import record
 
     if args.episodes < 1:
         raise ValueError(f"--episodes {args.episodes} must be at least 1")
@@ -72,7 +72,7 @@ def run(args) -> int:
 
     from core.models.embedded.build import ASSET_DIR
     from core.paths import cache_dir
-    from core.models.embedded.train import train_embedded
+    from core.training.embedded import train_embedded
 
     for name in ("episodes", "steps", "batch", "threads", "frame_stride"):
         if getattr(args, name) < 1:

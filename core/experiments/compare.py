@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from core.experiments.store import ResultStore, code_version
+from core.experiments.store import ResultStore, results_row
 from core.experiments.sweep import rollout_id
 
-METRICS = ("mean_disp", "max_height", "open_ratio", "success", "steps")
+ROLLOUT_METRICS = ("mean_disp", "max_height", "open_ratio", "success", "steps")
 MULTIPLIERS = (0.0, 0.5, 1.0, 2.0)
 PAIRS_FILE = "compare.json"
 
@@ -43,7 +43,7 @@ def scale_spec(spec: str, multiplier: float) -> str:
     return format_spec([s.scaled(float(multiplier)) for s in parse_spec(spec)])
 
 
-def metric_deltas(base: dict, steered: dict, keys=METRICS) -> dict:
+def metric_deltas(base: dict, steered: dict, keys=ROLLOUT_METRICS) -> dict:
     """steered − baseline per metric; None where either is missing or the difference is not finite
     (open_ratio is inf when the gripper never closed)."""
     out = {}
@@ -105,7 +105,7 @@ class Comparison:
         """Per metric: how many of the controls' values the steered one exceeds (k of N; None without
         controls or where a value is missing). One episode: a rank, not a statistic."""
         out = {}
-        for k in METRICS:
+        for k in ROLLOUT_METRICS:
             vals = [m.get(k) for m in self.control_metrics]
             s = self.steered_metrics.get(k)
             ok = self.control_metrics and s is not None and all(v is not None for v in vals)
@@ -117,9 +117,9 @@ class Comparison:
         e = self.episode
         return dict(spec=self.spec, model=e.model, suite=e.suite, task=e.task, init=e.init, seed=e.seed,
                     steps=e.steps, baseline_id=self.ids[0], steered_id=self.ids[1],
-                    baseline=jsonable({k: self.base_metrics.get(k) for k in METRICS}),
-                    steered=jsonable({k: self.steered_metrics.get(k) for k in METRICS}), deltas=self.deltas,
-                    controls=[dict(spec=c, **jsonable({k: m.get(k) for k in METRICS}))
+                    baseline=jsonable({k: self.base_metrics.get(k) for k in ROLLOUT_METRICS}),
+                    steered=jsonable({k: self.steered_metrics.get(k) for k in ROLLOUT_METRICS}), deltas=self.deltas,
+                    controls=[dict(spec=c, **jsonable({k: m.get(k) for k in ROLLOUT_METRICS}))
                               for c, m in zip(self.control_specs, self.control_metrics)],
                     steered_above_controls=self.above_controls() if self.control_metrics else {})
 
@@ -141,16 +141,8 @@ def _runner(model, sim, ep: Episode, record_poses: bool) -> Callable:
 
 def rollout_row(ro, ep: Episode, condition: str, alpha: float | None = None) -> dict:
     """A results row (store.ROW_COLUMNS) for a finished rollout, as `vlalens sweep` writes it."""
-    m = ro.metrics
-    row = dict(rollout_id=ro.rollout_id, model=ep.model, suite=ep.suite, task=ep.task, init=ep.init, seed=ep.seed,
-               instruction=ro.instruction, spec=ro.spec, alpha=alpha, condition=condition, control=None, draw=None,
-               error=None, code_version=code_version(), fired=json.dumps(ro.fired, sort_keys=True),
-               **{k: m[k] for k in ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
-                                    "closed_steps", "wall_s")})
-    row.update(getattr(ro, "provenance", None) or {})
-    if getattr(ro, "resolved", None):
-        row["resolved"] = ro.resolved
-    return row
+    return results_row(ro.rollout_id, ep.model, ep.suite, ep.task, ep.init, ep.seed, ro.spec, alpha, condition,
+                       rollout=ro)
 
 
 def _check_stopped(ro, what: str) -> None:
@@ -213,7 +205,7 @@ def compare(model, sim, spec: str, init: int | None = None, seed: int = 0, steps
 
 
 @dataclass
-class SweepResult:
+class MultiplierSweep:
     spec: str
     episode: Episode
     rows: list[dict]  # results rows: the baseline first, then one per multiplier
@@ -222,7 +214,7 @@ class SweepResult:
     def table(self) -> list[dict]:
         """One entry per row: multiplier (None = baseline), spec, metrics, deltas vs the baseline."""
         base = self.rows[0]
-        return [dict(multiplier=_multiplier(r["alpha"]), spec=r["spec"], metrics=jsonable({k: r[k] for k in METRICS}),
+        return [dict(multiplier=_multiplier(r["alpha"]), spec=r["spec"], metrics=jsonable({k: r[k] for k in ROLLOUT_METRICS}),
                      deltas=metric_deltas(base, r)) for r in self.rows]
 
 
@@ -237,7 +229,7 @@ def _multiplier(alpha) -> float | None:
 def multiplier_sweep(model, sim, spec: str, multipliers=MULTIPLIERS, init: int | None = None, seed: int = 0,
                      steps: int = 100, instruction: str | None = None, out: str | Path | None = None,
                      run: Callable | None = None, on_row: Callable | None = None,
-                     record_poses: bool = True) -> SweepResult:
+                     record_poses: bool = True) -> MultiplierSweep:
     """The baseline, then `spec` with its α scaled by each multiplier, same init and seed. Rows go
     into the ResultStore at `out` as they finish (a rerun skips those already there); `on_row(row)`
     after each."""
@@ -274,4 +266,4 @@ def multiplier_sweep(model, sim, spec: str, multipliers=MULTIPLIERS, init: int |
             on_row(row)
     if store is not None:
         store.compact()
-    return SweepResult(spec, ep, rows, ran)
+    return MultiplierSweep(spec, ep, rows, ran)

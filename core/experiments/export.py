@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core.experiments.compare import jsonable, read_pairs
+from core.experiments.compare import ROLLOUT_METRICS, jsonable, read_pairs
 from core.experiments.store import ResultStore
+from core.sim.libero import CONTROL_HZ
 
-CONTROL_HZ = 20  # LIBERO's control rate: a frame per step plays in real time at 20 fps
 LABEL_PX = 16
 
 
@@ -70,6 +70,17 @@ def side_by_side(left: list[np.ndarray], right: list[np.ndarray], labels=("basel
             draw.text((x, 2), text, fill=(255, 255, 255))
         out.append(np.asarray(img))
     return out
+
+
+def rollout_manifest(row: dict, frames_note: str, **extra) -> dict:
+    """The one manifest schema of an exported rollout, for `vlalens export` and the dashboard's export:
+    the results row's fields (store.ROW_COLUMNS, core.experiments.store.results_row) but its id and
+    provenance columns, the compared metrics, how the frames were made, the provenance as one dict,
+    then `extra` (the source dir; the dashboard's spec history)."""
+    prov = _provenance_fields()
+    return dict(**{k: v for k, v in row.items() if k != "rollout_id" and k not in prov},
+                metrics=jsonable({k: row.get(k) for k in ROLLOUT_METRICS}), frames_note=frames_note,
+                provenance={k: row[k] for k in prov if k in row}, **extra)
 
 
 def export_rollout(out_root: str | Path, rollout_id: str, steps_df, poses_df, manifest: dict,
@@ -181,14 +192,8 @@ def export_results(results_dir: str | Path, out: str | Path, rollout: str | None
             frames[rid] = render_policy_view(s, sdf, int(row["init"]), int(row["seed"]), stride)
             poses_path = Path(results_dir) / "poses" / f"{rid}.parquet"
             poses = pd.read_parquet(poses_path) if poses_path.exists() else None
-            prov = _provenance_fields()
-            manifest = dict(source=str(results_dir),
-                            **{k: v for k, v in row.items() if k != "rollout_id" and k not in prov},
-                            metrics=jsonable({k: row.get(k) for k in ("mean_disp", "max_height", "open_ratio",
-                                                                      "success", "steps")}),
-                            frames_note=f"policy camera re-rendered from recorded qpos: initial state, then every "
-                                        f"{stride} step(s)",
-                            provenance={k: row[k] for k in prov if k in row})
+            manifest = rollout_manifest(row, f"policy camera re-rendered from recorded qpos: initial state, then "
+                                             f"every {stride} step(s)", source=str(results_dir))
             written.append(export_rollout(out, rid, sdf, poses, manifest, frames[rid], fps))
         for p in pairs:
             if p["baseline"] in frames and p["steered"] in frames:

@@ -66,40 +66,18 @@ def versions() -> dict[str, str]:
 
 
 def policy_weights(model) -> Path | None:
-    """The weights file the model was loaded from: the assembled embedded checkpoint (its dir name carries
-    the hash of assets/embedded), a checkpoint dir's model.safetensors, or the hub cache's copy."""
-    name = getattr(getattr(model, "info", None), "name", "") or getattr(model, "name", "")
-    if not name:
-        return None
-    if name == "embedded":
-        from core.models.embedded.build import materialize
-
-        return materialize(verbose=False) / "model.safetensors"
-    p = Path(str(name)).expanduser()
-    if p.is_dir():
-        from core.models import is_expert_dir
-
-        if is_expert_dir(p):
-            from core.models.embedded.build import materialize
-
-            return materialize(verbose=False, asset_dir=p) / "model.safetensors"
-        return p / "model.safetensors" if (p / "model.safetensors").exists() else None
-    if p.is_file():
-        return p
-    try:
-        from huggingface_hub import try_to_load_from_cache
-
-        hit = try_to_load_from_cache(str(name), "model.safetensors")
-        return Path(hit) if isinstance(hit, str) else None
-    except Exception:  # not a hub id, or no cached copy: the hash stays empty
-        return None
+    """The weights file the model was loaded from (`info.weights_file`, set by core.models.load_model: the
+    assembled embedded checkpoint, whose dir name carries the hash of assets/embedded, a checkpoint dir's
+    model.safetensors, or the hub cache's copy); None for a model built in memory."""
+    w = getattr(getattr(model, "info", None), "weights_file", "")
+    return Path(w) if w else None
 
 
 def steer_files(steers) -> tuple[list[Path], list[Path]]:
     """(SAE weight files, vector files) the steers of a spec read (`Steer.files`), in spec order."""
-    from core.steering.spec import parse_spec
+    from core.steering.spec import as_steers
 
-    steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
+    steers = as_steers(steers)
     saes, vectors = [], []
     for s in steers:
         f = s.files()

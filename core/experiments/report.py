@@ -83,6 +83,7 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
             k, n = int(c["success"].sum()), len(c)
             row = dict(suite=suite, task=int(task), condition=cond, alpha=alpha,
                        label=cond if pd.isna(alpha) else f"{cond} α={alpha:g}", n=n, failed=len(all_c) - n,
+                       control="" if cond in randoms else ",".join(ctrl_names),
                        success_k=k, success_rate=k / n if n else math.nan)
             row["success_lo"], row["success_hi"] = wilson(k, n)
             for m in ("mean_disp", "max_height"):
@@ -171,6 +172,13 @@ def _table(s) -> str:
     return "\n".join(out + ["</table>"])
 
 
+def has_ratio_curve(s) -> bool:
+    """Whether Fig. 3 has something to show: a steered cell with an α and a finite open/closed ratio (a sweep
+    of only a baseline and prompts has no α axis)."""
+    c = s[s["alpha"].notna()]["open_ratio"]
+    return bool(len(c) and np.isfinite(c.to_numpy(dtype=float)).any())
+
+
 def _ratio_figure(s, base_name):
     """Seed A, Fig. 3: open/closed gripper-step ratio vs α, one line per steered condition, baseline as a
     dashed level with its CI band."""
@@ -250,7 +258,6 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     fails.to_csv(paths["failures_csv"], index=False)
 
     ordered = s
-    fig = _ratio_figure(s, base)
     prov, mixed = provenance_summary(df)
     parts = [f"<h1>VLA Lens sweep report</h1><p>{len(df)} rollouts ({len(fails)} failed) from "
              f"<code>{html.escape(str(results_dir))}</code>; models: {html.escape(', '.join(df['model'].unique()))}; "
@@ -260,9 +267,11 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     parts += [f"<p><b>Warning:</b> {html.escape(w)}</p>" for w in mixed]
     for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
         parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))
-    parts.append(fig.to_html(full_html=False, include_plotlyjs=True))
-    if s["mean_disp_mean"].notna().any() and base is not None:
-        parts.append(_tradeoff_figure(s, base).to_html(full_html=False, include_plotlyjs=False))
+    # A plot only where it has something to show; plotly.js goes inline once, with the first one.
+    figs = [_ratio_figure(s, base)] if has_ratio_curve(s) else []
+    if s["mean_disp_mean"].notna().any() and base is not None and (s["condition"] != base).any():
+        figs.append(_tradeoff_figure(s, base))
+    parts += [f.to_html(full_html=False, include_plotlyjs=i == 0) for i, f in enumerate(figs)]
     if len(fails):
         parts.append("<h2>Failed rollouts</h2><pre>" + html.escape(
             "\n".join(f"{r.condition} init={r.init} seed={r.seed}: {str(r.error).splitlines()[0]}"

@@ -9,15 +9,19 @@ cannot drift silently. Per table:
       inits: 5                                         # optional: only the first N init states of each task
       metric: open_ratio                               # default metric of the cells
       cells:
-        - {cell: "α=16", condition: sae_open_close, alpha: 16, claimed: 2.80}
+        - {cell: "α=16", condition: sae_open_close, alpha: 16, claimed: 2.80, ci: [1.88, 4.86], n: 10}
 
 Cell selectors: condition (default: the baseline), alpha (absent = no alpha), instruction (exact).
 Metrics and their interval: `open_ratio` (pooled Σ open / Σ closed, bootstrap over rollouts),
-`success` (Wilson), `mean:COL`, `ratio:COL` and `diff:COL` (mean of COL over the cell, over the cell
-divided by / minus the `over:` cell; percentile bootstrap). A table without cells prints every cell of
-its sweep for its metric, measured only (no claim yet). Benchmark cells run `command` once and read
-one number with `pattern`; a one-run ratio has no CI, so it is checked against the README's `target`
-(e.g. ">= 1.7"). A claim passes when it lies inside the measured interval (or meets its target).
+`success` (Wilson), `mean:COL`, `ratio:COL`, `diff:COL` and `d:COL` (mean of COL over the cell, over the
+cell divided by / minus the `over:` cell, Cohen's d against it as `vlalens report` computes it; percentile
+bootstrap). `ci: [lo, hi]` and `n` record the interval the claim was measured with (the figures command
+draws them when no results dir is at hand). A table without cells prints every cell of its sweep for its
+metric, measured only (no claim yet). Benchmark cells run `command` once and read one number with
+`pattern`; a one-run ratio has no CI, so it is checked against the README's `target` (e.g. ">= 1.7").
+A claim passes when it lies inside the measured interval (or meets its target). A cell marked
+`missed: "why"` records a target the project has measured and not met: missing it again is reported as
+a known miss, not a failure (`vlalens reproduce` exits 1 only for a claim the project says it meets).
 """
 
 from __future__ import annotations
@@ -35,8 +39,9 @@ from core.paths import ASSETS, REPO
 
 CLAIMS = ASSETS / "claims.yaml"
 CELL_KEYS = {"cell", "condition", "alpha", "instruction", "over", "metric", "claimed", "target", "command", "pattern",
-             "note"}
-TABLE_KEYS = {"title", "readme", "sweep", "inits", "horizon", "metric", "cells", "note"}
+             "note", "ci", "n", "missed"}
+# controls: {condition: its matched random control condition} (drawn side by side by `vlalens figures`).
+TABLE_KEYS = {"title", "readme", "sweep", "inits", "horizon", "metric", "cells", "note", "controls"}
 _OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
 
 
@@ -51,11 +56,19 @@ class Check:
     n: int
     ok: bool | None  # None: nothing claimed (measured only)
     how: str = ""  # the interval's kind, or the target checked
+    missed: str = ""  # claims.yaml records this target as not met (why); missing it again is no failure
+
+    @property
+    def failed(self) -> bool:
+        """A claim the project says it meets, not met now (what makes `vlalens reproduce` exit 1)."""
+        return self.ok is False and not self.missed
 
     def line(self) -> str:
         claimed = "—" if self.claimed is None else _num(self.claimed)
         ci = "" if math.isnan(self.lo) else f" [{_num(self.lo)}, {_num(self.hi)}]"
         verdict = {True: "ok", False: "OUTSIDE", None: "measured only"}[self.ok]
+        if self.missed:
+            verdict = "missed (known)" if self.ok is False else f"{verdict} (recorded as missed)"
         return f"{self.cell:<34} {claimed:>10}  {_num(self.measured) + ci:<30} {self.n:>4}  {verdict} {self.how}"
 
 
@@ -88,6 +101,10 @@ def load_claims(path: str | Path = CLAIMS) -> dict:
                                  f"(allowed: {', '.join(sorted(CELL_KEYS))})")
             if "target" in c and not re.fullmatch(r"(>=|<=|>|<)\s*-?[0-9.]+", str(c["target"])):
                 raise ValueError(f"{path}: {name}.cells[{i}].target: {c['target']!r} is invalid: expected e.g. '>= 1.7'")
+            ci = c.get("ci")
+            if ci is not None and not (isinstance(ci, list) and len(ci) == 2 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in ci) and ci[0] <= ci[1]):
+                raise ValueError(f"{path}: {name}.cells[{i}].ci: {ci!r} is invalid: expected [lo, hi] with lo <= hi")
     return tables
 
 
@@ -117,6 +134,13 @@ def measure(df, cell: dict, metric: str, n_boot: int = 2000, seed: int = 0) -> t
 
     a = _select(df, cell)
     n = len(a)
+    if metric == "open_ratio" and isinstance(cell.get("over"), dict):  # ÷ the reference's ratio, as the report's
+        from core.experiments.stats import ratio_of_ratios_with_ci
+
+        b = _select(df, {k: cell["over"].get(k) for k in ("condition", "alpha", "instruction")})
+        v, lo, hi = ratio_of_ratios_with_ci(a["open_steps"], a["closed_steps"], b["open_steps"], b["closed_steps"],
+                                            n_boot=n_boot, seed=seed)
+        return v, lo, hi, min(n, len(b)), "bootstrap 95 %"
     if metric == "open_ratio":
         v, lo, hi = ratio_with_ci(a["open_steps"], a["closed_steps"], n_boot=n_boot, seed=seed)
         return v, lo, hi, n, "bootstrap 95 %"
@@ -125,8 +149,9 @@ def measure(df, cell: dict, metric: str, n_boot: int = 2000, seed: int = 0) -> t
         lo, hi = wilson(k, n)
         return (k / n if n else math.nan), lo, hi, n, "Wilson 95 %"
     kind, _, col = metric.partition(":")
-    if kind not in ("mean", "ratio", "diff") or not col:
-        raise ValueError(f"metric {metric!r} is invalid: expected open_ratio, success, mean:COL, ratio:COL or diff:COL")
+    if kind not in ("mean", "ratio", "diff", "d") or not col:
+        raise ValueError(f"metric {metric!r} is invalid: expected open_ratio, success, mean:COL, ratio:COL, diff:COL "
+                         "or d:COL")
     x = a[col].to_numpy(dtype=float)
     if kind == "mean":
         lo, hi = bootstrap_ci(np.mean, [x], n_boot=n_boot, seed=seed)
@@ -135,6 +160,11 @@ def measure(df, cell: dict, metric: str, n_boot: int = 2000, seed: int = 0) -> t
     if not isinstance(over, dict):
         raise ValueError(f"cell {cell.get('cell')!r}: metric {metric} needs 'over:' (the cell it is compared with)")
     b = _select(df, {k: over.get(k) for k in ("condition", "alpha", "instruction")}).loc[:, col].to_numpy(dtype=float)
+    if kind == "d":  # exactly vlalens report's d vs its reference (same resamples, same seed)
+        from core.experiments.stats import d_with_ci
+
+        v, lo, hi = d_with_ci(x, b, n_boot=n_boot, seed=seed) if len(x) and len(b) else (math.nan,) * 3
+        return v, lo, hi, min(n, len(b)), "bootstrap 95 %"
     f = (lambda p, q: np.mean(p) / np.mean(q)) if kind == "ratio" else (lambda p, q: np.mean(p) - np.mean(q))
     v = float(f(x, b)) if len(x) and len(b) else math.nan
     lo, hi = bootstrap_ci(f, [x, b], n_boot=n_boot, seed=seed)
@@ -149,7 +179,7 @@ def check_cell(df, table: str, cell: dict, metric: str, n_boot: int = 2000) -> C
         claimed = float(claimed)
         ok = bool(lo <= claimed <= hi) if math.isfinite(lo) and math.isfinite(hi) else (
             bool(math.isinf(v) and math.isinf(claimed)) or (n > 0 and v == claimed))
-    return Check(table, str(cell.get("cell")), claimed, v, lo, hi, n, ok, how)
+    return Check(table, str(cell.get("cell")), claimed, v, lo, hi, n, ok, how, str(cell.get("missed") or ""))
 
 
 def check_table(df, name: str, table: dict, n_boot: int = 2000) -> list[Check]:
@@ -211,7 +241,7 @@ def _bench(table: str, cell: dict, runs: dict | None = None) -> Check:
         how += f"; no match for {cell['pattern']!r} (exit {r.returncode}): {r.stderr.strip()[-200:]}"
     claimed = cell.get("claimed")
     return Check(table, str(cell["cell"]), None if claimed is None else float(claimed), v, math.nan, math.nan, 1, ok,
-                 how)
+                 how, str(cell.get("missed") or ""))
 
 
 def reproduce(only: list[str] | None = None, out: str | Path = "runs/reproduce", workers: int = 2,

@@ -21,8 +21,8 @@ from typing import Callable
 import numpy as np
 
 from core.models.hooks import RolloutStopped
+from core.sim.libero import CONTROL_HZ, MAX_STEPS
 
-CONTROL_DT = 0.05  # LIBERO runs its controller at 20 Hz
 
 
 @dataclass
@@ -48,6 +48,14 @@ class Rollout:
     resolved: str = "none"  # the spec with random draws and concept look-ups replaced by their neurons
 
 
+def gripper_counts(gripper_cmd) -> tuple[int, int, float]:
+    """(open steps, closed steps, open_ratio) of gripper commands (LIBERO: < 0 opens, >= 0 closes);
+    open_ratio = open / closed (seed A, Fig. 3), inf if never closed. The live metrics panel uses it too."""
+    cmd = np.asarray(gripper_cmd, dtype=np.float64)
+    open_steps, closed_steps = int((cmd < 0).sum()), int((cmd >= 0).sum())
+    return open_steps, closed_steps, open_steps / closed_steps if closed_steps else float("inf")
+
+
 def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> dict:
     """Metrics of one trajectory. eef: [N+1, 3] positions incl. the initial one; gripper_cmd: [N]
     (LIBERO: < 0 opens, > 0 closes). mean_disp = mean ‖Δeef‖ per step (seed B's speed proxy);
@@ -57,8 +65,7 @@ def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> 
     if eef.ndim != 2 or eef.shape[1] != 3 or len(eef) != len(cmd) + 1 or len(cmd) < 1:
         raise ValueError(f"eef must be [N+1, 3] and gripper_cmd [N] with N >= 1; got {eef.shape}, {cmd.shape}")
     disp = np.linalg.norm(np.diff(eef, axis=0), axis=1)
-    open_steps, closed_steps = int((cmd < 0).sum()), int((cmd >= 0).sum())
-    ratio = open_steps / closed_steps if closed_steps else float("inf")
+    open_steps, closed_steps, ratio = gripper_counts(cmd)
     return dict(mean_disp=float(disp.mean()), max_height=float(eef[:, 2].max()), success=bool(success),
                 steps=len(cmd), open_steps=open_steps, closed_steps=closed_steps, open_ratio=ratio)
 
@@ -89,10 +96,10 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
     import torch
 
     from core.steering.apply import apply_steers, steered_instruction
-    from core.steering.spec import format_spec, parse_spec
+    from core.steering.spec import as_steers, format_spec
 
     _check_args(steps, seed, on_step, stop_event)
-    steers = parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
+    steers = as_steers(steers)
     spec = format_spec(steers)
     steers = [s.resolve(model) for s in steers]  # resolved once: what runs is what the row records
     resolved = format_spec(steers)
@@ -105,7 +112,7 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
 
         p = sim_or_params if isinstance(sim_or_params, SimParams) else SimParams(**dict(sim_or_params or {}))
         sim = policy_sim(model.info, p.suite, p.task, p.init if init is None else init, seed=seed,
-                         max_steps=min(steps, 990))
+                         max_steps=min(steps, MAX_STEPS))
     else:
         sim = sim_or_params
         sim.reset(init=init, seed=seed)
@@ -135,6 +142,9 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
     eef = [sim.eef_pos]
     cols: dict[str, list] = {k: [] for k in ("step", "t", "gripper_open", "gripper_cmd", "success_so_far",
                                              "chunk_start", "hooks_fired")}
+    ctrl = [s for s in steers if hasattr(s, "on_chunk")]  # feedback steers (target:) set their α per chunk
+    if ctrl:
+        cols["alpha"] = []
     actions, qpos = [], []
     pose_rows = _poses_rows(sim.body_poses(), -1) if record_poses else []
     t_env = t_policy = 0.0
@@ -146,6 +156,8 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
                 stopped = True
                 break
             chunk = bool(model.needs_new_chunk())
+            for c in ctrl if chunk else ():
+                c.on_chunk(k, eef)
             t0 = time.perf_counter()
             obs = sim.observation(render=chunk)
             obs["task"] = [instr]
@@ -166,10 +178,12 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
             eef.append(pos)
             actions.append(np.asarray(action, dtype=np.float64))
             qpos.append(sim.qpos)
-            for key, val in (("step", k), ("t", (k + 1) * CONTROL_DT), ("gripper_open", sim.gripper_opening),
+            for key, val in (("step", k), ("t", (k + 1) / CONTROL_HZ), ("gripper_open", sim.gripper_opening),
                              ("gripper_cmd", float(action[6])), ("success_so_far", bool(sim.success)),
                              ("chunk_start", chunk), ("hooks_fired", fired_now - fired_total)):
                 cols[key].append(val)
+            if ctrl:
+                cols["alpha"].append(ctrl[0].alpha_now)
             fired_total = fired_now
             poses = sim.body_poses() if (record_poses or on_step is not None) else None
             if record_poses:
@@ -199,6 +213,8 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
     wall = time.perf_counter() - t_start
     metrics["wall_s"] = wall
+    for c in ctrl:
+        metrics.update(c.summary())
     from core.experiments.provenance import provenance
 
     return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), instr, spec, stopped,

@@ -1,5 +1,8 @@
-"""Small, explicit statistics for rollout comparisons: mean ± sd, Wilson intervals, Cohen's d with a
-pooled sd, and seeded percentile bootstraps. NaNs (failed rollouts) are dropped, never imputed."""
+"""Small, explicit statistics for rollout comparisons, the intervals from scipy.stats: mean ± sd, Wilson
+score intervals (`binomtest(k, n).proportion_ci("wilson")`), Cohen's d with a pooled sd (scipy has no
+equal), and seeded BCa bootstraps (`scipy.stats.bootstrap`, each sample resampled independently; BCa
+corrects the percentile interval's bias and skew, which matters at n = 10 rollouts). NaNs (failed
+rollouts) are dropped, never imputed."""
 
 from __future__ import annotations
 
@@ -22,17 +25,16 @@ def mean_sd(x) -> tuple[float, float, int]:
     return float(a.mean()), float(a.std(ddof=1)) if len(a) > 1 else math.nan, len(a)
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval for k successes out of n (95 % by default); (nan, nan) for n = 0."""
+def wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval (no continuity correction) for k successes out of n; (nan, nan) for n = 0."""
+    from scipy.stats import binomtest
+
     if n < 0 or not 0 <= k <= n:
         raise ValueError(f"wilson: need 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return math.nan, math.nan
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def cohens_d(a, b) -> float:
@@ -52,19 +54,38 @@ def cohens_d(a, b) -> float:
 
 def bootstrap_ci(stat: Callable[..., float], samples: Sequence, n_boot: int = 2000, level: float = 0.95,
                  seed: int = 0) -> tuple[float, float]:
-    """Percentile bootstrap CI of stat(*samples), each sample resampled independently with replacement
-    (seeded: the same data and seed give the same interval). Non-finite replicates are dropped."""
+    """BCa bootstrap CI of stat(*samples) (scipy.stats.bootstrap), each sample resampled independently
+    with replacement (seeded: the same data and seed give the same interval). Where BCa is undefined
+    (a sample of one, or a resample or leave-one-out sample whose statistic is not finite, e.g. a
+    ratio over zero) the percentile interval of the finite replicates is given instead; nan where fewer
+    than a tenth of them are finite (mostly degenerate resamples: no honest interval)."""
+    import warnings
+
+    from scipy.stats import bootstrap
+
     if not 0 < level < 1 or n_boot < 1:
         raise ValueError(f"bootstrap_ci: need 0 < level < 1 and n_boot >= 1, got {level}, {n_boot}")
     groups = [_clean(s) for s in samples]
     if any(len(g) == 0 for g in groups):
         return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    reps = np.empty(n_boot)
-    for i in range(n_boot):
-        reps[i] = stat(*(g[rng.integers(0, len(g), len(g))] for g in groups))
+    if any(len(g) < 2 for g in groups):  # scipy resamples only samples of two or more
+        rng = np.random.default_rng(seed)
+        reps = np.array([stat(*(g[rng.integers(0, len(g), len(g))] for g in groups)) for _ in range(n_boot)])
+        return _percentile(reps, n_boot, level)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")  # scipy warns on degenerate samples; the fallback below handles them
+        res = bootstrap(tuple(groups), lambda *g: float(stat(*g)), n_resamples=n_boot, confidence_level=level,
+                        method="BCa", vectorized=False, rng=np.random.default_rng(seed))
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if math.isfinite(lo) and math.isfinite(hi):
+        return lo, hi
+    return _percentile(res.bootstrap_distribution, n_boot, level)
+
+
+def _percentile(reps, n_boot: int, level: float) -> tuple[float, float]:
+    reps = np.asarray(reps, dtype=np.float64)
     reps = reps[np.isfinite(reps)]
-    if len(reps) < max(10, n_boot // 10):  # mostly degenerate resamples: no honest interval
+    if len(reps) < max(10, n_boot // 10):
         return math.nan, math.nan
     lo, hi = np.quantile(reps, [(1 - level) / 2, (1 + level) / 2])
     return float(lo), float(hi)

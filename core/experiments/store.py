@@ -27,6 +27,28 @@ DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64",
                                    "control", "error", "code_version", "fired", *PROVENANCE, "node")}}
 
 
+MEASURED = ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps", "closed_steps", "wall_s")
+
+
+def results_row(rollout_id: str, model: str, suite: str, task: int, init: int, seed: int, spec: str,
+                alpha: float | None = None, condition: str = "", control: str | None = None, draw: int | None = None,
+                instruction: str | None = None, version: str | None = None, rollout=None) -> dict:
+    """The one builder of a results row (ROW_COLUMNS), for `vlalens sweep`, compare and the multiplier
+    sweep: what defines the rollout and, given the finished `rollout` (core.experiments.rollout.Rollout),
+    what it measured, which hooks fired, the concrete spec that ran and what it was computed with."""
+    import json
+
+    row = dict(rollout_id=rollout_id, model=model, suite=suite, task=task, init=init, seed=seed,
+               instruction=instruction or "", spec=spec, resolved="", alpha=alpha, condition=condition,
+               control=control, draw=draw, error=None, code_version=version or code_version(), fired="{}")
+    if rollout is not None:
+        m = rollout.metrics
+        row.update({k: m[k] for k in MEASURED}, instruction=rollout.instruction,
+                   fired=json.dumps(rollout.fired, sort_keys=True), resolved=rollout.resolved or "",
+                   **(rollout.provenance or {}))
+    return row
+
+
 def code_version() -> str:
     """`git describe` of the repo when it has commits, else the installed package version."""
     import subprocess

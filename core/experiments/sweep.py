@@ -31,37 +31,18 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from core.experiments.store import ResultStore, code_version  # noqa: F401  (re-exported)
+from core.experiments.workers import RolloutJob
 
 TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
 TASK_KEYS = {"suite", "task", "inits", "instruction"}
 COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control"}
 class SweepError(ValueError):
     """A sweep file that names a bad key or value."""
-
-
-@dataclass(frozen=True)
-class Job:
-    rollout_id: str
-    model: str
-    device: str
-    suite: str
-    task: int
-    init: int
-    seed: int
-    instruction: str | None
-    spec: str
-    alpha: float | None
-    condition: str
-    control: str | None
-    draw: int | None
-    horizon: int
-    record_poses: bool
 
 
 def _int_list(value, where: str, lo: int = 0) -> list[int]:
@@ -91,11 +72,11 @@ def rollout_id(**fields) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
-def load_sweep(path: str | Path) -> list[Job]:
+def load_sweep(path: str | Path) -> list[RolloutJob]:
     """Parse and validate a sweep file into its jobs (deterministic order). Raises SweepError."""
     import yaml
 
-    from core.sim.libero import SUITES
+    from core.sim.libero import MAX_STEPS, SUITES
     from core.steering.spec import SpecError, format_spec, parse_spec
 
     path = Path(path)
@@ -111,8 +92,8 @@ def load_sweep(path: str | Path) -> list[Job]:
     model = str(cfg.get("model") or "embedded")
     device = str(cfg.get("device") or "cpu")
     horizon = cfg.get("horizon", 300)
-    if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= 990:
-        raise SweepError(f"horizon: {horizon!r} is invalid: expected an int in [1, 990]")
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= MAX_STEPS:
+        raise SweepError(f"horizon: {horizon!r} is invalid: expected an int in [1, {MAX_STEPS}]")
     seeds = _int_list(cfg.get("seeds", [0]), "seeds")
     grid = _alpha_list(cfg["alphas"], "alphas") if "alphas" in cfg else None
     record_poses = cfg.get("record_poses", True)
@@ -185,7 +166,7 @@ def load_sweep(path: str | Path) -> list[Job]:
                 continue
             rid = rollout_id(model=model, suite=suite, task=task, init=init, seed=seed, spec=spec,
                              condition=name, horizon=horizon, instruction=instr)
-            jobs.append(Job(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
+            jobs.append(RolloutJob(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
                             horizon, record_poses))
     seen = set()
     for j in jobs:

@@ -53,15 +53,6 @@ def eef_path(actions: np.ndarray, eef_pos, scale: float = POS_SCALE) -> np.ndarr
     return np.vstack([np.asarray(eef_pos, float)[None], np.asarray(eef_pos, float) + np.cumsum(d, axis=0)])
 
 
-def chunk_noise(model, noise_seed: int):
-    """The flow-matching start noise for one chunk, from its own generator (global RNG untouched)."""
-    import torch
-
-    cfg = model.policy.config
-    g = torch.Generator().manual_seed(int(noise_seed))
-    return torch.randn((1, cfg.chunk_size, cfg.max_action_dim), generator=g)
-
-
 def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int | None = None,
             base: np.ndarray | None = None, control_draws: int = 0) -> WhatIf:
     """Both chunks at `obs` (a LeRobot observation from core.sim) under the same noise. `step` is the
@@ -72,21 +63,25 @@ def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int
     draws 0…n−1, one chunk each, same noise."""
     import time
 
+    from core.models.hooks import chunk_noise
     from core.steering.apply import apply_steers, steered_instruction
     from core.steering.spec import format_spec, matched_controls, parse_spec
 
     steers = parse_spec(spec)
     control_specs = matched_controls(steers, control_draws)
     spec = format_spec(steers)
-    noise = chunk_noise(model, noise_seed)
+    noise = chunk_noise(model, noise_seed)  # None for a model that does not denoise
+
+    def fresh():
+        return None if noise is None else noise.clone()
     task = obs["task"][0] if isinstance(obs.get("task"), (list, tuple)) else obs.get("task", "")
     t0 = time.perf_counter()
     if base is None:
-        base = model.predict_chunk(dict(obs), step=step, noise=noise.clone())
+        base = model.predict_chunk(dict(obs), step=step, noise=fresh())
 
     def chunk(st):
         with apply_steers(model, st):
-            return model.predict_chunk(dict(obs, task=[steered_instruction(task, st)]), step=step, noise=noise.clone())
+            return model.predict_chunk(dict(obs, task=[steered_instruction(task, st)]), step=step, noise=fresh())
 
     steered = chunk(steers)
     controls = [chunk(parse_spec(c)) for c in control_specs]

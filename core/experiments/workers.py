@@ -5,20 +5,40 @@ and writes every result itself.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 import traceback
 
+from dataclasses import dataclass
+
 from core.experiments.provenance import provenance
-from core.experiments.sweep import Job
+from core.experiments.store import results_row
 
 
-def job_row(job: Job, version: str) -> dict:
-    return dict(rollout_id=job.rollout_id, model=job.model, suite=job.suite, task=job.task, init=job.init,
-                seed=job.seed, spec=job.spec, alpha=job.alpha, condition=job.condition, control=job.control,
-                draw=job.draw, code_version=version,
-                resolved="")  # the concrete spec that ran (random draws, concept look-ups named), set when it ran
+@dataclass(frozen=True)
+class RolloutJob:
+    """One rollout of a sweep (core.experiments.sweep.load_sweep makes them), as a worker runs it."""
+
+    rollout_id: str
+    model: str
+    device: str
+    suite: str
+    task: int
+    init: int
+    seed: int
+    instruction: str | None
+    spec: str
+    alpha: float | None
+    condition: str
+    control: str | None
+    draw: int | None
+    horizon: int
+    record_poses: bool
+
+
+def job_row(job: RolloutJob, version: str, rollout=None) -> dict:
+    return results_row(job.rollout_id, job.model, job.suite, job.task, job.init, job.seed, job.spec, job.alpha,
+                       job.condition, job.control, job.draw, job.instruction, version, rollout)
 
 # One torch thread per worker: measured here (2 cores, shared), a new chunk takes 0.6 s with 1 thread and
 # 4.5-14 s with 2 once other processes compete for the cores; parallelism comes from workers instead. The
@@ -63,7 +83,7 @@ class Worker:
         self.model = load_model(None if model == "embedded" else model, device=device)
         self.node = worker_node()
 
-    def run(self, job: Job, version: str):
+    def run(self, job: RolloutJob, version: str):
         row, steps, poses = self._pool.submit(self._run, job, version).result()
         row["node"] = self.node
         return row, steps, poses
@@ -72,7 +92,7 @@ class Worker:
         """Returns once the model is loaded (Ray runs it after __init__): the sweep's start-up ping."""
         return self.node
 
-    def _run(self, job: Job, version: str):
+    def _run(self, job: RolloutJob, version: str):
         from core.experiments.rollout import run_rollout
         from core.sim.libero import policy_sim
 
@@ -97,12 +117,7 @@ class Worker:
             row.update(error=f"{type(e).__name__}: {e}\n{tb}", wall_s=time.perf_counter() - t0,
                        instruction=job.instruction or "", fired="{}", **provenance(self.model, job.spec))
             return row, None, None
-        m = r.metrics
-        row.update({k: m[k] for k in ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps",
-                                      "closed_steps", "wall_s")},
-                   instruction=r.instruction, error=None, fired=json.dumps(r.fired, sort_keys=True), **r.provenance,
-                   resolved=r.resolved)
-        return row, r.steps, r.poses
+        return job_row(job, version, r), r.steps, r.poses
 
 
 
@@ -115,7 +130,7 @@ MAX_ATTEMPTS = 3
 START_TIMEOUT_S = 900
 
 
-def run_ray(todo: list[Job], workers: int, ray_address: str | None, version: str, finish, stats: dict) -> None:
+def run_ray(todo: list[RolloutJob], workers: int, ray_address: str | None, version: str, finish, stats: dict) -> None:
     """One Ray actor per worker, each fed one job at a time. A job whose actor dies (its node went away,
     OOM, a segfault) goes back to the queue and runs on another actor, and a replacement actor is asked
     for; it starts wherever the cluster has a free CPU, and only then gets jobs. Results are written by

@@ -26,7 +26,7 @@ import torch
 
 from core.models.weights import LanguageWeights
 
-KINDS = ("resid_pre", "mlp.act", "resid_post")
+from core.models.names import KINDS, hook_name, parse_hook_name  # noqa: F401  (the contract's names)
 
 
 @dataclass
@@ -57,6 +57,7 @@ class HookRegistry:
         self._hooks: dict[str, list[HookFn]] = defaultdict(list)
         self._fired: dict[str, int] = defaultdict(int)
         self._pad_mask: torch.Tensor | None = None  # [B, T] valid tokens of the current VLM pass
+        self._layout: dict[str, slice] = {}  # token positions of each input in the last prefix pass
         self._stop_event = None  # see interruptible()
         self.control_step: int | None = None
 
@@ -110,6 +111,11 @@ class HookRegistry:
         with self.hooks([(n, save) for n in cache], editing=False):
             yield cache
 
+    def prefix_layout(self) -> dict[str, slice]:
+        """Where each input sits in the last VLM prefix pass: {"image", "text", "state"} -> token positions
+        (an empty slice for an input the model does not read), so a steer can name them; {} before any pass."""
+        return dict(self._layout)
+
     # ----- counting and stopping ---------------------------------------------------------------
     def fired(self) -> dict[str, int]:
         """How often each hook point with a hook attached fired since the last reset_counts()."""
@@ -161,6 +167,10 @@ class ModelInfo:
     # SmolVLA's expert reads each VLM layer's input, so the last VLM layer cannot reach the actions; in a
     # decoder that emits action tokens (LlamaVLA) every layer does.
     last_vlm_layer_inert: bool = True
+    # The start noise of one chunk without the batch dim (SmolVLA: (chunk, max_action_dim) for flow
+    # matching); None for a model that does not denoise (LlamaVLA decodes greedily).
+    noise_shape: tuple[int, ...] | None = None
+    weights_file: str = ""  # the file the weights were loaded from ("" when built in memory): provenance
 
     @property
     def steerable_vlm_layers(self) -> range:
@@ -169,10 +179,9 @@ class ModelInfo:
 
 @runtime_checkable
 class VLAModel(Protocol):
-    """What a policy adapter offers: rollouts, sweeps, steering, SAEs, vocabulary analysis, the app and the
-    CLI use nothing else (the flow-matching analyses, core/analysis/attribution.py and
-    core/experiments/whatif.py, also read HookedVLA.policy: they are SmolVLA-only).
-    tests/models/test_contract.py runs the same checks on every implementation (HookedVLA, LlamaVLA).
+    """What a policy adapter offers: rollouts, sweeps, steering, SAEs, attribution, what-if, vocabulary
+    analysis, the app and the CLI use nothing else. tests/models/test_contract.py runs the same checks on
+    every implementation (HookedVLA, LlamaVLA).
 
     Observations are LeRobot-format dicts as core.sim.libero returns them (`observation.images.<cam>`
     [B, 3, H, W] in [0, 1], `observation.state`, `task` a string or list of strings); actions are numpy
@@ -192,6 +201,8 @@ class VLAModel(Protocol):
     def run_with_cache(self, names: Iterable[str]) -> ContextManager[dict[str, list[torch.Tensor]]]: ...
     def fired(self) -> dict[str, int]: ...
     def reset_counts(self) -> None: ...
+    def prefix_layout(self) -> dict[str, slice]: ...
+    def text_tokens(self) -> list[str]: ...  # the tokens at prefix_layout()["text"], as strings
     def interruptible(self, stop_event) -> ContextManager: ...
 
     # acting
@@ -202,10 +213,25 @@ class VLAModel(Protocol):
     def predict_chunk(self, obs: dict, step: int | None = None,
                       noise: torch.Tensor | None = None) -> np.ndarray: ...
     def run_prefix(self, obs: dict, step: int | None = None) -> None: ...
+    # [chunk, action_dim] in real action units, differentiable w.r.t. every hooked activation (attribution);
+    # `noise` as from chunk_noise(model, seed), the same values predict_chunk gives under no_grad
+    def action_chunk(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor: ...
+    # [T_prefix] the attention of the action's queries on each prefix token (mean over heads and layers)
+    def action_attention(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor: ...
     def example_observation(self, task: str = ..., seed: int = 0) -> dict: ...
 
     # weights
     def language_weights(self) -> LanguageWeights: ...
+
+
+def chunk_noise(model, seed: int) -> torch.Tensor | None:
+    """The start noise of one chunk, [1, *info.noise_shape], from its own seeded generator (the global RNG
+    is untouched); None for a model that does not denoise."""
+    shape = model.info.noise_shape
+    if shape is None:
+        return None
+    g = torch.Generator().manual_seed(int(seed))
+    return torch.randn((1, *shape), generator=g).to(model.device)
 
 
 def run_hooks(fns: list[HookFn], act: torch.Tensor, ctx: HookContext) -> torch.Tensor | None:
@@ -220,19 +246,7 @@ def run_hooks(fns: list[HookFn], act: torch.Tensor, ctx: HookContext) -> torch.T
     return None if out is act else out
 
 
-def hook_name(module: str, layer: int, kind: str) -> str:
-    """The one spelling of a hook point: hook_name("vlm", 25, "mlp.act") == "vlm.L25.mlp.act"."""
-    return f"{module}.L{layer}.{kind}"
-
-
 def last_token_index(pad_mask: torch.Tensor) -> torch.Tensor:
     """[B] position of the last valid (True) token of each row of a [B, T] pad mask."""
     return pad_mask.long().cumsum(1).argmax(1)
 
-
-def parse_hook_name(name: str) -> tuple[str, int, str]:
-    module, _, rest = name.partition(".")
-    layer, _, kind = rest.partition(".")
-    if module not in ("vlm", "expert") or not layer.startswith("L") or not layer[1:].isdigit() or kind not in KINDS:
-        raise ValueError(f"hook point {name!r}: expected vlm|expert.L<layer>.{'|'.join(KINDS)}")
-    return module, int(layer[1:]), kind

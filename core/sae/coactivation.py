@@ -17,10 +17,26 @@ import torch
 
 
 def intended_of(v: torch.Tensor | None = None, features=()) -> list[int]:
-    """Features an edit writes directly: the support of v, or the listed ones."""
+    """Features an edit writes directly: the support of v, or the listed ones. Every other feature
+    that moves is inadvertent (this is the one rule; intended_features applies it to steers)."""
     if v is not None:
         return torch.nonzero(v).flatten().tolist()
     return [int(f) for f in features]
+
+
+def intended_features(steers) -> list[int]:
+    """The SAE features the `sae:` steers among `steers` write, in spec order: the listed features, and
+    for a steering vector every feature it gives a nonzero weight (intended_of). What the dashboard's
+    co-activation panel and `vlalens sae coact` mark as intended."""
+    from core.sae.vector import load_vector
+
+    out: list[int] = []
+    for s in steers:
+        if s.kind != "sae":
+            continue
+        feats = intended_of(load_vector(s.vector).v) if s.vector else intended_of(features=s.features)
+        out += [f for f in feats if f not in out]
+    return out
 
 
 def coactivation_table(z_steered: torch.Tensor, z_base: torch.Tensor, intended=(), top: int = 30):

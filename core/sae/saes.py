@@ -14,15 +14,16 @@ import torch
 
 from core.files import LoadError, check_safetensors, first_line, hub_error, read_json
 from core.models.hooks import hook_name
-from core.paths import ASSETS as _ASSETS, cache_dir
+from core.paths import ASSETS as _ASSETS, allowed_path, cache_dir
 
 ASSETS = _ASSETS / "sae"
 DEFAULT_SAE = "smolvla135-L16-topk4096"
 
 
 def user_dir() -> Path:
-    """Where user-trained SAEs and vectors go (outside the repo, so runs don't dirty the tree)."""
-    return cache_dir("sae")
+    """Where user-trained SAEs and vectors go (outside the repo, so runs don't dirty the tree). Not created
+    here: looking an SAE up writes nothing; the savers make their own dirs."""
+    return cache_dir() / "sae"
 
 
 WEIGHTS = "sae_weights.safetensors"
@@ -73,7 +74,7 @@ def resolve_sae_dir(name_or_dir: str | None = None, layer: int | None = None) ->
         p = Path(name_or_dir)
         for cand in (p, ASSETS / name_or_dir, user_dir() / name_or_dir):
             if (cand / "cfg.json").exists():
-                return cand
+                return allowed_path(cand, "SAE dir")  # a remote dashboard reads only assets and the cache
         raise FileNotFoundError(
             f"SAE {name_or_dir!r} not found (looked for cfg.json in it, in {ASSETS} and {user_dir()}); "
             f"known: {[s['name'] for s in list_saes()]}"

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from core.paths import allowed_path
 from core.sae.saes import ASSETS, user_dir
 
 VECTOR_DIRS = (ASSETS / "vectors",)
@@ -75,11 +76,11 @@ def save_vector(vec: SteeringVector, name_or_path: str | Path) -> Path:
 def resolve_vector(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.suffix == ".safetensors" and p.exists():
-        return p
+        return allowed_path(p, "steering vector file")  # a remote dashboard reads only assets and the cache
     dirs = [*VECTOR_DIRS, user_dir() / "vectors"]
     for d in dirs:
         if (d / f"{name_or_path}.safetensors").exists():
-            return d / f"{name_or_path}.safetensors"
+            return allowed_path(d / f"{name_or_path}.safetensors", "steering vector file")
     known = sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.safetensors")})
     raise FileNotFoundError(f"steering vector {name_or_path!r} not found in {[str(d) for d in dirs]}; known: {known}")
 

@@ -28,6 +28,9 @@ SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 # LeRobot's camera names (keys `observation.images.<name>`) → robosuite observable names.
 CAMERAS = {"image": "agentview_image", "image2": "robot0_eye_in_hand_image"}
 ROBOSUITE_HORIZON = 1000  # robosuite raises past this many steps (LeRobot's settle steps count too)
+SETTLE_STEPS = 10  # LeRobot's settle steps after setting the init state
+MAX_STEPS = ROBOSUITE_HORIZON - SETTLE_STEPS  # 990: the most control steps one episode can run
+CONTROL_HZ = 20  # LIBERO's control rate: a step is 1 / CONTROL_HZ s (a frame per step plays in real time)
 
 
 def _check_int(name: str, value, lo: int, hi: int) -> int:
@@ -108,9 +111,8 @@ class LiberoSim:
         if not cameras or any(c not in CAMERAS for c in cameras) or len(set(cameras)) != len(cameras):
             raise ValueError(f"cameras={cameras!r} is invalid: expected distinct names from {tuple(CAMERAS)}")
         self.cameras, self.image_size = cameras, image_size
-        num_wait = 10  # LeRobot's settle steps after setting the init state
-        limit = ROBOSUITE_HORIZON - num_wait
-        self.max_steps = _check_int("max_steps", TASK_SUITE_MAX_STEPS[suite] if max_steps is None else max_steps, 1, limit)
+        self.max_steps = _check_int("max_steps", TASK_SUITE_MAX_STEPS[suite] if max_steps is None else max_steps, 1,
+                                    MAX_STEPS)
 
         self._env = _make_env_class()(
             task_suite=bench,
@@ -121,7 +123,7 @@ class LiberoSim:
             observation_width=image_size,
             observation_height=image_size,
             episode_index=self.init,
-            num_steps_wait=num_wait,
+            num_steps_wait=SETTLE_STEPS,
         )
         for cam in CAMERAS.values():  # off for good; _render() samples them on demand
             self._rs.modify_observable(cam, "enabled", False)

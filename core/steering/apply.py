@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 
-from core.steering.spec import Steer, parse_spec
+from core.steering.spec import Steer, as_steers
 
 
 def steer_hooks(model, steers: list[Steer], record: bool = False) -> list[tuple[str, callable]]:
@@ -15,14 +15,10 @@ def steer_hooks(model, steers: list[Steer], record: bool = False) -> list[tuple[
 @contextmanager
 def apply_steers(model, steers: list[Steer] | str | None):
     """`with apply_steers(model, "clamp:L25:1187@5"):` — hooks active inside, removed after."""
-    if steers is None or isinstance(steers, str):
-        steers = parse_spec(steers)
-    with model.hooks(steer_hooks(model, steers)):
+    with model.hooks(steer_hooks(model, as_steers(steers))):
         yield model
 
 
 def steered_instruction(instruction: str, steers: list[Steer] | str | None) -> str:
     """Prompt steers prepend their text: prompt:"move fast, " + "put the bowl…"."""
-    if steers is None or isinstance(steers, str):
-        steers = parse_spec(steers)
-    return "".join(s.instruction_prefix for s in steers) + instruction
+    return "".join(s.instruction_prefix for s in as_steers(steers)) + instruction

@@ -9,30 +9,11 @@ import math
 import re
 from dataclasses import dataclass
 
+from core.models.names import NeuronRef  # noqa: F401  (the one spelling of a neuron; specs use it)
+
 
 class SpecError(ValueError):
     """A steering spec that does not parse or names impossible values."""
-
-
-@dataclass(frozen=True)
-class NeuronRef:
-    """One MLP neuron and the side of its value vector that is meant: sign -1 (written `L25:1187-`)
-    writes the negative side, so `clamp:…@α` sets it to -α and `add:` adds -α. Unsigned = +1."""
-
-    layer: int
-    index: int
-    module: str = "vlm"  # "vlm" or "expert"
-    sign: int = 1
-
-    def __str__(self) -> str:
-        prefix = "expert." if self.module == "expert" else ""
-        return f"{prefix}L{self.layer}:{self.index}{'-' if self.sign < 0 else ''}"
-
-    @property
-    def hook_name(self) -> str:
-        from core.models.hooks import hook_name  # lazily: parsing a spec must not import torch
-
-        return hook_name(self.module, self.layer, "mlp.act")
 
 
 @dataclass(frozen=True)
@@ -48,7 +29,6 @@ class Window:
         return self.steps[0] <= step <= self.steps[1]
 
 
-_REF = re.compile(r"^(expert\.)?L(\d+):(\d+)([+-]?)$")
 _LAYER = re.compile(r"^L?(\d+)([+-]?)$")
 _OPTS = re.compile(r"^(.*?)\[([^\[\]]*)\]$")
 
@@ -82,11 +62,11 @@ def parse_range(text: str, what: str, where: str) -> tuple[int, int]:
 
 
 def parse_ref(text: str, where: str | None = None) -> NeuronRef:
-    m = _REF.match(text.strip())
-    if not m:
+    try:
+        return NeuronRef.parse(text)
+    except ValueError:
         raise SpecError(f"neuron {text!r} in {where or text!r}: expected L<layer>:<index>[-] or "
-                        f"expert.L<layer>:<index>[-] (a trailing '-' = the negative side)")
-    return NeuronRef(int(m.group(2)), int(m.group(3)), "expert" if m.group(1) else "vlm", -1 if m.group(4) == "-" else 1)
+                        f"expert.L<layer>:<index>[-] (a trailing '-' = the negative side)") from None
 
 
 def parse_signed_layer(text: str, where: str) -> tuple[int, int]:

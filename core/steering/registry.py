@@ -64,8 +64,18 @@ class Steer(ABC):
 
     def control(self, draw: int = 0) -> Steer | None:
         """Draw `draw` of this steer's matched random control (same layers, signs, size, α), or None
-        when the kind has none: what a sweep's `control:` condition and the what-if's grey paths run."""
+        when the kind has none: what a sweep's `control:` condition and the what-if's grey paths run.
+        Found by registered name: the kind whose `control_for` names this one builds it (`control_of`),
+        so "X is the matched control of Y" is written once, on X."""
+        for cls in _KINDS.values():
+            if self.kind in cls.control_for:
+                return cls.control_of(self, int(draw))
         return None
+
+    @classmethod
+    def control_of(cls, steer: Steer, draw: int) -> Steer | None:
+        """A control kind (`control_for` set): draw `draw` of the matched control of `steer`, or None."""
+        raise NotImplementedError(f"steer kind {cls.kind!r} lists control_for={cls.control_for} but no control_of")
 
     def with_draw(self, draw: int) -> Steer:
         raise SpecError(f"{self.format()!r}: a {self.kind} steer has no random draws")

@@ -1,7 +1,7 @@
 """The steering spec: one string grammar shared by the CLI, the API, results files and the dashboard.
 
     spec      := steer (";" steer)*
-    steer     := neuron | random | concept | prompt | sae | random-vector | "none"
+    steer     := neuron | random | concept | prompt | sae | random-vector | dir | random-dir | target | "none"
     neuron    := ("clamp" | "add") ":" ref ("," ref)* "@" alpha options?
     ref       := ["expert."] "L" layer ":" index ["-"]   e.g. L25:1187, L25:1187-, expert.L3:40
                  "-" = the value vector's negative side: clamp sets it to -alpha, add adds -alpha
@@ -22,6 +22,13 @@
                  random-vector:L16:~open_close@4#3 = the matched random control for sae:L16:v=open_close@4:
                  v's values on as many other features (seed 3), scaled to the same decoded edit length;
                  random-vector:L16:~F345@8#3 = the same for sae:L16:F345@8 (one other feature)
+    dir       := "dir:L" layer ":v=" direction "@" alpha options?     e.g. dir:L6:v=fast_slow@10[pos=text]
+                 alpha times the saved residual direction's layer-l vector, added at vlm.L{l}.resid_pre
+                 (options: pos=all|text|image|state|last, steps=a-b, at=resid_pre|resid_post)
+    random-dir := "random-dir:L" layer ":~" direction "@" alpha "#" seed options?
+                 its matched random control: a random direction of the same norm (cov=iso|resid)
+    target    := "target:" ratio "(" steer ")" "[ref=" mm/step ("," gain=g "," max=m)? "]"
+                 a controller that sets the inner steer's alpha once per chunk to reach ratio x ref
     options   := "[" key "=" value ("," key "=" value)* "]"
                  pos=all|last (token positions), steps=a-b (control steps a..b),
                  mode=add|set (sae features), err=keep|drop (sae reconstruction error), sae=path
@@ -43,7 +50,7 @@ from core.steering.kinds.random_vector import RandomVectorSteer
 from core.steering.kinds.sae import SaeSteer
 from core.steering.registry import Steer, steer_class
 
-__all__ = ["matched_control", "matched_controls", "ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
+__all__ = ["as_steers", "matched_control", "matched_controls", "ConceptSteer", "NeuronRef", "NeuronSteer", "PromptSteer", "RandomSteer", "RandomVectorSteer", "SaeSteer", "SpecError",
            "Steer", "Window", "format_spec", "format_steer", "parse_ref", "parse_spec", "resolve_spec", "with_alpha"]
 
 
@@ -69,6 +76,12 @@ def parse_spec(spec: str | list[str] | tuple[str, ...] | None) -> list[Steer]:
     return out
 
 
+def as_steers(steers: list[Steer] | tuple | str | None) -> list[Steer]:
+    """The one normalisation of "a spec or a list of steers": a spec string (or None) is parsed, a
+    sequence of steers is listed as it is."""
+    return parse_spec(steers) if steers is None or isinstance(steers, str) else list(steers)
+
+
 def format_steer(s: Steer) -> str:
     if not isinstance(s, Steer):
         raise TypeError(f"not a steer: {s!r}")
@@ -87,23 +100,20 @@ def with_alpha(steer: Steer, alpha: float) -> Steer:
 def resolve_spec(model, steers: list[Steer] | str | None) -> str:
     """The canonical concrete spec on `model`: random draws and concept look-ups replaced by the
     signed neurons they name (what a results row's `resolved` column records)."""
-    if steers is None or isinstance(steers, str):
-        steers = parse_spec(steers)
-    return format_spec([s.resolve(model) for s in steers])
+    return format_spec([s.resolve(model) for s in as_steers(steers)])
 
 
 def matched_control(steers: list[Steer] | str, draw: int = 0) -> str:
     """The spec's matched random control, draw `draw`: every steer that has one (`Steer.control`)
     replaced by it, the rest (a prompt) kept, so the control differs only in what is random."""
-    if isinstance(steers, str):
-        steers = parse_spec(steers)
+    steers = as_steers(steers)
     out, replaced = [], False
     for s in steers:
         c = s.control(draw)
         replaced = replaced or c is not None
         out.append(c if c is not None else s)
     if not replaced:
-        kinds = "VLM neuron clamps and adds, concepts, and SAE vectors and added SAE features"
+        kinds = "VLM neuron clamps and adds, concepts, SAE vectors and added SAE features, and residual directions"
         raise SpecError(f"{format_spec(list(steers))!r} has no matched random control: only {kinds} have one")
     return format_spec(out)
 
@@ -112,6 +122,5 @@ def matched_controls(steers: list[Steer] | str, n: int) -> list[str]:
     """Draws 0…n−1 of the matched random control (what `control_draws=n` runs); n = 0 → []."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"control_draws={n!r} is invalid: expected an int >= 0")
-    if isinstance(steers, str):
-        steers = parse_spec(steers)
+    steers = as_steers(steers)
     return [matched_control(steers, d) for d in range(n)]

@@ -10,6 +10,9 @@ import torch
 
 from core import cli
 from core.analysis import attribution as A, patching as P
+from core.analysis.contrasts import contrast_prompts
+from core.experiments.frames import gather_frames
+from core.models.hooks import chunk_noise
 from core.steering import apply_steers
 
 TASK = "pick up the alphabet soup and place it in the basket"
@@ -17,7 +20,7 @@ TASK = "pick up the alphabet soup and place it in the basket"
 
 @pytest.fixture(scope="module")
 def frames(tiny_model):
-    return A.gather_frames(tiny_model, 2, synthetic=True)
+    return gather_frames(tiny_model, 2, synthetic=True)
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +30,7 @@ def ranked(tiny_model, frames):
 
 def metric_on(model, obs, text, noise, hooks=(), steer=None, metric="speed"):
     with torch.no_grad(), apply_steers(model, steer), model.hooks(list(hooks)):
-        return float(A.METRICS[metric](A.action_chunk(model, A.with_task(obs, text), noise)))
+        return float(A.METRICS[metric](model.action_chunk(A.with_task(obs, text), noise)))
 
 
 def set_neuron(index, values):
@@ -40,15 +43,15 @@ def set_neuron(index, values):
 
 
 def test_contrast_prompts_replace_a_recorded_manner():
-    assert A.contrast_prompts("slowly " + TASK) == ("quickly " + TASK, "slowly " + TASK)
-    assert A.contrast_prompts(TASK + ", lifting it high", ("move fast: ", "{t} slowly")) == \
+    assert contrast_prompts("slowly " + TASK) == ("quickly " + TASK, "slowly " + TASK)
+    assert contrast_prompts(TASK + ", lifting it high", ("move fast: ", "{t} slowly")) == \
         ("move fast: " + TASK, TASK + " slowly")
 
 
 def test_rows_are_ranked_and_complete(tiny_model, ranked):
     info = tiny_model.info
     assert len(ranked) == len(info.steerable_vlm_layers) * info.d_mlp
-    assert ranked["score"].is_monotonic_decreasing and (ranked["score"] >= 0).all()
+    assert ranked["score"].is_monotonic_decreasing
     assert set(ranked["sign"]) <= {-1, 1} and ranked["kind"].eq("neuron").all()
     assert ranked["sign_agree"].between(0, 1).all() and ranked["sign_agree"].isin([0, 0.25, 0.5, 0.75, 1]).all()
     assert (ranked["score"] == ranked["attribution"].abs()).all()
@@ -65,13 +68,13 @@ def test_attribution_equals_finite_differences(tiny_model, frames, ranked):
     metric far more: h = 0.1, truncation measured < 0.1 %. Tolerance: round-off bound + 2 % / + 1 %."""
     obs = frames[0]
     per_frame = A.attribute(tiny_model, "speed", [obs]).set_index(["layer", "neuron"])
-    pos, neg = A.contrast_prompts(A.task_of(obs))
-    noise = A.frame_noise(tiny_model, 0)
+    pos, neg = contrast_prompts(A.task_of(obs))
+    noise = chunk_noise(tiny_model, 0)
     top = ranked.head(3)[["layer", "neuron"]].values.tolist()
     for k, (layer, i) in enumerate(top + [[0, 5], [2, 77]]):
         name = f"vlm.L{layer}.mlp.act"
-        a_pos = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[name][:, i]
-        a_neg = A.prefix_acts(tiny_model, A.with_task(obs, neg), [name])[name][:, i]
+        a_pos = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[0][name][:, i]
+        a_neg = A.prefix_acts(tiny_model, A.with_task(obs, neg), [name])[0][name][:, i]
         row = per_frame.loc[(layer, i)]
         if k < len(top):  # elsewhere the attribution is at round-off level
             h = 1.0
@@ -94,8 +97,8 @@ def test_add_steer_in_sign_direction_raises_the_metric(tiny_model, frames, ranke
     for r in ranked.reindex(ranked["grad"].abs().sort_values(ascending=False).index).head(3).itertuples():
         deltas = []
         for k, obs in enumerate(frames):
-            noise = A.frame_noise(tiny_model, k)
-            for text in A.contrast_prompts(A.task_of(obs)):
+            noise = chunk_noise(tiny_model, k)
+            for text in contrast_prompts(A.task_of(obs)):
                 base = metric_on(tiny_model, obs, text, noise)
                 up = metric_on(tiny_model, obs, text, noise, steer=f"add:L{r.layer}:{r.neuron}@{r.sign * alpha}")
                 down = metric_on(tiny_model, obs, text, noise, steer=f"add:L{r.layer}:{r.neuron}@{-r.sign * alpha}")
@@ -110,10 +113,9 @@ def test_actdiff_rank_is_the_mean_activation_difference(tiny_model, frames):
     name = "vlm.L1.mlp.act"
     want = 0
     for obs in frames:
-        pos, neg = A.contrast_prompts(A.task_of(obs))
-        d = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[name] - \
-            A.prefix_acts(tiny_model, A.with_task(obs, neg), [name])[name]
-        want = want + d[tiny_model._pad_mask[0].bool()].mean(0) / len(frames)
+        pos, neg = contrast_prompts(A.task_of(obs))
+        (a_pos, _), (a_neg, mask) = (A.prefix_acts(tiny_model, A.with_task(obs, t), [name]) for t in (pos, neg))
+        want = want + (a_pos[name] - a_neg[name])[mask].mean(0) / len(frames)
     got = df.sort_values("neuron")
     torch.testing.assert_close(torch.tensor(got["act_diff"].to_numpy(), dtype=torch.float32), want)
     assert (got["sign"].to_numpy() == torch.where(want < 0, -1, 1).numpy()).all()
@@ -142,9 +144,9 @@ def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
     rows = df[df["kind"] == "sae"]
     assert len(rows) == 32 and rows["feature"].notna().all()
     r = rows.reindex(rows["grad"].abs().sort_values(ascending=False).index).iloc[0]
-    obs, noise, h = frames[0], A.frame_noise(tiny_model, 0), 0.1
+    obs, noise, h = frames[0], chunk_noise(tiny_model, 0), 0.1
     slope = 0
-    for text in A.contrast_prompts(A.task_of(obs)):
+    for text in contrast_prompts(A.task_of(obs)):
         f = [metric_on(tiny_model, obs, text, noise,
                        [("vlm.L1.resid_post", SaeEdit(sae, e, features=[int(r["feature"])]))]) for e in (h, -h)]
         slope += (f[0] - f[1]) / (2 * h) / 2
@@ -152,10 +154,24 @@ def test_sae_latents_match_a_feature_add_steer(tiny_model, frames):
 
 
 def test_patching_check_reports_correlations(tiny_model, frames, ranked):
+    """Each top neuron's estimate against its real patch, one by one (a Pearson over 4 top + 4 random
+    neurons would pass a wrong scale or most wrong estimates: the top ones dominate it), and one patch
+    redone here with the test's own hook."""
     check = P.patching_check(tiny_model, "speed", frames[:1], P.check_sample(ranked, 8))
     assert check["n_neurons"] == 8 and check["n_frames"] == 1 and len(check["rows"]) == 8
-    assert sum(r["top"] for r in check["rows"]) == 4
-    assert check["pearson"] > 0.9  # patching a single neuron of this model is close to linear
+    top = [r for r in check["rows"] if r["top"]]
+    assert len(top) == 4
+    # The metric (~0.5) rounds at ~6e-8, so a patch's effect carries ~1.2e-7 of round-off; linearity measured
+    # within 1 % on these neurons (effects ~1e-5).
+    for r in top:
+        assert abs(r["actual"]) > 5e-6 and abs(r["estimate"] - r["actual"]) < 2.5e-7 + 0.02 * abs(r["actual"]), r
+    assert check["top_only"]["pearson"] > 0.99
+    r, obs = top[0], frames[0]
+    pos, neg = contrast_prompts(A.task_of(obs))
+    noise, name = chunk_noise(tiny_model, 0), f"vlm.L{r['layer']}.mlp.act"
+    a_pos = A.prefix_acts(tiny_model, A.with_task(obs, pos), [name])[0][name][:, r["neuron"]]
+    patched = metric_on(tiny_model, obs, neg, noise, [(name, set_neuron(r["neuron"], a_pos))])
+    assert patched - metric_on(tiny_model, obs, neg, noise) == pytest.approx(r["actual"], abs=1e-9)
 
 
 def run(capsys, *argv):

@@ -48,10 +48,11 @@ def test_neurons_json(capsys, real_proj):
                        "--model", "smollm2")
     rows = json.loads(out)
     assert code == 0 and len(rows) == 4
-    assert all(list(r) == ["layer", "neuron", "sign", "score", "tokens"] for r in rows)
+    assert all(list(r) == ["ref", "layer", "neuron", "sign", "score", "tokens"] for r in rows)
+    assert all(r["ref"] == f"L{r['layer']}:{r['neuron']}{'-' if r['sign'] == '-' else ''}" for r in rows)
     assert all(21 <= r["layer"] <= 26 and r["sign"] in "+-" and len(r["tokens"]) == 30 for r in rows)
     code, out, _ = run(capsys, "neurons", "--concept", "fast", "--top", "3", "--model", "smollm2")
-    assert code == 0 and "(" in out
+    assert code == 0 and all(line.split()[0].startswith("L") for line in out.splitlines()[1:])  # L25:1187- spelling
 
 
 def test_neurons_errors(capsys, real_proj):

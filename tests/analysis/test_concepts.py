@@ -18,7 +18,7 @@ def test_planted_fast_vector_ranks_first(real_weights, tmp_path, plant):
     w = plant(real_weights, [[" fast", " quick", " quickly", " faster"], [" slow", " slowly", " slower", " gradually"]])
     proj = project_all(w, k=50, root=tmp_path, progress=False)
     hits = C.search(proj, "fast", top=3)
-    assert hits[0].neuron == C.Neuron(0, 0, "+")
+    assert hits[0].neuron == C.NeuronRef(0, 0)
     assert {"fast", "quick", "quickly", "faster"} <= set(hits[0].words)
     # the documented score: sum over distinct keyword words of 1 / (1 + first rank / 10)
     ranks = {}
@@ -26,14 +26,14 @@ def test_planted_fast_vector_ranks_first(real_weights, tmp_path, plant):
         ranks.setdefault(C.normalize(t), r)
     expected = sum(1 / (1 + ranks[x] / 10) for x in hits[0].words)
     assert hits[0].score == pytest.approx(expected)
-    assert C.search(proj, "slow", top=1)[0].neuron == C.Neuron(0, 1, "+")
-    assert C.cluster(proj, "fast", k=1, layers=(0, 0)) == [C.Neuron(0, 0, "+")]
+    assert C.search(proj, "slow", top=1)[0].neuron == C.NeuronRef(0, 1)
+    assert C.cluster(proj, "fast", k=1, layers=(0, 0)) == [C.NeuronRef(0, 0)]
 
 
 def test_real_fast_neurons(real_proj):
     hits = C.search(real_proj, "fast", top=30)
     ids = {str(h.neuron) for h in hits}
-    assert "L25:1187(-)" in ids  # FACTS.md: fast L25:1187(-), L27:188(-), L24:108(-)
+    assert "L25:1187-" in ids  # FACTS.md: fast L25:1187(-), L27:188(-), L24:108(-); one spelling: L25:1187-
     assert all(h.score > 0 and h.words for h in hits)
     assert [h.score for h in hits] == sorted((h.score for h in hits), reverse=True)
     cl = C.cluster(real_proj, "fast", k=5, layers=(21, 26))
@@ -49,18 +49,18 @@ def test_unknown_concept_lists_known(real_proj):
 @pytest.mark.parametrize("text", ["26-21", "0-30", "a-b", "1-2-3", "-1"])
 def test_bad_layer_range(text):
     with pytest.raises(ValueError, match="layer range"):
-        C.parse_layers(text, 30)
+        C.parse_layer_range(text, 30)
 
 
 def test_layer_range_parse():
-    assert C.parse_layers("21-26", 30) == (21, 26)
-    assert C.parse_layers("7", 30) == (7, 7)
-    assert C.parse_layers(None, 30) == (0, 29)
-    assert C.parse_layers((3, 4), 30) == (3, 4)
+    assert C.parse_layer_range("21-26", 30) == (21, 26)
+    assert C.parse_layer_range("7", 30) == (7, 7)
+    assert C.parse_layer_range(None, 30) == (0, 29)
+    assert C.parse_layer_range((3, 4), 30) == (3, 4)
 
 
 def test_matched_random_properties():
-    cl = [C.Neuron(26, 5, "+"), C.Neuron(23, 1, "-"), C.Neuron(26, 9, "-"), C.Neuron(21, 0, "+")]
+    cl = [C.NeuronRef(26, 5), C.NeuronRef(23, 1, sign=-1), C.NeuronRef(26, 9, sign=-1), C.NeuronRef(21, 0)]
     draws = C.matched_random(cl, d_mlp=12, seed=3, draws=50, n_layers=30)
     assert len(draws) == 50
     own = {(n.layer, n.index) for n in cl}
@@ -76,10 +76,10 @@ def test_matched_random_properties():
 
 def test_matched_random_errors():
     with pytest.raises(ValueError, match="draws 0"):
-        C.matched_random([C.Neuron(1, 1)], 10, draws=0)
+        C.matched_random([C.NeuronRef(1, 1)], 10, draws=0)
     with pytest.raises(IndexError, match="neuron L1:10"):
-        C.matched_random([C.Neuron(1, 10)], 10)
+        C.matched_random([C.NeuronRef(1, 10)], 10)
     with pytest.raises(IndexError, match="layer 30"):
-        C.matched_random([C.Neuron(30, 1)], 10, n_layers=30)
+        C.matched_random([C.NeuronRef(30, 1)], 10, n_layers=30)
     with pytest.raises(ValueError, match="cannot draw"):
-        C.matched_random([C.Neuron(1, 0), C.Neuron(1, 1)], 3)
+        C.matched_random([C.NeuronRef(1, 0), C.NeuronRef(1, 1)], 3)

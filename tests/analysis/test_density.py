@@ -71,10 +71,14 @@ def test_null_low_and_planted_high(real_weights, table, plant):
 
 def test_null_vectors_match_moments(real_weights):
     w = real_weights.down_proj[20].float()
-    x = D.null_vectors(w, 20000, torch.Generator().manual_seed(0))
-    assert torch.allclose(x.mean(1), w.mean(1), atol=3 * float(w.std()) / 20000 ** 0.5 * 4)
+    n = 20000
+    x = D.null_vectors(w, n, torch.Generator().manual_seed(0))
+    # Each of the 576 means within 5 standard errors (measured max 3.9; zero-mean nulls would be 11.3 off).
+    z = (x.mean(1) - w.mean(1)) / (w.std(1) / n ** 0.5)
+    assert float(z.abs().max()) < 5
     c_w, c_x = torch.cov(w), torch.cov(x)
-    assert float((c_x - c_w).norm() / c_w.norm()) < 0.25  # sampling error ~ sqrt(576 / 20000)
+    # Sampling error ~ sqrt(576 / 20000) = 0.17 (measured 0.13); nulls with only the variances would be 0.6 off.
+    assert float((c_x - c_w).norm() / c_w.norm()) < 0.25
 
 
 def test_density_rows_on_planted(real_weights, tmp_path, plant):

@@ -5,11 +5,10 @@ import torch
 from core.analysis import vocab as V
 
 
-def brute(weights, layer, index, k, final_norm):
-    w = weights.down_proj[layer][:, index].float()
+def direct_logits(weights, layer, final_norm):
+    """[d_mlp, vocab]: every value vector of `layer` against the (gain-scaled) unembedding, one GEMM."""
     u = weights.unembed.float() * (weights.final_norm.float() if final_norm else 1)
-    logits = u @ w
-    return logits.topk(k), logits.topk(k, largest=False)
+    return (u @ weights.down_proj[layer].float()).T
 
 
 @pytest.mark.parametrize("final_norm", [True, False])
@@ -17,47 +16,74 @@ def test_project_all_matches_direct_on_tiny(tiny_weights, tmp_path, final_norm):
     proj = V.project_all(tiny_weights, k=30, final_norm=final_norm, root=tmp_path, progress=False)
     assert proj.ids["pos"].shape == (3, 40, 30) and proj.final_norm is final_norm
     for layer in range(3):
-        for index in range(40):
-            (pv, pi), (nv, ni) = brute(tiny_weights, layer, index, 30, final_norm)
-            np.testing.assert_array_equal(proj.ids["pos"][layer, index], pi.numpy())
-            np.testing.assert_array_equal(proj.ids["neg"][layer, index], ni.numpy())
-            np.testing.assert_allclose(proj.scores["pos"][layer, index], pv.numpy(), rtol=1e-5, atol=1e-5)
-            np.testing.assert_allclose(proj.scores["neg"][layer, index], nv.numpy(), rtol=1e-5, atol=1e-5)
+        ref = direct_logits(tiny_weights, layer, final_norm)
+        for sign, largest in (("pos", True), ("neg", False)):
+            assert_topk_close(proj.scores[sign][layer], proj.ids[sign][layer], ref, 30, largest)
+
+
+def assert_topk_close(vals, ids, ref, k, largest, tol=1e-5):
+    """`vals`/`ids` ([rows, k], best first) are a top-k of `ref` ([rows, vocab], the same scores computed
+    another way) to within `tol`: the values those of a plain topk of `ref`; each id where the plain
+    topk has it, or swapped with one whose score in `ref` is within `tol` of it (a near-tie, which two
+    GEMMs may order either way); distinct ids; and scores that came out exactly equal, lowest id first."""
+    vals, ids, ref = torch.as_tensor(vals), torch.as_tensor(ids).long(), torch.as_tensor(ref)
+    tol = tol * ref.abs().amax(1, keepdim=True).clamp(min=1)  # relative to each row's largest score
+    rv, ri = ref.topk(k, 1, largest=largest)
+    assert bool(((vals - rv).abs() <= tol).all()), f"values off a plain topk by {(vals - rv).abs().max().item():.3g}"
+    off = (ref.gather(1, ids) - vals).abs()  # each id has the value given beside it
+    assert bool((off <= tol).all()), f"an id's score is off its value by {off.max().item():.3g}"
+    for r in range(len(ref)):
+        assert len(set(ids[r].tolist())) == k, f"row {r}: repeated ids"
+        for j in torch.nonzero(ids[r] != ri[r]).flatten().tolist():
+            a, b = ref[r, ids[r, j]].item(), ref[r, ri[r, j]].item()
+            assert abs(a - b) <= tol[r].item(), \
+                f"row {r} rank {j}: id {ids[r, j].item()} ({a}) where topk has {ri[r, j].item()} ({b})"
+        tied = (vals[r, 1:] == vals[r, :-1]).nonzero().flatten()
+        assert bool((ids[r, tied] < ids[r, tied + 1]).all()), f"row {r}: equal scores not lowest id first"
 
 
 @pytest.mark.parametrize("vocab", [20000, 20003])  # whole blocks only; a partial last block
-def test_blocked_topk_exact_on_large_vocab(vocab):
-    """The block-max path (several row tiles) against a plain topk, including a degenerate row (all
-    scores equal) and exact ties (repeated unembedding rows): equal scores come lowest id first."""
+def test_blocked_topk_matches_plain_topk_on_large_vocab(vocab):
+    """The block-max path (several row tiles) against a plain topk over one GEMM of the whole matrix (other
+    kernels: last-bit differences, ~2e-6 on AMD EPYC), including a degenerate row (all scores equal) and
+    exact ties in the top (repeated unembedding rows; integer entries, so every kernel sums them exactly)."""
     g = torch.Generator().manual_seed(0)
     a, u = torch.randn(50, 16, generator=g), torch.randn(vocab, 16, generator=g)
-    u[vocab - 1], u[7000] = u[11], u[12000]  # ties, one of them in the last (partial) block
+    a[5] = torch.arange(16.0) % 3 - 1
+    u[11] = u[vocab - 1] = u[7000] = 4 * a[5]  # exact ties at the top of row 5, one in the last (partial) block
     a[3] = 0
     pv, pi, nv, ni = V.topk_rows(a, u, 40, rows=16, block=32)
     full = a @ u.T
+    assert pi[5, :3].tolist() == [11, 7000, vocab - 1] and (pv[5, :3] == pv[5, 0]).all()
+    noisy = full + (torch.rand(full.shape, generator=g) - 0.5) * 2e-6  # the reference's last bits changed
     for vals, ids, largest in ((pv, pi, True), (nv, ni, False)):
-        ref = full.topk(40, 1, largest=largest).values
-        assert torch.equal(vals, ref)
-        for r in range(len(a)):
-            if r == 3:  # all tied: which 40 is arbitrary (as for a plain topk), but 40 distinct ones
-                assert len(set(ids[r].tolist())) == 40
-                continue
-            order = sorted(range(vocab), key=lambda i: (-full[r, i].item() if largest else full[r, i].item(), i))
-            assert ids[r].tolist() == order[:40]
+        assert_topk_close(vals, ids, full, 40, largest)
+        assert_topk_close(vals, ids, noisy, 40, largest)
+    wrong = pi.clone()
+    wrong[0, 7] = int(full[0].argsort()[vocab // 2])  # a mid-ranked token: far from rank 7's score
+    with pytest.raises(AssertionError):
+        assert_topk_close(pv, wrong, full, 40, True)
+    swapped = pi.clone()
+    swapped[5, :2] = torch.tensor([7000, 11])  # an exact tie in the wrong order
+    with pytest.raises(AssertionError, match="lowest id first"):
+        assert_topk_close(pv, swapped, full, 40, True)
 
 
 def test_real_projection_matches_direct(real_weights, real_proj):
+    """The cached table (blocked GEMM over all neurons) against each neuron's own GEMV (project_neuron)."""
     assert real_proj.ids["pos"].shape == (30, 1536, 50)
+    u = real_weights.unembed.float() * real_weights.final_norm.float()
     for layer, index in [(0, 0), (13, 700), (25, 1187), (29, 1535)]:
         direct = V.project_neuron(real_weights, layer, index, k=50)
-        for sign in ("pos", "neg"):
-            assert [t["id"] for t in direct[sign]] == real_proj.ids[sign][layer, index].tolist()
-            np.testing.assert_allclose([t["score"] for t in direct[sign]], real_proj.scores[sign][layer, index],
-                                       rtol=1e-4, atol=1e-4)
+        ref = (u @ real_weights.down_proj[layer][:, index].float())[None]
+        for sign, largest in (("pos", True), ("neg", False)):
+            assert_topk_close(real_proj.scores[sign][layer, index][None], real_proj.ids[sign][layer, index][None],
+                              ref, 50, largest)
+            assert_topk_close([[t["score"] for t in direct[sign]]], [[t["id"] for t in direct[sign]]], ref, 50,
+                              largest)
             top = real_proj.top(layer, index, sign, 5)
-            assert [(t["id"], t["token"]) for t in top] == [(t["id"], t["token"]) for t in direct[sign][:5]]
-        (pv, pi), _ = brute(real_weights, layer, index, 5, True)
-        assert [t["id"] for t in direct["pos"][:5]] == pi.tolist()
+            assert [(t["id"], t["token"]) for t in top] == \
+                [(int(i), real_weights.tokenizer.decode([int(i)])) for i in real_proj.ids[sign][layer, index, :5]]
 
 
 def test_project_neuron_strings_and_order(real_weights):

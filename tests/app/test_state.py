@@ -90,10 +90,11 @@ def test_every_registered_kind_example_applies_fully():
 def test_sae_vector_spec_fills_the_vector_and_its_intended_features():
     st = state_from_spec("sae:L16:v=open_close@8")
     assert (st.mode, st.vector, st.vector_alpha, st.layer) == ("SAE vector", "open_close", 8, 16)
+    from core.sae.coactivation import intended_of
     from core.sae.vector import load_vector
 
-    top = load_vector("open_close").top(10)
-    assert top and st.intended_features() == top  # seed A Fig. 4: the vector's own features are intended
+    written = intended_of(load_vector("open_close").v)  # every feature the vector writes (as `vlalens sae coact`)
+    assert written and st.intended_features() == written
 
 
 def test_multiplier_scales_extras_and_picks_from_other_lists_join_as_steers():

@@ -37,13 +37,39 @@ def _in_view(page, selector: str) -> bool:
             and box["x"] + box["width"] <= VIEWPORT["width"] + 1 and box["y"] + box["height"] <= VIEWPORT["height"] + 1)
 
 
-def _apply(page, dashboard, spec: str, timeout: float = 60.0) -> None:
+def _text(page, selector: str) -> str:
+    el = page.locator(selector)
+    return el.first.inner_text() if el.count() else ""
+
+
+def _url_spec(page) -> str:
+    """The spec in the address bar: the page writes the steering state's spec there after every change."""
+    return page.evaluate("new URL(location.href).searchParams.get('spec') || 'none'")
+
+
+def _type_spec(page, dashboard, spec: str) -> None:
     page.locator("#vlalens-spec").fill(spec)
+    # The typed text reaches the server before the click reads it (nothing in the page shows that).
     _wait(lambda: dashboard.controls.spec.value == spec, 20, f"typed {spec!r}", got=lambda: dashboard.controls.spec.value)
     page.get_by_role("button", name="apply spec").click()
-    # The state behind the widgets must give back the same spec (the SAE-vector bug gave "none").
-    _wait(lambda: dashboard.controls.current_spec() == spec and dashboard.controls.spec.value == spec, timeout,
-          f"applied {spec!r}", got=lambda: dashboard.controls.current_spec())
+
+
+_APPLIED_JS = """[new URL(location.href).searchParams.get('spec') || 'none',
+  (document.getElementById('vlalens-spec') || {}).value,
+  ((document.getElementById('vlalens-spec-error') || {}).innerText || '').trim()]"""
+
+
+def _apply(page, dashboard, spec: str, timeout: float = 60.0) -> None:
+    _type_spec(page, dashboard, spec)
+    # Read from the page (one round trip per poll: SwiftShader keeps its main thread busy): the address
+    # bar carries the spec the state behind the widgets gives back (the SAE-vector bug gave "none"), the
+    # box shows it, and nothing was refused.
+    _wait(lambda: page.evaluate(_APPLIED_JS) == [spec, spec, ""], timeout, f"applied {spec!r}",
+          got=lambda: page.evaluate(_APPLIED_JS))
+
+
+def _body(page) -> str:
+    return page.locator("body").inner_text()
 
 
 def _chunk_s(dashboard) -> float:
@@ -83,14 +109,46 @@ def test_every_spec_kind_typed_and_applied(page, dashboard):
         _apply(page, dashboard, spec)
     # The SAE vector case shows its vector in the dropdown and the mode, not an empty field.
     _apply(page, dashboard, "sae:L16:v=open_close@8")
-    _wait(lambda: page.evaluate("Array.from(document.querySelectorAll('input')).some(e => e.value === 'open_close')"),
-          30, "the vector dropdown showing open_close")
-    assert dashboard.controls.vector.value == "open_close" and dashboard.controls.mode.value == "SAE vector"
-    # A bad spec names the bad value and leaves the steering as it was.
-    page.locator("#vlalens-spec").fill("clamp:L25:x@5")
-    page.get_by_role("button", name="apply spec").click()
-    _wait(lambda: "neuron" in dashboard.controls.error.content, 20, "error line")
-    assert dashboard.controls.current_spec() == "sae:L16:v=open_close@8"
+    shown = "Array.from(document.querySelectorAll('input')).some(e => e.value === %r)"
+    _wait(lambda: page.evaluate(shown % "open_close") and page.evaluate(shown % "SAE vector"), 30,
+          "the vector dropdown showing open_close and the mode SAE vector")
+
+
+def test_bad_spec_refused_at_the_spec_box(page, dashboard):
+    """A spec the CLI would refuse, of any kind, is refused under the spec box with the bad value and the
+    valid range; the steering, its α sliders, the URL and the what-if stay as they were."""
+    info = dashboard.model.info
+    _apply(page, dashboard, "clamp:L25:1187-@5")
+    sliders = page.locator("[role=slider]").count()
+    layers = f"0..{info.n_vlm_layers - 1}"
+    for bad, words in [("clamp:L99:1@5", ["clamp:L99:1@5", "layer 99", layers]),
+                       ("clamp:L25:99999@5", ["neuron 99999", f"0..{info.d_mlp - 1}"]),
+                       ("random:5/L21-99@5#3", ["layer 99", layers]),
+                       ("concept:zzzz/3@10", ["'zzzz'", "fast"]),
+                       ("sae:L16:F99999@8", ["[99999]", "0..4095"]),
+                       ("sae:L16:v=nope@4", ["'nope'", "open_close"]),
+                       ("clamp:L25:x@5", ["'L25:x'", "L<layer>:<index>"]),
+                       ("warp:L3@1", ["'warp'", "expected one of"])]:
+        _type_spec(page, dashboard, bad)
+        _wait(lambda: all(w in _text(page, "#vlalens-spec-error") for w in words), 30, f"{bad!r} refused",
+              got=lambda: _text(page, "#vlalens-spec-error"))
+        err = _text(page, "#vlalens-spec-error")
+        assert "not applied" in err and "stays 'clamp:L25:1187-@5'" in err and "Traceback" not in err, err
+        assert _url_spec(page) == "clamp:L25:1187-@5"
+        body = _body(page)
+        assert "α L99" not in body and "α L25:99999" not in body and "what-if failed" not in body
+        assert page.locator("[role=slider]").count() == sliders
+    # At the spec box: the line sits right under it, not in another column.
+    box, line = (page.locator(s).first.bounding_box() for s in ("#vlalens-spec", "#vlalens-spec-error"))
+    assert abs(line["x"] - box["x"]) < 150 and 0 < line["y"] - box["y"] < 120, (box, line)
+    # The same refusal for a feature typed in the feature box.
+    page.locator("#vlalens-feature").fill("L99:3")
+    _wait(lambda: dashboard.controls.feature.value == "L99:3", 20, "typed feature")
+    page.get_by_role("button", name="add feature").click()
+    _wait(lambda: "layer 99" in _text(page, "#vlalens-spec-error"), 30, "feature refused",
+          got=lambda: _text(page, "#vlalens-spec-error"))
+    assert _url_spec(page) == "clamp:L25:1187-@5" and page.locator("[role=slider]").count() == sliders
+    page.locator("#vlalens-feature").fill("L25:1187-")  # the shared session's box as it was
 
 
 def test_vocabulary_search_and_one_click_add_with_sign(page, dashboard):
@@ -118,31 +176,59 @@ def test_effect_list_ranks_neurons_and_adds_one_with_its_sign(page, dashboard):
     text = page.locator("#vlalens-effect").inner_text()
     refs = re.findall(r"L\d+:\d+-?", text)
     assert len(refs) >= 5 and "speed" in text
-    first = dashboard.effect.picks.options[0]
-    assert re.fullmatch(r"L\d+:\d+-?", first)
+    # The header shows the instructions the contrast ran on, not its template.
+    task = dashboard.worker.sim.instruction
+    assert "{t}" not in text and f"“quickly {task}”" in text and f"“slowly {task}”" in text, text[:300]
+    first = refs[0]  # the top bar's neuron, with its sign, is one click away
     page.get_by_role("button", name=first, exact=True).click()
     _wait(lambda: dashboard.controls.current_spec() == f"clamp:{first}@5", 30, "the top neuron added with its sign",
           got=lambda: dashboard.controls.current_spec())
 
 
+def _whatif_for(page, spec: str) -> str:
+    """The what-if summary once it is the preview of `spec` (the placeholder names no spec and no distance)."""
+    text = _text(page, "#vlalens-whatif")
+    return text if spec in text.split() and "cm apart" in text else ""
+
+
+def _path_pixels(page) -> dict[str, int]:
+    """Pixels of the what-if colours in the 3D view (between the two docked columns, below viser's toast)."""
+    from PIL import Image
+
+    from app.panels.whatif import OPEN, CLOSE, STEERED
+
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "dashboard_whatif.png"))
+    img = np.asarray(Image.open(ARTIFACTS / "dashboard_whatif.png").convert("RGB"), int)[160:, 340:950]
+    near = lambda c: int((np.abs(img - np.asarray(c)).max(-1) < 40).sum())  # noqa: E731
+    return dict(steered=near(STEERED), gripper=near(OPEN) + near(CLOSE))
+
+
 def test_slider_change_draws_whatif_paths(page, dashboard):
     _apply(page, dashboard, "clamp:L25:1187-@5")
-    _wait(lambda: dashboard.whatif.last is not None and dashboard.whatif.last[0].spec == "clamp:L25:1187-@5", 120,
-          "first preview of the spec")
+    _wait(lambda: _whatif_for(page, "clamp:L25:1187-@5"), 120, "first preview of the spec in the page",
+          got=lambda: _text(page, "#vlalens-whatif"))
     _chunk_s(dashboard)  # warm
     chunk = _chunk_s(dashboard)
-    n = dashboard.whatif.drawn
     slider = page.locator("#vlalens-alpha-L25-1187-")
     slider.focus()
     t0 = time.perf_counter()
     page.keyboard.press("ArrowRight")  # α 5 -> 5.5: one slider step, as a release after a drag
-    _wait(lambda: dashboard.whatif.drawn > n and dashboard.whatif.last[0].spec == "clamp:L25:1187-@5.5", 60,
-          "what-if paths for the new α", got=lambda: dashboard.whatif.last[0].spec)
+    _wait(lambda: _whatif_for(page, "clamp:L25:1187-@5.5"), 60, "the what-if summary of the new α in the page",
+          got=lambda: _text(page, "#vlalens-whatif"))
     wall = time.perf_counter() - t0
+    text = _whatif_for(page, "clamp:L25:1187-@5.5")
+    cm = re.search(r"end points ([\d.]+) cm apart", text).group(1)
     res, _ = dashboard.whatif.last
     assert res.steered_path.shape == res.base_path.shape == (dashboard.model.info.chunk_size + 1, 3)
-    assert res.divergence() > 0  # the clamp changes the plan
-    _wait(lambda: "what-if" in page.locator("#vlalens-whatif").inner_text(), 20, "what-if summary in the page")
+    assert cm == f"{res.divergence() * 100:.1f}" and res.divergence() > 0  # the clamp changes the plan
+    # The paths are drawn in the 3D view: the steered orange and the gripper-coloured points on screen.
+    toast = page.locator(".mantine-Notification-root button")  # "software WebGL detected" covers the top
+    if toast.count():
+        toast.first.click()
+    time.sleep(2)  # SwiftShader: a frame or two
+    px = _path_pixels(page)
+    assert px["steered"] > 100 and px["gripper"] > 50, px
     print(f"\nwhat-if: key press -> paths queued {wall:.2f} s; server {dashboard.whatif.last_latency_s:.2f} s; "
           f"one bare chunk {chunk:.2f} s")
     # Load-independent form of the 1 s target: the preview costs one chunk (the unsteered one is reused)
@@ -157,48 +243,83 @@ def test_whatif_draws_the_matched_random_controls(page, dashboard):
     box = page.locator("#vlalens-whatif-controls")
     box.fill("2")
     box.press("Enter")
-    _wait(lambda: dashboard.whatif.last is not None and len(dashboard.whatif.last[0].control_paths) == 2, 120,
-          "two control paths", got=lambda: dashboard.whatif.last and dashboard.whatif.last[0].control_specs)
+    _wait(lambda: "matched random (2)" in _whatif_for(page, "clamp:L25:1187-@5"), 120, "two controls in the summary",
+          got=lambda: _text(page, "#vlalens-whatif"))
+    text = _whatif_for(page, "clamp:L25:1187-@5")
     res, _ = dashboard.whatif.last
     assert res.spec == "clamp:L25:1187-@5" and res.control_specs == ["random:L25-@5#0", "random:L25-@5#1"]
-    _wait(lambda: "matched random" in page.locator("#vlalens-whatif").inner_text(), 20, "controls in the summary")
+    shown = re.search(r"matched random \(2\): end points ([\d.]+), ([\d.]+) cm from unsteered", text).groups()
+    assert list(shown) == [f"{d * 100:.1f}" for d in res.control_divergences()], text
     box.fill("0")
     box.press("Enter")
-    _wait(lambda: not dashboard.whatif.last[0].control_paths, 120, "no control paths at 0")
+    _wait(lambda: (t := _whatif_for(page, "clamp:L25:1187-@5")) and "matched random" not in t, 120,
+          "no controls in the summary at 0", got=lambda: _text(page, "#vlalens-whatif"))
+
+
+_BARS_JS = """Array.from(document.querySelectorAll('#vlalens-coact div[style*="grid"]')).map(r => {
+  const s = r.children; return [s[0].innerText, parseFloat(s[1].firstElementChild.style.width), s[2].innerText]; })"""
+
+
+def _coact_bars(page) -> list[tuple[str, float, float]]:
+    """(label, drawn bar width %, printed value) of every co-activation bar in the page."""
+    return [(label, width, float(v.replace("−", "-"))) for label, width, v in page.evaluate(_BARS_JS)]
 
 
 def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
     from PIL import Image
 
-    _apply(page, dashboard, "sae:L16:v=open_close@8")
+    from core.sae.coactivation import intended_features
+    from core.steering.spec import parse_spec
+
+    spec = "sae:L16:v=open_close@8"
+    _apply(page, dashboard, spec)
     dashboard.controls.steps.value = 200  # long enough to still run after the checks; stopped below
     try:
         page.get_by_role("button", name="run", exact=True).click()
+        # A sync point only (the page still shows the last rollout's step count until this one's first flush).
         _wait(lambda: dashboard.worker.busy.is_set() and len(dashboard.metrics.t) >= 9, 180, "rollout past its first chunk")
-        _wait(lambda: "intended" in page.locator("#vlalens-coact").inner_text(), 120, "co-activation bars")
+        assert "running rollout" in _body(page)
+        _wait(lambda: "intended" in _text(page, "#vlalens-coact"), 120, "co-activation bars")
         # All three at once, without scrolling or switching tabs, beside the 3D view.
         for sel in ("#vlalens-vector-alpha", "#vlalens-multiplier", "#vlalens-metrics", "#vlalens-coact", "#vlalens-whatif"):
             _wait(lambda: _in_view(page, sel), 30, f"{sel} in view during the run",
                   got=lambda: page.locator(sel).first.bounding_box())
-        coact = page.locator("#vlalens-coact").inner_text()
-        assert "✓" in coact  # the vector's own features are the intended ones (seed A Fig. 4)
+        # The bars as drawn: ✓ on exactly the features the vector writes (core's rule, as `vlalens sae coact`;
+        # seed A Fig. 4), every printed value nonzero, and each bar as long as its value (the longest of
+        # its list at 100 %).
+        bars = _coact_bars(page)
+        own = set(intended_features(parse_spec(spec)))
+        marked = {int(re.search(r"F(\d+)", b[0]).group(1)): "✓" in b[0] for b in bars}
+        assert any(marked.values()) and all(m == (f in own) for f, m in marked.items()), (bars, sorted(own)[:20])
+        for group in ([b for b in bars if "✓" in b[0]], [b for b in bars if "✓" not in b[0]]):
+            top = max((abs(v) for _, _, v in group), default=1.0)  # a vector's own features can fill the top 10
+            for label, width, v in group:
+                assert v != 0 and abs(width - 100 * abs(v) / top) <= 1 + 100 * 0.006 / top, (label, width, v, top)
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         toast = page.locator(".mantine-Notification-root button")  # "software WebGL detected": not ours to show
         if toast.count():
             toast.first.click()
         page.screenshot(path=str(ARTIFACTS / "dashboard_mid_rollout.png"))
         assert dashboard.worker.busy.is_set(), "the rollout ended before the checks: they must run during it"
-        dashboard.stop()
+        dashboard.stop()  # the stop button's own click is test_stop_stops'
         assert dashboard.done_event.wait(60)
     finally:
+        if dashboard.worker.running():  # a failed check must not leave the shared session running
+            dashboard.stop()
+            dashboard.done_event.wait(60)
         dashboard.controls.steps.value = 24
-    _wait(lambda: _metric_steps(page) >= 10, 30, "metrics after the rollout")
-    assert dashboard.last[0].spec == "sae:L16:v=open_close@8"
+    _wait(lambda: _metric_steps(page) >= 10 and "rollout stopped: " in _body(page), 30, "metrics and status after the rollout")
+    assert f"spec {spec}" in _body(page)
     # The x axis counts control steps, not clock times.
     axis = page.locator(".uplot .u-axis").first.inner_text()
     assert not re.search(r"\d+/\d+/\d+|am|pm", axis), axis
     img = np.asarray(Image.open(ARTIFACTS / "dashboard_mid_rollout.png").convert("L"), float)
     assert img[:, 360:900].std() > 5
+    # A neuron clamp next: the SAE run's bars are not left on screen as if they were its own.
+    _apply(page, dashboard, "clamp:L25:1187-@5")
+    _wait(lambda: "no SAE steer" in _text(page, "#vlalens-coact"), 30, "co-activation cleared",
+          got=lambda: _text(page, "#vlalens-coact"))
+    assert not _coact_bars(page) and "✓" not in _text(page, "#vlalens-coact")
 
 
 def test_shared_url_restores_the_spec(open_page, page, dashboard):
@@ -231,8 +352,18 @@ def test_stop_stops(page, dashboard):
         cycle = ro.timing["total_s"] / len(ro.steps) * dashboard.model.info.n_action_steps
         print(f"\nstop latency {dashboard.stop_latency_s:.2f} s (chunk cycle {cycle:.2f} s)")
         assert dashboard.stop_latency_s is not None and dashboard.stop_latency_s < max(1.0, cycle)
-        _wait(lambda: "stopped" in page.locator("body").inner_text(), 20, "status 'stopped'")
+        _wait(lambda: "rollout stopped: " in _body(page), 20, "status 'stopped'")
+        # Stop again once nothing runs: the status keeps saying what is true, never "stopping…".
+        page.get_by_role("button", name="stop").click()
+        _wait(lambda: "stop: nothing is running" in _body(page), 20, "the second stop answered",
+              got=lambda: _body(page)[:300])
+        time.sleep(2)
+        body = _body(page)
+        assert "stopping" not in body and "rollout stopped: " in body, body[:300]
     finally:
+        if dashboard.worker.running():
+            dashboard.stop()
+            dashboard.done_event.wait(60)
         dashboard.controls.steps.value = 24
 
 

@@ -98,15 +98,20 @@ def test_compare_with_matched_random_controls_feeds_the_report(tiny_model, sim, 
     c = compare(tiny_model, sim, "clamp:L1:3-,L2:5@40", init=0, seed=1, steps=STEPS, out=tmp_path, control_draws=3)
     assert c.control_specs == [f"random:L1-,L2@40#{d}" for d in range(3)]
     assert len(c.control_metrics) == 3
-    above = c.above_controls()
-    assert all(v is None or 0 <= v <= 3 for v in above.values()) and above["mean_disp"] is not None
     rows = ResultStore(tmp_path).rollouts()
-    ctrl = rows[rows["condition"] == "control"]
-    assert sorted(ctrl["draw"]) == [0, 1, 2] and set(rows.loc[rows["condition"] == "steered", "control"]) == {"control"}
+    ctrl = rows[rows["condition"] == "control"].sort_values("draw")
+    steered = rows[rows["condition"] == "steered"].iloc[0]
+    assert sorted(ctrl["draw"]) == [0, 1, 2] and steered["control"] == "control"
     assert ctrl["resolved"].nunique() == 3  # three different random pairs
+    # The ranks recounted from the stored rows (the metrics the store wrote, not the Comparison's own lists).
+    above = c.above_controls()
+    for k in ("mean_disp", "max_height"):
+        assert above[k] == int((ctrl[k] < steered[k]).sum()), k
+    assert len(set(ctrl["mean_disp"])) == 3  # three distinct values: a rank among them is informative
     s = summarize(rows, n_boot=50).set_index("condition")
     # One steered rollout: no d (it needs two per group), but its rank among the draws.
-    assert s.loc["steered", "n_draws"] == 3 and s.loc["steered", "spd_pct_of_draws"] in (0, 100 / 3, 200 / 3, 100)
+    assert s.loc["steered", "n_draws"] == 3
+    assert s.loc["steered", "spd_pct_of_draws"] == pytest.approx(100 * (ctrl["mean_disp"] < steered["mean_disp"]).mean())
     summary = c.summary()
     json.dumps(summary)
     assert [x["spec"] for x in summary["controls"]] == c.control_specs

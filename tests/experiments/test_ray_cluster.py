@@ -25,11 +25,12 @@ import pytest
 from core.experiments.store import ResultStore
 from core.experiments.sweep import load_sweep
 
-pytestmark = pytest.mark.slow  # ~3-5 min: two model loads per mode, a node's death to notice
+# In the default suite in this small form (6 rollouts of 2 chunks): the time is the cluster's start, three
+# model loads (two Ray workers, the in-process reference) and a node's death to notice.
 
 SWEEP = """\
 name: cluster
-horizon: 12
+horizon: 16
 seeds: [0]
 tasks:
   - {suite: libero_object, task: 0, inits: 3}
@@ -37,9 +38,9 @@ alphas: [5]
 record_poses: false
 conditions:
   - {name: baseline}
-  - {name: random, spec: "random:L25@5#0", draws: 2}
+  - {name: random, spec: "random:L25@5#0", draws: 1}
 """
-N_JOBS = 3 * 3
+N_JOBS = 3 * 2
 RAY = str(Path(sys.executable).with_name("ray"))
 METRICS = ["steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps", "closed_steps", "fired",
            "instruction", "error"]
@@ -53,8 +54,10 @@ def _free_port() -> int:
 
 def _ray_env(token: str) -> dict:
     # Ray >= 2.5x enables token authentication for `ray start`: every node and the driver share one token.
+    # No memory monitor: on a shared test box it kills model-loading workers for other processes' memory,
+    # and the death this test is about is the one it causes itself.
     return {**os.environ, "RAY_AUTH_TOKEN": token, "RAY_AUTH_MODE": "token", "OMP_NUM_THREADS": "1",
-            "RAY_USAGE_STATS_ENABLED": "0", "PYTHONUNBUFFERED": "1"}
+            "RAY_USAGE_STATS_ENABLED": "0", "PYTHONUNBUFFERED": "1", "RAY_memory_monitor_refresh_ms": "0"}
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -86,7 +89,7 @@ def _nodes(address: str, env: dict) -> dict[int, str]:
 
 
 @pytest.fixture(scope="module")
-def cluster_run(tmp_path_factory):
+def cluster_run(tmp_path_factory, libero_assets):
     root = tmp_path_factory.mktemp("cluster")
     file = root / "cluster.yaml"
     file.write_text(SWEEP)

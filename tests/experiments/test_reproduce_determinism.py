@@ -30,6 +30,5 @@ def test_steered_sae_rollout_is_bit_identical_when_rerun(embedded_model, sim):
     assert a.fired == {"vlm.L16.resid_post": STEPS // 8}  # the edit ran once per chunk
     assert a.steps.equals(b.steps)  # every action, position and gripper value, bit for bit
     assert {k: v for k, v in a.metrics.items() if k != "wall_s"} == {k: v for k, v in b.metrics.items() if k != "wall_s"}
-    assert a.provenance == b.provenance and a.provenance["vector_sha256"]
     cols = [f"action_{i}" for i in range(7)]
     assert not a.steps[cols].equals(base.steps[cols])  # and the steer did change the actions

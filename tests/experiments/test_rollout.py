@@ -1,4 +1,5 @@
-"""Closed-loop rollouts with the real embedded model in a real LIBERO env (8 steps = one chunk)."""
+"""Closed-loop rollouts with the real embedded model in a real LIBERO env (8 steps = one chunk; the shared
+baseline runs 3 chunks, so that a steer's effect could feed back through the sim into the next chunks)."""
 
 import threading
 
@@ -7,7 +8,8 @@ import pytest
 
 from core.experiments.rollout import rollout_metrics, run_rollout
 
-STEPS = 8  # the embedded model's n_action_steps: one policy chunk per rollout
+CHUNK = 8  # the embedded model's n_action_steps: one policy call per 8 steps
+STEPS = 3 * CHUNK
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -22,7 +24,7 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def sim(embedded_model):
+def sim(embedded_model, libero_assets):
     from core.sim.libero import policy_sim
 
     s = policy_sim(embedded_model.info, "libero_object", 0, 0, seed=0)  # what the policy reads: one 128 px camera
@@ -35,13 +37,17 @@ def base(embedded_model, sim):
     return run_rollout(embedded_model, sim, None, steps=STEPS, seed=5, init=1, rollout_id="base")
 
 
-def test_alpha_zero_is_bit_identical(embedded_model, sim, base):
-    r = run_rollout(embedded_model, sim, "add:L25:1187@0", steps=STEPS, seed=5, init=1, rollout_id="base")
-    assert r.fired == {"vlm.L25.mlp.act": 1}  # the hook really ran (once per chunk)...
+@pytest.mark.parametrize("spec,hook", [("add:L25:1187@0", "vlm.L25.mlp.act"),  # a neuron steer
+                                       ("sae:L16:v=open_close@0", "vlm.L16.resid_post")])  # an SAE-vector steer
+def test_alpha_zero_is_bit_identical(embedded_model, sim, base, spec, hook):
+    """α = 0 over a full 3-chunk closed-loop rollout: the hook runs at every chunk and the step table
+    (actions, eef, gripper, every chunk after the sim has fed the first one back) equals the baseline's."""
+    r = run_rollout(embedded_model, sim, spec, steps=STEPS, seed=5, init=1, rollout_id="base")
+    assert r.fired == {hook: STEPS // CHUNK}  # the hook really ran, once per chunk...
     cols = [c for c in base.steps.columns if c != "hooks_fired"]
     assert base.steps[cols].equals(r.steps[cols])  # ...and changed nothing, bit for bit
     assert base.poses.equals(r.poses)
-    assert r.steps["hooks_fired"].sum() == 1 and base.steps["hooks_fired"].sum() == 0
+    assert r.steps["hooks_fired"].sum() == STEPS // CHUNK and base.steps["hooks_fired"].sum() == 0
     assert {k: v for k, v in base.metrics.items() if k != "wall_s"} == {k: v for k, v in r.metrics.items() if k != "wall_s"}
 
 
@@ -49,7 +55,7 @@ def test_records_and_metrics(sim, base):
     s = base.steps
     assert len(s) == STEPS and list(s["step"]) == list(range(STEPS))
     assert sim.cameras == ("image",) and sim.image_size == 128  # rendered as the policy was trained
-    assert s["chunk_start"].tolist() == [True] + [False] * (STEPS - 1)
+    assert s["chunk_start"].tolist() == ([True] + [False] * (CHUNK - 1)) * (STEPS // CHUNK)
     for c in ["rollout_id", "t", "eef_x", "eef_y", "eef_z", "gripper_open", "gripper_cmd", "success_so_far",
               *[f"action_{i}" for i in range(7)], "qpos_0"]:
         assert c in s.columns, c

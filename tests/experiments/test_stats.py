@@ -32,6 +32,22 @@ def test_wilson_known_values():
         wilson(3, 2)
 
 
+def test_wilson_is_the_score_formula_and_the_bootstrap_is_bca():
+    """The Wilson figures equal the score formula written out (what this module computed by hand
+    before scipy); the bootstrap is scipy's BCa interval, seeded."""
+    from scipy.stats import bootstrap
+
+    z = 1.959963984540054
+    for n in (1, 3, 10, 37):
+        for k in range(n + 1):
+            p, denom = k / n, 1 + z * z / n
+            centre, half = (p + z * z / (2 * n)) / denom, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+            assert wilson(k, n) == pytest.approx((max(0.0, centre - half), min(1.0, centre + half)), abs=1e-12)
+    x = np.random.default_rng(3).exponential(1.0, 10)  # skewed, n = 10: where BCa and percentile differ
+    ref = bootstrap((x,), np.mean, n_resamples=500, method="BCa", rng=np.random.default_rng(4)).confidence_interval
+    assert bootstrap_ci(np.mean, [x], n_boot=500, seed=4) == pytest.approx((ref.low, ref.high), rel=1e-12)
+
+
 def test_bootstrap_seeded_and_covers():
     rng = np.random.default_rng(1)
     x = rng.normal(10.0, 1.0, 200)

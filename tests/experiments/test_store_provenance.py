@@ -5,8 +5,10 @@ from importlib.metadata import version
 
 import pandas as pd
 import pytest
+import torch
 
-from core.experiments.provenance import FIELDS, provenance, sha256_file
+from exptest_helpers import cpu_model_name, sha256
+from core.experiments.provenance import FIELDS, provenance
 from core.experiments.report import provenance_summary
 from core.experiments.store import ResultStore
 from core.experiments.sweep import run_sweep
@@ -20,35 +22,33 @@ tasks:
 record_poses: false
 conditions:
   - {name: baseline}
-  - {name: sae, spec: "sae:L16:v=open_close@4"}
+  - {name: sae, spec: "sae:L16:v=VECTOR@4[sae=SAE]"}
 """
 
 
 @pytest.fixture(scope="module")
-def rows(tmp_path_factory):
+def rows(tmp_path_factory, own_sae_files, libero_assets):
     root = tmp_path_factory.mktemp("prov")
-    (root / "s.yaml").write_text(SWEEP)
+    (root / "s.yaml").write_text(SWEEP.replace("VECTOR", str(own_sae_files["vector"]))
+                                 .replace("SAE", str(own_sae_files["sae"])))
     stats = run_sweep(root / "s.yaml", root / "out", workers=0, progress=False)
     assert stats["done"] == 2 and stats["failed"] == 0
     return ResultStore(root / "out").rollouts().set_index("condition")
 
 
-def test_a_sweep_row_carries_hashes_and_versions(rows):
-    from core.models.embedded.build import materialize
-    from core.sae.saes import resolve_sae_dir
-    from core.sae.vector import resolve_vector
-
+def test_a_sweep_row_carries_hashes_and_versions(rows, own_sae_files, embedded_weights_file):
+    """Expected digests: hashlib over the file LeRobot actually read the weights from, and over this test's
+    own SAE and vector files (one weight moved, so the shipped files' hashes would not match)."""
     sae, base = rows.loc["sae"], rows.loc["baseline"]
-    assert sae["policy_sha256"] == base["policy_sha256"] == sha256_file(materialize() / "model.safetensors")
-    assert sae["sae_sha256"] == sha256_file(resolve_sae_dir(None, layer=16) / "sae_weights.safetensors")
-    assert sae["vector_sha256"] == sha256_file(resolve_vector("open_close"))
-    assert len(sae["sae_sha256"]) == 64 and sae["sae_sha256"] != sae["vector_sha256"]
+    assert sae["policy_sha256"] == base["policy_sha256"] == sha256(embedded_weights_file)
+    assert sae["sae_sha256"] == own_sae_files["sae_sha256"]
+    assert sae["vector_sha256"] == own_sae_files["vector_sha256"]
     assert base["sae_sha256"] == "" and base["vector_sha256"] == ""  # unsteered: no SAE used
     for col, pkg in (("torch_version", "torch"), ("lerobot_version", "lerobot"), ("sae_lens_version", "sae-lens"),
                      ("mujoco_version", "mujoco")):
         assert sae[col] == version(pkg)
-    assert sae["torch_threads"] == "1"  # what sweep workers run with
-    assert sae["cpu_model"] and sae["cpu_model"] == provenance(None)["cpu_model"]
+    assert sae["cpu_model"] == cpu_model_name()
+    assert sae["torch_threads"] == str(torch.get_num_threads())  # an in-process run: this process's count
 
 
 def test_report_warns_on_mixed_provenance(rows):

@@ -29,7 +29,7 @@ def test_same_noise_gives_identical_chunks_without_a_steer_and_different_with_on
     other = preview(tiny_model, obs, eef, "none", noise_seed=4)
     assert np.abs(other.base - same.base).max() > 0  # the noise seed matters
     # The steer's hooks are gone after the call: a plain chunk with the same noise is the base one.
-    from core.experiments.whatif import chunk_noise
+    from core.models.hooks import chunk_noise
 
     plain = tiny_model.predict_chunk(obs, noise=chunk_noise(tiny_model, 3))
     np.testing.assert_array_equal(plain, same.base)
@@ -47,7 +47,7 @@ def test_cli_whatif_prints_both_paths(tiny_smolvla_dir, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["spec"] == "clamp:L1:3@50" and out["at"] == 2 and out["divergence_m"] > 0
     assert [c["spec"] for c in out["controls"]] == ["random:L1@50#0", "random:L1@50#1"]
-    assert all(c["divergence_m"] >= 0 and set(c) >= {"speed", "end"} for c in out["controls"])
+    assert all(c["divergence_m"] > 0 and set(c) >= {"speed", "end"} for c in out["controls"])  # a clamp at 50 moves
     assert set(out["base"]) == set(out["steered"]) == {"speed", "end", "path_m", "gripper_mean"}
     assert out["base"] != out["steered"]
     assert main(["whatif", "--steer", "none", "--at", "-1"]) == 2  # bad input: one line, before any load

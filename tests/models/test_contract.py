@@ -152,3 +152,60 @@ def test_a_16_step_libero_rollout(model, sim):
     assert s["chunk_start"].tolist() == [k % n == 0 for k in range(STEPS)]
     assert r.fired["vlm.L1.mlp.act"] == s["hooks_fired"].sum() >= STEPS // n  # a pass per chunk at least
     assert r.metrics["mean_disp"] > 0 and r.metrics["steps"] == STEPS
+
+
+def test_action_chunk_is_differentiable_in_real_units(model):
+    """What attribution differentiates: a [chunk, action_dim] tensor whose gradient reaches the VLM's
+    activations; with SmolVLA the very values predict_chunk returns (one preparation path), with
+    LlamaVLA the documented surrogate (expected bin centre) inside the action bins' range."""
+    from core.models.hooks import chunk_noise
+
+    obs = model.example_observation()
+    noise = chunk_noise(model, 3)
+    assert (noise is None) == (model.info.noise_shape is None)
+    leaves = []
+
+    def leaf(act, ctx):
+        leaves.append(torch.zeros_like(act, requires_grad=True))
+        assert ctx.pad_mask is not None and ctx.pad_mask.shape == act.shape[:2]  # the mask via the hook context
+        return act + leaves[-1]
+
+    with torch.enable_grad(), model.hooks([("vlm.L1.mlp.act", leaf)], editing=False):
+        chunk = model.action_chunk(obs, noise)
+        grads = torch.autograd.grad(chunk[:, :3].norm(dim=-1).mean(), leaves)
+    assert chunk.shape == (model.info.chunk_size, 7) and sum(float(g.abs().sum()) for g in grads) > 0
+    plain = model.predict_chunk(obs, noise=None if noise is None else noise.clone())
+    if model.info.noise_shape is not None:
+        assert np.array_equal(chunk.detach().numpy().astype(np.float64), plain)
+    else:
+        lo, hi = np.array(model.bins.low), np.array(model.bins.high)
+        assert ((chunk.detach().numpy() >= lo - 1e-6) & (chunk.detach().numpy() <= hi + 1e-6)).all()
+
+
+def test_whatif_and_attribute_run_on_the_adapter(model):
+    """The dashboard's what-if preview and effect list reach the model through the contract only."""
+    from core.analysis.attribution import attribute
+    from core.experiments.whatif import preview
+
+    obs = model.example_observation()
+    w = preview(model, obs, np.zeros(3), "clamp:L1:5,L1:9,L2:3@50", control_draws=1)
+    assert w.steered.shape == w.base.shape == (model.info.chunk_size, 7) and len(w.controls) == 1
+    assert not np.array_equal(w.steered, w.base)
+    assert np.array_equal(preview(model, obs, np.zeros(3), "add:L1:5@0").steered, w.base)  # same noise
+    df = attribute(model, "speed", [obs], layers="1")
+    assert len(df) == model.info.d_mlp and df["score"].max() > 0
+    assert df.attrs["metric_pos"] != df.attrs["metric_neg"]
+
+
+def test_cli_attribute_on_a_llama_vla_checkpoint_dir(tiny_llama_vla_dir, capsys):
+    """`vlalens attribute` on a LlamaVLA dir, with the patching check (fires concatenated over the
+    decoding passes). Its byte tokens split quickly/slowly unevenly, so speed reads fast/slow."""
+    import json
+
+    from core.cli import main
+
+    code = main(["attribute", "--model", str(tiny_llama_vla_dir), "--metric", "speed", "--synthetic", "--frames", "2",
+                 "--check", "4", "--check-frames", "1", "--top", "3", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0 and len(d["rows"]) == 3 and d["meta"]["contrast"] == ["fast {t}", "slow {t}"]
+    assert d["check"]["n_neurons"] == 4 and all(np.isfinite(r["actual"]) for r in d["check"]["rows"])

@@ -15,7 +15,7 @@ from core.models.embedded.build import ASSET_DIR
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    from core.models.embedded.demos import record
+    from core.training.demos import record
 
     root = tmp_path_factory.mktemp("demo") / "dataset"
     ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8, inits=range(3, 4), noise=0.2)
@@ -24,7 +24,7 @@ def demo(tmp_path_factory):
 
 def test_record_rejects_bad_noise_and_inits(tmp_path):
     from core.cli.train import parse_inits
-    from core.models.embedded.demos import record
+    from core.training.demos import record
 
     keep = tmp_path / "dataset"
     keep.mkdir()
@@ -99,7 +99,7 @@ def test_a_few_training_steps_reduce_the_loss(demo):
 
 
 def test_chunk_targets_pad_at_episode_end(demo):
-    from core.models.embedded.train import chunk_targets
+    from core.training.embedded import chunk_targets
 
     _, ds, _ = demo
     targets, pad = chunk_targets(ds, 16)

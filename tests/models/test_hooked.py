@@ -15,7 +15,8 @@ def act(model, obs, seed=0):
     return model.select_action(obs)
 
 
-def test_tiny_checkpoint_loads_through_the_hub_code_path(tiny_model):
+def test_tiny_checkpoint_dir_loads_and_acts(tiny_model):
+    """A save_pretrained dir (the layout of a hub checkpoint), loaded from disk: no hub download is tried."""
     assert tiny_model.info.n_vlm_layers == 4 and tiny_model.info.d_model == 64
     a = act(tiny_model, tiny_model.example_observation())
     assert a.shape == (7,) and np.isfinite(a).all()

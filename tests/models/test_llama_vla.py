@@ -54,7 +54,7 @@ def test_checkpoint_dir_round_trip(tiny_llama_vla_dir, tiny_llama_vla_model):
 def test_actions_are_decoded_action_tokens(tiny_llama_vla_model):
     m = tiny_llama_vla_model
     batch = m.prepare(m.example_observation())
-    ids = m._decode(batch)
+    ids, _ = m._decode(batch)
     lo, hi = m.bins.token_range
     assert ids.shape == (1, 7) and ((ids >= lo) & (ids < hi)).all()
     assert np.array_equal(m.select_action(m.example_observation()), m.bins.decode(ids.numpy())[0])
@@ -77,3 +77,13 @@ def test_left_padded_batch_matches_single_rows(tiny_llama_vla_model):
             m.run_prefix(o)
         torch.testing.assert_close(x[i, -1], one["vlm.L2.resid_post"][0][0, -1], atol=1e-5, rtol=1e-4)
     assert m.predict_chunk(batch).shape == (2, 1, 7)
+
+
+def test_the_surrogate_is_decode_on_a_peaked_softmax():
+    """action_chunk's expected bin centre equals the argmax decode when all mass sits on one token."""
+    bins = ActionBins.uniform(512, scale=0.5)
+    lo, hi = bins.token_range
+    ids = np.array([[lo, lo + 1, 300, 400, hi - 2, hi - 1, 333]])
+    centres = torch.tensor(bins.normalized(np.arange(lo, hi)))
+    onehot = torch.nn.functional.one_hot(torch.tensor(ids - lo), hi - lo).double()
+    np.testing.assert_allclose(bins.decode_expected(onehot @ centres).numpy(), bins.decode(ids), atol=1e-12)

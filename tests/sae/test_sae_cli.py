@@ -20,9 +20,11 @@ def test_vector_command_json(tmp_path, capsys):
     assert [r["feature"] for r in res["table"][:2]] == [7, 9] and res["meta"]["pairs"] == 20
 
 
-def test_list_and_help(capsys):
+def test_list_json_names_the_shipped_sae(capsys):
     assert main(["sae", "list", "--json"]) == 0
-    assert "saes" in json.loads(capsys.readouterr().out)
+    saes = {s["name"]: s for s in json.loads(capsys.readouterr().out)["saes"]}
+    shipped = saes["smolvla135-L16-topk4096"]  # assets/sae: the embedded model's layer-16 SAE
+    assert shipped["hook_name"] == "vlm.L16.resid_post" and shipped["d_in"] == 576 and shipped["d_sae"] == 4096
 
 
 def test_coact_of_a_vector_and_of_its_random_control(tmp_path, capsys, tiny_llama, tiny_sae_dir):

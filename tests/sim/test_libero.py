@@ -17,7 +17,7 @@ SIZE = 128  # smaller images keep the renders cheap; the format does not depend 
 
 
 @pytest.fixture(scope="module")
-def sim():
+def sim(libero_assets):
     # max_steps 400: the slow expert (speed 0.5) needs ~300 steps, more than LeRobot's 280 for the suite.
     s = LiberoSim("libero_object", task=0, init=0, seed=0, image_size=SIZE, max_steps=400)
     yield s
@@ -155,10 +155,12 @@ def _catch(fn):
     return None
 
 
-def test_scripted_expert_succeeds_on_a_fixed_init(sim):
-    result = run_expert(sim, init=0)
-    assert result["success"], result
-    assert result["steps"] < 250
+def test_scripted_expert_succeeds_on_five_inits(sim):
+    """The expert whose demonstrations trained the embedded policy, on 5 of the task's init states (all 20
+    and its manners are in the slow test below)."""
+    results = [run_expert(sim, init=i) for i in range(5)]
+    assert all(r["success"] for r in results), results
+    assert max(r["steps"] for r in results) < 250
 
 
 def test_expert_validates_manner(sim):

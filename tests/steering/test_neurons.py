@@ -111,8 +111,7 @@ def test_concept_resolves_to_signed_top_neurons_of_steerable_layers(tiny_model):
     steer = c.resolve(tiny_model)
     proj = project_all(tiny_model.language_weights(), progress=False)
     expect = cluster(proj, "fast", k=3, layers=(0, n - 2))  # independent: the analysis API itself
-    assert [(r.layer, r.index, "-" if r.sign < 0 else "+") for r in steer.neurons] == \
-        [(e.layer, e.index, e.sign) for e in expect]
+    assert list(steer.neurons) == list(expect)  # concept search and the steer spell a neuron one way
     assert len(steer.neurons) == 3 and all(r.layer <= n - 2 for r in steer.neurons)
     assert steer.op == "clamp" and steer.alpha == 10
     assert resolve_spec(tiny_model, "concept:fast/3@10") == steer.format()

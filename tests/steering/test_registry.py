@@ -18,11 +18,12 @@ from core.steering.spec import SpecError, format_spec, parse_spec
 
 
 def test_built_in_kinds_are_registered():
-    assert set(steer_kinds()) == {"neuron", "random", "prompt", "sae", "concept", "random_vector"}
+    assert set(steer_kinds()) == {"neuron", "random", "prompt", "sae", "concept", "random_vector",
+                                  "direction", "random_direction", "target"}
 
 
 def test_unknown_kind_lists_the_kinds():
-    with pytest.raises(SpecError, match=r"steer kind 'scale'.*expected one of clamp, add, concept, prompt, random, sae"):
+    with pytest.raises(SpecError, match=r"steer kind 'scale'.*expected one of clamp, add, concept, dir, prompt, random, random-dir, sae"):
         parse_spec("scale:L1@2")
 
 

@@ -76,6 +76,19 @@ class ActionBins:
             out[..., -1] = -np.sign(2.0 * out[..., -1] - 1.0)
         return out
 
+    def decode_expected(self, normalized):
+        """Expected normalised values (a torch tensor [..., action_dim], e.g. softmax-weighted bin centres)
+        -> actions in the simulator's units, differentiable: decode's affine map; for gripper
+        "openvla_libero" the linear 1 - 2x in place of its -sign(2x - 1)."""
+        import torch
+
+        lo, hi = (torch.tensor(v, dtype=normalized.dtype, device=normalized.device) for v in (self.low, self.high))
+        m = torch.tensor(self.mask, device=normalized.device)
+        out = torch.where(m, 0.5 * (normalized + 1.0) * (hi - lo) + lo, normalized)
+        if self.gripper == "openvla_libero":
+            out = torch.cat([out[..., :-1], 1.0 - 2.0 * out[..., -1:]], -1)
+        return out
+
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 

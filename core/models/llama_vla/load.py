@@ -57,7 +57,8 @@ def load_llama_vla(path: str | Path, device: str = "cpu", name: str | None = Non
     from safetensors.torch import load_file
     from transformers import AutoTokenizer, LlamaForCausalLM
 
-    from core.files import LoadError, check_safetensors, check_weight_files, existing_dir, first_line, read_json
+    from core.files import (LoadError, check_safetensors, check_weight_files, existing_dir, first_line, read_json,
+                            shape_error)
     from core.models.llama_vla.actions import ActionBins
     from core.models.llama_vla.model import CAMERA, PROMPT, ConvStem, LlamaVLA
 
@@ -78,7 +79,13 @@ def load_llama_vla(path: str | Path, device: str = "cpu", name: str | None = Non
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        lm = LlamaForCausalLM.from_pretrained(root, local_files_only=True, dtype=torch.float32)
+        try:
+            lm = LlamaForCausalLM.from_pretrained(root, local_files_only=True, dtype=torch.float32)
+        except RuntimeError as e:
+            err = shape_error(root / "model.safetensors", e)
+            if err is None:
+                raise
+            raise err from None
         tokenizer = AutoTokenizer.from_pretrained(root, local_files_only=True)
     vision = ConvStem(lm.config.hidden_size, patch=int(vision_cfg["patch"]), width=int(vision_cfg["width"]))
     try:

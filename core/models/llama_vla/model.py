@@ -127,21 +127,28 @@ class LlamaVLA(HookRegistry):
         img = self.vision(batch["pixel_values"])
         text = self.lm.get_input_embeddings()(batch["input_ids"])
         mask = torch.cat([torch.ones(img.shape[:2], dtype=torch.bool, device=img.device), batch["attention_mask"]], 1)
+        n = img.shape[1]
+        self._text_ids = batch["input_ids"]
+        self._layout = dict(image=slice(0, n), text=slice(n, mask.shape[1]), state=slice(mask.shape[1], mask.shape[1]))
         return torch.cat([img.to(text.dtype), text], 1), mask
 
     # ----- acting ------------------------------------------------------------------------------
-    @torch.no_grad()
-    def _decode(self, batch: dict) -> torch.Tensor:
-        """[B, action_dim] action token ids, greedy over the action tokens, with the KV cache."""
+    def _decode(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, action_dim] action token ids, greedy over the action tokens with the KV cache, and
+        [B, action_dim] the expected normalised bin centre under the softmax over the action tokens at
+        each decoding pass (action_chunk's differentiable surrogate)."""
         x, mask = self._prefix(batch)
         pos = (mask.long().cumsum(1) - 1).clamp(min=0)
         lo, hi = self.bins.token_range
+        centres = torch.as_tensor(self.bins.normalized(np.arange(lo, hi)), dtype=torch.float32, device=x.device)
         self._pad_mask = mask
         out = self.lm(inputs_embeds=x, attention_mask=mask.long(), position_ids=pos, use_cache=True, logits_to_keep=1)
-        ids = []
+        ids, expected = [], []
         for d in range(self.info.action_dim):
-            tok = out.logits[:, -1, lo:hi].argmax(-1) + lo
+            logits = out.logits[:, -1, lo:hi]
+            tok = logits.argmax(-1) + lo
             ids.append(tok)
+            expected.append(logits.float().softmax(-1) @ centres)
             if d + 1 == self.info.action_dim:
                 break
             mask = torch.cat([mask, torch.ones_like(mask[:, :1])], 1)
@@ -149,14 +156,24 @@ class LlamaVLA(HookRegistry):
             self._pad_mask = torch.ones_like(mask[:, :1])  # this pass holds one (valid) token per row
             out = self.lm(input_ids=tok[:, None], attention_mask=mask.long(), position_ids=pos,
                           past_key_values=out.past_key_values, use_cache=True, logits_to_keep=1)
-        return torch.stack(ids, 1)
+        return torch.stack(ids, 1), torch.stack(expected, 1)
 
+    @torch.no_grad()
     def predict_chunk(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
         """[1, action_dim]: a chunk of one action. `noise` is ignored (greedy decoding is deterministic)."""
         self.control_step = step
-        chunk = self.bins.decode(self._decode(self.prepare(obs)).cpu().numpy())[:, None]  # [B, 1, action_dim]
+        ids, _ = self._decode(self.prepare(obs))
+        chunk = self.bins.decode(ids.cpu().numpy())[:, None]  # [B, 1, action_dim]
         return chunk[0] if len(chunk) == 1 else chunk
 
+    def action_chunk(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """[1, action_dim], differentiable: a surrogate of predict_chunk's argmax over the action-token bins,
+        the *expected* bin centre under the softmax over the action tokens at each decoding pass (the
+        greedy tokens are fed on, as predict_chunk does), un-normalised like ActionBins.decode. It is near
+        predict_chunk's action where the softmax is peaked and moves smoothly where the argmax jumps.
+        `noise` is ignored."""
+        _, expected = self._decode(self.prepare(obs))
+        return self.bins.decode_expected(expected[:1])
     def select_action(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
         return self.predict_chunk(obs, step, noise)[0]
 
@@ -173,6 +190,34 @@ class LlamaVLA(HookRegistry):
 
     def reset(self) -> None:
         self.control_step = None
+
+    def text_tokens(self) -> list[str]:
+        """The prompt's tokens at prefix_layout()["text"] in the last prefix pass (row 0, left padding
+        included), as strings."""
+        return [self.tokenizer.decode([int(i)]) for i in self._text_ids[0]]
+
+    @torch.no_grad()
+    def action_attention(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """[T_prefix]: the attention of the queries that emit the action tokens (the prefix pass's last
+        position, then each further token) on each prefix token, mean over heads, layers and tokens. The
+        decoder runs with eager attention for this call (the weights are not returned by SDPA)."""
+        cfg = self.lm.config
+        rows, handles = [], []
+
+        def record(mod, args, output):
+            rows.append(output[1][0, :, -1].float().mean(0))  # [heads, q, keys] -> the last query, head mean
+
+        previous = cfg._attn_implementation
+        cfg._attn_implementation = "eager"
+        try:
+            handles = [layer.self_attn.register_forward_hook(record) for layer in self._layers["vlm"]]
+            self._decode(self.prepare(obs))
+        finally:
+            cfg._attn_implementation = previous
+            for h in handles:
+                h.remove()
+        t = self._layout["text"].stop
+        return torch.stack([r[:t] for r in rows]).mean(0)
 
     def example_observation(self, task: str = "pick up the object and place it in the basket", seed: int = 0) -> dict:
         """A valid synthetic observation (random image), for tests and prompt pairs."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import sys
 from pathlib import Path
 
@@ -42,15 +43,16 @@ def load_smolvla(name_or_dir: str, device: str | None = None):
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.policies.smolvla.modeling_smolvla import SmolVLAPolicy
 
-    from core.files import hub_error
+    from core.files import hub_error, shape_error
 
     device = device or default_device()
     local = Path(name_or_dir).expanduser()
     if local.is_dir():
         check_smolvla_dir(local)
     source = str(local) if local.is_dir() else name_or_dir
+    notes = io.StringIO()  # LeRobot's construction notes, shown once the load worked: a failure is one line
     try:
-        with notes_to_stderr(), _quiet_hub():
+        with contextlib.redirect_stdout(notes), _quiet_hub():
             policy = SmolVLAPolicy.from_pretrained(source)
             policy.config.device = device
             policy.to(device).eval()
@@ -60,10 +62,11 @@ def load_smolvla(name_or_dir: str, device: str | None = None):
     except Exception as e:
         # A hub id (or a checkpoint whose VLM config is a hub id) with no network: one line, not 30 s of
         # retries and a traceback.
-        err = hub_error(name_or_dir, e)
+        err = hub_error(name_or_dir, e) or (shape_error(local / "model.safetensors", e) if local.is_dir() else None)
         if err is None:
             raise
         raise err from None
+    print(notes.getvalue(), end="", file=sys.stderr)
     return policy, pre, post
 
 

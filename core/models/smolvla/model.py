@@ -51,6 +51,7 @@ class HookedVLA(HookRegistry):
             state_dim=cfg.robot_state_feature.shape[0] if cfg.robot_state_feature else 0,
             action_dim=cfg.action_feature.shape[0],
             image_size=max((f.shape[-1] for f in cfg.image_features.values()), default=256),
+            noise_shape=(cfg.chunk_size, cfg.max_action_dim),
         )
         self._install()
 
@@ -102,6 +103,13 @@ class HookedVLA(HookRegistry):
         def embed_prefix_recording(*args, **kwargs):
             embs, pad_masks, att_masks = embed_prefix(*args, **kwargs)
             self._pad_mask = pad_masks
+            # lerobot's prefix: [image tokens][instruction tokens][state token]
+            self._text_ids = kwargs["lang_tokens"] if "lang_tokens" in kwargs else args[2]
+            n_text = self._text_ids.shape[1]
+            n_state = int(kwargs.get("state", args[4] if len(args) > 4 else None) is not None)
+            t = embs.shape[1]
+            self._layout = dict(image=slice(0, t - n_text - n_state), text=slice(t - n_text - n_state, t - n_state),
+                                state=slice(t - n_state, t))
             return embs, pad_masks, att_masks
 
         inner.embed_prefix = embed_prefix_recording
@@ -134,30 +142,81 @@ class HookedVLA(HookRegistry):
         """True when the next select_action computes a new chunk (and so needs fresh images)."""
         return self.policy._check_get_actions_condition() if hasattr(self.policy, "_queues") else True
 
+    def _inputs(self, obs: dict) -> tuple:
+        """The one preparation path of predict_chunk, action_chunk and run_prefix (the calls of lerobot's
+        _get_action_chunk): (images, image masks, language tokens, language mask, state)."""
+        p = self.policy
+        batch = p._prepare_batch(self.prepare(obs))
+        images, img_masks = p.prepare_images(batch)
+        return (images, img_masks, batch["observation.language.tokens"],
+                batch["observation.language.attention_mask"], p.prepare_state(batch))
+
+    def _chunks(self, obs: dict, noise: torch.Tensor | None) -> torch.Tensor:
+        """[B, chunk, action_dim] in real action units, differentiable (lerobot's predict_action_chunk is
+        no_grad): the denoised chunks through the policy's own post-processor (plain tensor ops)."""
+        p = self.policy
+        actions = p.model.sample_actions(*self._inputs(obs), noise=noise)
+        actions = actions[:, :, : p.config.action_feature.shape[0]]
+        if p.config.adapt_to_pi_aloha:
+            actions = p._pi_aloha_encode_actions(actions)
+        return self.postprocessor(actions)
+
+    def action_chunk(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """[chunk, action_dim] in real action units, differentiable: what predict_chunk returns, as a tensor."""
+        return self._chunks(obs, noise)[0]
+
     @torch.no_grad()
     def predict_chunk(self, obs: dict, step: int | None = None, noise: torch.Tensor | None = None) -> np.ndarray:
-        """A whole action chunk [chunk, action_dim], bypassing the queue."""
+        """A whole action chunk [chunk, action_dim] ([B, chunk, action_dim] for a batch), bypassing the queue."""
         self.control_step = step
-        actions = self.policy.predict_action_chunk(self.prepare(obs), noise=noise)
-        return self.postprocessor(actions).squeeze(0).cpu().numpy().astype(np.float64)
+        return self._chunks(obs, noise).squeeze(0).cpu().numpy().astype(np.float64)
 
     @torch.no_grad()
     def run_prefix(self, obs: dict, step: int | None = None) -> None:
         """Only the VLM prefix pass (vlm.* hooks fire): a cheap way to read the residual stream."""
-        self.control_step = step
-        p = self.policy
-        batch = p._prepare_batch(self.prepare(obs))
-        images, img_masks = p.prepare_images(batch)
-        state = p.prepare_state(batch)
-        inner = p.model
-        embs, pad, att = inner.embed_prefix(images, img_masks, batch["observation.language.tokens"],
-                                            batch["observation.language.attention_mask"], state=state)
         from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
 
+        self.control_step = step
+        images, img_masks, tokens, lang_mask, state = self._inputs(obs)
+        inner = self.policy.model
+        embs, pad, att = inner.embed_prefix(images, img_masks, tokens, lang_mask, state=state)
         inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
                                       position_ids=torch.cumsum(pad, dim=1) - 1, past_key_values=None,
                                       inputs_embeds=[embs, None], use_cache=inner.config.use_cache,
                                       fill_kv_cache=True)
+
+    def text_tokens(self) -> list[str]:
+        """The instruction's tokens at prefix_layout()["text"] in the last prefix pass (row 0), as strings."""
+        return [self.policy.model.vlm_with_expert.processor.tokenizer.decode([int(i)]) for i in self._text_ids[0]]
+
+    @torch.no_grad()
+    def action_attention(self, obs: dict, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """[T_prefix]: the action expert's attention on each prefix token while it computes the chunk — the
+        softmax weights SmolVLA's eager attention uses, mean over heads, chunk positions, expert layers and
+        denoising steps (each row's remaining share goes to the expert's own tokens)."""
+        wx = self.policy.model.vlm_with_expert
+        forward, attend = wx.forward, wx.eager_attention_forward
+        rows, denoising = [], [False]
+
+        def forward_flagged(*args, **kwargs):
+            embeds = kwargs.get("inputs_embeds", args[3] if len(args) > 3 else None)
+            denoising[0] = embeds is not None and embeds[0] is None  # [prefix, suffix]: prefix None = a denoising step
+            return forward(*args, **kwargs)
+
+        def attend_recorded(mask, batch_size, head_dim, q, k, v):
+            if denoising[0]:
+                kh = k.repeat_interleave(q.shape[2] // k.shape[2], dim=2)  # the K/V head groups, as eager expands them
+                w = torch.einsum("bqhd,bshd->bhqs", q.float(), kh.float()) * head_dim ** -0.5
+                rows.append(w.masked_fill(~mask[:, None], float("-inf")).softmax(-1)[0].mean((0, 1)))
+            return attend(mask, batch_size, head_dim, q, k, v)
+
+        wx.forward, wx.eager_attention_forward = forward_flagged, attend_recorded
+        try:
+            self._chunks(obs, noise)
+        finally:
+            del wx.forward, wx.eager_attention_forward  # back to the class's methods
+        t = self._pad_mask.shape[1]
+        return torch.stack([r[:t] for r in rows]).mean(0)
 
     def example_observation(self, task: str = "pick up the object and place it in the basket", seed: int = 0) -> dict:
         """A valid synthetic LeRobot observation (random image and state), for tests and prompt pairs."""

@@ -92,7 +92,7 @@ class ConceptSteer(Steer):
             if len(found) < self.count:
                 raise SpecError(f"{self.format()!r}: only {len(found)} neurons in layers {a}..{b} score for "
                                 f"concept {self.concept!r}; ask for at most {len(found)}")
-            memo[key] = tuple(NeuronRef(n.layer, n.index, sign=-1 if n.sign == "-" else 1) for n in found)
+            memo[key] = tuple(found)
         return memo[key]
 
     def resolve(self, model) -> NeuronSteer:
@@ -100,11 +100,3 @@ class ConceptSteer(Steer):
 
     def hooks(self, model, record: bool = False) -> list:
         return self.resolve(model).hooks(model, record)
-
-    def control(self, draw: int = 0):
-        """`random:~concept/k@α#draw`: the layers and signs of this cluster on the model at hand."""
-        from core.steering.kinds.random import RandomSteer
-
-        rng = f"/L{self.layer_range[0]}-{self.layer_range[1]}" if self.layer_range else ""
-        return RandomSteer(self.alpha, int(draw), match=f"{self.concept}/{self.count}{rng}", window=self.window,
-                           op=self.op)

@@ -71,17 +71,6 @@ class NeuronSteer(Steer):
             out.append((name, _edit(torch.tensor(idx), value, self.op, self.window)))
         return out
 
-    def control(self, draw: int = 0):
-        """One random neuron in each of this cluster's layers, same signs and op (`random:L25-,L27@α#draw`);
-        VLM neurons only (random draws come from the VLM)."""
-        from core.steering.kinds.random import RandomSteer
-
-        if any(r.module != "vlm" for r in self.neurons):
-            return None
-        signs = tuple(r.sign for r in self.neurons)
-        return RandomSteer(self.alpha, int(draw), layers=tuple(r.layer for r in self.neurons),
-                           signs=signs if -1 in signs else (), window=self.window, op=self.op)
-
 
 def _edit(index: torch.Tensor, value: torch.Tensor, op: str, window: Window):
     """fn(act, ctx): act[..., index] = value (clamp) or += value (add), at all or the last valid token."""

@@ -135,3 +135,18 @@ class RandomSteer(Steer):
 
     def with_draw(self, draw: int) -> RandomSteer:
         return replace(self, seed=int(draw))
+
+    @classmethod
+    def control_of(cls, steer, draw: int) -> RandomSteer | None:
+        """A neuron steer: one random neuron in each of its layers, same signs and op
+        (`random:L25-,L27@α#draw`; VLM neurons only: random draws come from the VLM). A concept steer:
+        `random:~concept/k@α#draw`, the layers and signs of its cluster on the model at hand."""
+        if steer.kind == "concept":
+            rng = f"/L{steer.layer_range[0]}-{steer.layer_range[1]}" if steer.layer_range else ""
+            return cls(steer.alpha, int(draw), match=f"{steer.concept}/{steer.count}{rng}", window=steer.window,
+                       op=steer.op)
+        if any(r.module != "vlm" for r in steer.neurons):
+            return None
+        signs = tuple(r.sign for r in steer.neurons)
+        return cls(steer.alpha, int(draw), layers=tuple(r.layer for r in steer.neurons),
+                   signs=signs if -1 in signs else (), window=steer.window, op=steer.op)

@@ -68,6 +68,15 @@ class RandomVectorSteer(Steer):
         return (f"random-vector:L{self.layer}:~{target}@{format_alpha(self.alpha)}#{self.seed}"
                 f"{format_options(self.window, extra)}")
 
+    @classmethod
+    def control_of(cls, steer, draw: int) -> RandomVectorSteer | None:
+        """`random-vector:L16:~v@α#draw` for a vector, `random-vector:L16:~F345@α#draw` for added
+        features (as many random features, same decoded push); mode=set has none."""
+        if steer.mode != "add":
+            return None
+        return cls(steer.layer, steer.vector, steer.alpha, int(draw), features=steer.features,
+                   keep_error=steer.keep_error, sae=steer.sae, window=steer.window)
+
     def matched(self) -> SaeSteer:
         """The vector steer this one is the control for."""
         return SaeSteer(self.layer, self.alpha, features=self.features, vector=self.vector,

@@ -79,13 +79,3 @@ class SaeSteer(Steer):
         from core.sae.intervene import sae_hooks
 
         return sae_hooks(model, self, record=record)
-
-    def control(self, draw: int = 0):
-        """`random-vector:L16:~v@α#draw` for a vector, `random-vector:L16:~F345@α#draw` for added
-        features (as many random features, same decoded push); mode=set has none."""
-        from core.steering.kinds.random_vector import RandomVectorSteer
-
-        if self.mode != "add":
-            return None
-        return RandomVectorSteer(self.layer, self.vector, self.alpha, int(draw), features=self.features,
-                                 keep_error=self.keep_error, sae=self.sae, window=self.window)

@@ -220,7 +220,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     from tqdm import tqdm
 
     from core.models.embedded.build import build_policy
-    from core.models.embedded.demos import record
+    from core.training.demos import record
     from core.sim.libero import LiberoSim
 
     work = Path(work)

@@ -1,0 +1,47 @@
+# Issue 22 study: does a tool-found residual direction change the embedded policy's speed against matched
+# random directions of the same norm, with the task still done, in both directions; and does the target-
+# speed controller hold a target where it does not on random directions?
+# libero_object task 0 (the embedded policy's task), 10 init states per cell, horizon 400, seed 0.
+#
+# Before the sweep (once; the direction ships in assets/directions/, this rebuilds it):
+#   vlalens direction build --name fast_slow --frames 16          # CAA, "quickly"/"slowly", 16 rollout frames
+#   vlalens direction scan fast_slow --positions text --alphas -5 5 --random 10 --frames 4 --layers 0-12 --seed 1
+# The scan's best layer at the text positions (2026-12-18, 4 rollout frames of init 0, seed 1, 10 random
+# directions): L2, effect 0.47x / 0.51x the prompt's at alpha -5 / +5, z -5.6 / +6.6 against the random
+# directions (L1: z -3.4 / +4.9, L7: -3.6 / +7.0; layers 8-12: |z| <= 2.6).
+# `ref` is the unsteered speed in mm/step (the baseline cell's mean_disp x 1000; 5.2 = the issue's 5.17 on six
+# held-out inits): if this sweep's baseline differs by more than 5 %, set ref to it and rerun the four
+# target_* conditions (their rollout ids change with the spec; the other cells are kept).
+#
+# Cells (rollouts): baseline 10, prompts 20, direction 6 alphas x 10 = 60, its matched random directions
+# (10 draws paired with the 10 inits) 60, controller on the direction at 1.3x and 0.7x: 20, the same
+# controller on the matched random directions (paired draws): 20. Total 190 rollouts of <= 400 steps.
+# Cost: ~36 s per 400-step rollout on one idle worker (~18 s per 200 steps); successes stop early, so
+# about 80-115 min on one worker, 45-60 min with two Ray workers on an idle 2-core box.
+# Run:    vlalens sweep assets/sweeps/direction_speed.yaml --out runs/direction_speed
+# Report: vlalens report runs/direction_speed  (per cell speed, Wilson success, d vs baseline and vs the
+#         matched control with bootstrap CIs and permutation p); the controller's tracking error per rollout
+#         is in the step table (`alpha` column per step) and Rollout.metrics["tracking_error"].
+name: direction_speed
+model: embedded
+horizon: 400
+seeds: [0]
+tasks:
+  - {suite: libero_object, task: 0, inits: 10}
+alphas: [-10, -5, -2.5, 2.5, 5, 10]
+record_poses: false
+conditions:
+  - {name: baseline}
+  - {name: prompt_quickly, spec: 'prompt:"quickly "'}
+  - {name: prompt_slowly, spec: 'prompt:"slowly "'}
+  # L2 (the scan's best): the fast-minus-slow direction at the instruction's tokens (all-position edits broke the
+  # loop in the issue's pilot); +alpha = the "quickly" side.
+  - {name: dir_fast_slow, spec: "dir:L2:v=fast_slow@5[pos=text]", control: random_dir}
+  - {name: random_dir, spec: "random-dir:L2:~fast_slow@5#0[pos=text]", draws: 10, pair_draws: true}
+  # The controller: alpha set once per chunk (bounded to +-20, gain 10) from the measured eef speed.
+  - {name: target_fast, spec: "target:1.3(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]", control: target_fast_random}
+  - {name: target_slow, spec: "target:0.7(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]", control: target_slow_random}
+  - {name: target_fast_random, spec: "target:1.3(random-dir:L2:~fast_slow@0#0[pos=text])[ref=5.2]", draws: 10,
+     pair_draws: true}
+  - {name: target_slow_random, spec: "target:0.7(random-dir:L2:~fast_slow@0#0[pos=text])[ref=5.2]", draws: 10,
+     pair_draws: true}

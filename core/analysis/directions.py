@@ -1,0 +1,404 @@
+"""Residual directions: build one per layer from what the policy does, save it with its provenance, draw
+random directions of the same norm, and explain it (its open-loop scan: core/analysis/direction_scan.py).
+
+    v_l (caa)  = mean over frames of  mean_t R_l⁺[t] − mean_t R_l⁻[t]     (contrastive activation addition)
+    v_l (grad) = mean over frames of  Σ_t ∂m/∂R_l[t]  on the plain instruction, rescaled to ‖v_l (caa)‖
+
+R_l is the residual at `vlm.L{l}.resid_pre` and t runs over the valid prefix tokens of the chosen positions
+("all", "text", "image", "state": named by the model's prefix_layout()). The contrast (+, −) comes from the
+metric's row of core.analysis.contrasts; "+" is the side that raises the metric, so +α·v pushes it up for
+both methods. Both are saved at the contrast's own size, so α = 1 is about as large an edit as the prompt
+difference, whatever the method: `dir:L6:v=NAME@10` means ten times that.
+
+A direction file is NAME.safetensors (tensors "L{l}" [d_model], and "pc.L{l}" [k, d_model]: the top
+principal axes of the plain-instruction residual scaled by their standard deviations, which random-dir's
+cov=resid draws from) plus NAME.json beside it (layers, hook point, method, metric, contrast, positions,
+frames, norms, provenance: the policy's and the tensors' SHA-256). Loading checks the two belong together.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from core.files import LoadError, check_safetensors, read_json
+from core.models.hooks import chunk_noise, hook_name
+from core.paths import ASSETS, allowed_path, cache_dir
+
+METHODS = ("caa", "grad")
+POSITIONS = ("all", "text", "image", "state")
+COVS = ("iso", "resid")  # a random direction's distribution: isotropic, or the residual's own covariance
+N_PCS = 32
+DIRECTION_DIRS = (ASSETS / "directions",)
+
+
+def user_dir() -> Path:
+    return cache_dir("directions")
+
+
+@dataclass
+class Direction:
+    vectors: dict[int, torch.Tensor]  # layer -> [d_model]
+    pcs: dict[int, torch.Tensor] = field(default_factory=dict)  # layer -> [k, d_model], cov ≈ pcsᵀ pcs
+    hook: str = "resid_pre"
+    method: str = "caa"
+    metric: str = "speed"
+    contrast: tuple[str, str] = ("quickly ", "slowly ")
+    positions: str = "all"
+    frames: dict = field(default_factory=dict)  # n, source, seed, noise_seed
+    meta: dict = field(default_factory=dict)  # norms, cos with caa (grad), model, provenance, wall_s
+    name: str = ""
+    path: str = ""
+
+    @property
+    def layers(self) -> list[int]:
+        return sorted(self.vectors)
+
+    def vector(self, layer: int) -> torch.Tensor:
+        if layer not in self.vectors:
+            raise ValueError(f"direction {self.name or self.path!r} has no layer {layer}: it holds layers "
+                             f"{_ranges(self.layers)}")
+        return self.vectors[layer]
+
+    def norm(self, layer: int) -> float:
+        return float(self.vector(layer).norm())
+
+    def info(self) -> dict:
+        """What the JSON file records (everything but the tensors)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("vectors", "pcs", "path")}
+        d.update(layers=self.layers, hook_point=[hook_name("vlm", l, self.hook) for l in self.layers],
+                 norms={str(l): round(self.norm(l), 6) for l in self.layers}, contrast=list(self.contrast))
+        return d
+
+
+def _ranges(layers) -> str:
+    return f"{layers[0]}..{layers[-1]}" if layers and layers == list(range(layers[0], layers[-1] + 1)) else str(layers)
+
+
+# ----- files -----------------------------------------------------------------------------------
+
+def resolve_direction(name_or_path: str) -> Path:
+    """A *.safetensors path, or a name under assets/directions/ or the user dir."""
+    p = Path(name_or_path)
+    if p.suffix == ".safetensors" and p.exists():
+        return allowed_path(p, "direction file")  # a remote dashboard reads only assets and the cache
+    dirs = [*DIRECTION_DIRS, user_dir()]
+    for d in dirs:
+        if (d / f"{name_or_path}.safetensors").exists():
+            return allowed_path(d / f"{name_or_path}.safetensors", "direction file")
+    known = sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.safetensors")})
+    raise FileNotFoundError(f"direction {name_or_path!r} not found in {[str(d) for d in dirs]}; known: {known}; "
+                            f"build one with `vlalens direction build --name NAME`")
+
+
+def save_direction(d: Direction, name_or_path: str | Path) -> Path:
+    """NAME.safetensors + NAME.json (a bare name goes to the user dir); both written tmp + rename."""
+    import os
+
+    from safetensors.torch import save_file
+
+    from core.experiments.provenance import sha256_file
+
+    p = Path(name_or_path)
+    if p.suffix != ".safetensors":
+        p = user_dir() / f"{name_or_path}.safetensors"
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {f"L{l}": v.float().contiguous() for l, v in d.vectors.items()}
+    tensors.update({f"pc.L{l}": v.float().contiguous() for l, v in d.pcs.items()})
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    save_file(tensors, str(tmp))
+    os.chmod(tmp, 0o644)  # safetensors writes 0600; a direction is as shareable as its JSON
+    os.replace(tmp, p)
+    info = d.info()
+    info["name"] = d.name or p.stem
+    info["tensors_sha256"] = sha256_file(p)
+    js = p.with_suffix(".json")
+    tmp = js.with_name(f".{js.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(info, indent=1))
+    os.replace(tmp, js)
+    return p
+
+
+def load_direction(name_or_path: str) -> Direction:
+    """LoadError naming the file when it is corrupt or its JSON does not belong to it."""
+    from safetensors import safe_open
+
+    from core.experiments.provenance import sha256_file
+
+    p = resolve_direction(name_or_path)
+    check_safetensors(p, "direction file")
+    info = read_json(p.with_suffix(".json"), "direction metadata")
+    if info.get("tensors_sha256") != sha256_file(p):
+        raise LoadError(f"direction {p}: its tensors do not match {p.with_suffix('.json').name} "
+                        f"(tensors_sha256 differs): rebuild it or restore the pair")
+    vectors, pcs = {}, {}
+    with safe_open(str(p), framework="pt") as f:
+        for k in f.keys():
+            (pcs if k.startswith("pc.") else vectors)[int(k.rsplit("L", 1)[1])] = f.get_tensor(k)
+    if not vectors or any(v.ndim != 1 for v in vectors.values()):
+        raise LoadError(f"corrupt direction file {p}: expected tensors L<layer> of shape [d_model]")
+    keys = ("hook", "method", "metric", "positions", "frames", "meta")
+    return Direction(vectors, pcs, contrast=tuple(info.get("contrast", ("", ""))), name=info.get("name", p.stem),
+                     path=str(p), **{k: info[k] for k in keys if k in info})
+
+
+_CACHE: dict[tuple, Direction] = {}
+
+
+def cached_direction(name_or_path: str) -> Direction:
+    """load_direction, once per file version (a steer builds its hooks at every chunk under a controller)."""
+    p = resolve_direction(name_or_path)
+    st = p.stat()
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _CACHE:
+        if len(_CACHE) > 8:
+            _CACHE.clear()
+        _CACHE[key] = load_direction(str(p))
+    return _CACHE[key]
+
+
+def check_fits(d: Direction, model, layer: int) -> torch.Tensor:
+    """The direction's vector at `layer`, checked against the model (layer range, width)."""
+    model.check_layer("vlm", layer)
+    v = d.vector(layer)
+    if v.shape[0] != model.info.d_model:
+        raise ValueError(f"direction {d.name!r} is {v.shape[0]}-wide, the model's residual is {model.info.d_model}")
+    return v
+
+
+# ----- positions -------------------------------------------------------------------------------
+
+def position_mask(model, positions: str, n_tokens: int, pad_mask: torch.Tensor | None) -> torch.Tensor:
+    """[B, T] bool: the valid prefix tokens of `positions` in the current VLM pass (`pad_mask`: the hook
+    context's; None: every token valid). A pass whose length is not the prefix's (a decoding pass of one
+    token) holds none of the named inputs ("all" still applies)."""
+    pad = pad_mask
+    if pad is None or pad.shape[-1] != n_tokens:
+        pad = torch.ones(1, n_tokens, dtype=torch.bool)
+    mask = pad.bool().clone()
+    if positions in ("all", "last"):
+        if positions == "last":
+            from core.models.hooks import last_token_index
+
+            keep = torch.zeros_like(mask)
+            keep[torch.arange(len(mask)), last_token_index(mask)] = True
+            mask = keep
+        return mask
+    layout = model.prefix_layout()
+    if not layout or max(s.stop for s in layout.values()) != n_tokens:
+        return torch.zeros_like(mask)
+    sel = torch.zeros(n_tokens, dtype=torch.bool)
+    sel[layout[positions]] = True
+    return mask & sel[None]
+
+
+def check_positions(positions: str, allowed=POSITIONS) -> str:
+    if positions not in allowed:
+        raise ValueError(f"positions {positions!r}: expected one of {', '.join(allowed)}")
+    return positions
+
+
+# ----- build -----------------------------------------------------------------------------------
+
+def default_contrast(metric: str, model=None) -> tuple[str, str]:
+    """The metric's (+, −) pair from the shared table (core.analysis.contrasts)."""
+    from core.analysis.contrasts import contrast_for
+
+    return tuple(contrast_for(metric, model))
+
+
+@torch.no_grad()
+def _resid(model, obs, names, positions):
+    """{name: [n_valid, d]} the residual rows at `positions` of one prefix pass (row 0 of the batch)."""
+    out = {}
+
+    def read(act, ctx):
+        out.setdefault(ctx.name, act[0][position_mask(model, positions, act.shape[1], ctx.pad_mask)[0]].float())
+
+    with model.hooks([(n, read) for n in names], editing=False):
+        model.run_prefix(obs)
+    return out
+
+
+def _grads(model, obs, fn, noise, names, positions) -> tuple[float, dict]:
+    """metric and {name: Σ over `positions` of ∂m/∂R [d]} on one frame (one backward pass for all layers)."""
+    leaves: dict[str, list] = {n: [] for n in names}
+    masks = {}
+
+    def tap(act, ctx):
+        leaf = torch.zeros_like(act, requires_grad=True)
+        leaves[ctx.name].append(leaf)
+        masks[ctx.name] = position_mask(model, positions, act.shape[1], ctx.pad_mask)[0]
+        return act + leaf
+
+    with torch.enable_grad(), model.hooks([(n, tap) for n in names], editing=False):
+        m = fn(model.action_chunk(obs, noise))
+        flat = [leaf for n in names for leaf in leaves[n]]
+        grads = iter(torch.autograd.grad(m, flat, allow_unused=True))
+    out = {}
+    for n in names:
+        g = sum((gi if gi is not None else torch.zeros_like(leaf)) for leaf, gi in ((x, next(grads)) for x in leaves[n]))
+        out[n] = g[0][masks[n]].float().sum(0)
+    return float(m.detach()), out
+
+
+def build_direction(model, frames, metric: str = "speed", method: str = "caa", contrast=None, layers=None,
+                    positions: str = "all", noise_seed: int = 0, n_pcs: int = N_PCS, frames_info: dict | None = None,
+                    log=None) -> Direction:
+    """One direction per layer of `layers` (default: the steerable VLM layers) from `frames` (see module doc)."""
+    from core.analysis.attribution import metric_fn, parse_layers, task_of, with_task
+    from core.analysis.contrasts import base_instruction, contrast_prompts
+
+    if method not in METHODS:
+        raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    check_positions(positions)
+    fn = metric_fn(metric)
+    layers = parse_layers(layers, model)
+    contrast = tuple(contrast) if contrast else default_contrast(metric, model)
+    frames = list(frames)
+    if not frames:
+        raise ValueError("no frames to build a direction from")
+    names = [hook_name("vlm", l, "resid_pre") for l in layers]
+    diff = {n: torch.zeros(model.info.d_model) for n in names}
+    grad = {n: torch.zeros(model.info.d_model) for n in names}
+    rows: dict[str, list] = {n: [] for n in names}
+    t0 = time.perf_counter()
+    for i, obs in enumerate(frames):
+        task = task_of(obs)
+        p_text, n_text = contrast_prompts(task, contrast)
+        r_pos, r_neg = _resid(model, with_task(obs, p_text), names, positions), _resid(model, with_task(obs, n_text), names, positions)
+        plain = _resid(model, with_task(obs, base_instruction(task)), names, positions)
+        if not len(next(iter(plain.values()))):
+            raise ValueError(f"positions={positions!r}: this model's prefix has no such tokens")
+        for n in names:
+            diff[n] += r_pos[n].mean(0) - r_neg[n].mean(0)
+            rows[n].append(plain[n])
+        if method == "grad":
+            _, g = _grads(model, with_task(obs, base_instruction(task)), fn, chunk_noise(model, noise_seed + i),
+                          names, positions)
+            for n in names:
+                grad[n] += g[n]
+        if log and (i + 1) % 4 == 0:
+            log(f"[direction] {i + 1}/{len(frames)} frames ({time.perf_counter() - t0:.0f} s)")
+    vectors, pcs, meta = {}, {}, {"cos_caa": {}, "grad_norm": {}}
+    for l, n in zip(layers, names):
+        v = diff[n] / len(frames)
+        if method == "grad":
+            g = grad[n] / len(frames)
+            meta["grad_norm"][str(l)] = float(g.norm())  # metric change per unit push along g
+            meta["cos_caa"][str(l)] = float(torch.nn.functional.cosine_similarity(g, v, dim=0))
+            v = g / g.norm().clamp_min(1e-12) * v.norm()
+        vectors[l] = v
+        x = torch.cat(rows[n]).double()
+        x = x - x.mean(0)
+        _, s, vh = torch.linalg.svd(x, full_matrices=False)
+        k = min(n_pcs, len(s))
+        pcs[l] = (s[:k, None] / max(len(x) - 1, 1) ** 0.5 * vh[:k]).float()
+    from core.experiments.provenance import policy_weights, sha256_file
+
+    w = policy_weights(model)
+    meta.update(model=model.info.name, policy_sha256=sha256_file(w) if w is not None and w.exists() else "",
+                wall_s=round(time.perf_counter() - t0, 1), noise_seed=noise_seed)
+    if method == "caa":
+        meta.pop("cos_caa"), meta.pop("grad_norm")
+    info = dict(n=len(frames), **(frames_info or {}))
+    return Direction(vectors, pcs, "resid_pre", method, metric if isinstance(metric, str) else "custom", contrast,
+                     positions, info, meta)
+
+
+# ----- random directions of the same norm ------------------------------------------------------
+
+def random_direction(d: Direction, layer: int, draw: int, cov: str = "iso") -> torch.Tensor:
+    """Draw `draw` of a random direction as long as d's at `layer`: isotropic Gaussian (cov=iso), or from
+    the residual's own covariance in its top principal axes (cov=resid). Seeded by (layer, draw, cov)."""
+    if cov not in COVS:
+        raise ValueError(f"cov={cov!r}: expected one of {', '.join(COVS)}")
+    v = d.vector(layer)
+    g = torch.Generator().manual_seed(int(np.random.SeedSequence([int(layer), int(draw), COVS.index(cov)]).generate_state(1)[0]))
+    if cov == "iso":
+        r = torch.randn(v.shape[0], generator=g)
+    else:
+        if layer not in d.pcs:
+            raise ValueError(f"direction {d.name!r} holds no residual covariance for layer {layer}: use cov=iso")
+        pc = d.pcs[layer].float()
+        r = torch.randn(pc.shape[0], generator=g) @ pc
+    return r / r.norm() * v.norm()
+
+
+# ----- explain ---------------------------------------------------------------------------------
+
+def explain(model, d: Direction, layer: int, k: int = 10, concept: str | None = None, sae: str | None = "") -> dict:
+    """What the direction at `layer` is: its logit-lens tokens (both signs, final-norm gain applied), the
+    value vectors most aligned with it (cosine, every layer), the cosine of a concept's neurons (e.g. the
+    keyword 'fast' neurons, with their signs) and, if an SAE reads this residual, its closest decoder
+    features. A random direction's cosine with any fixed vector has sd 1/√d_model (`cos_null_sd`)."""
+    from core.analysis.vocab import token_strings
+
+    v = check_fits(d, model, layer).float()
+    w = model.language_weights()
+    strings = token_strings(w)
+    u = w.unembed.detach().float() * w.final_norm.detach().float()[None]
+    logits = u @ v
+    lens = {}
+    for side, largest in (("pos", True), ("neg", False)):
+        vals, ids = logits.topk(k, largest=largest)
+        lens[side] = [dict(token=strings[i], id=int(i), score=float(s)) for s, i in zip(vals, ids)]
+    unit = v / v.norm()
+    cos_rows = []
+    for l, down in enumerate(w.down_proj):
+        wd = down.detach().float()
+        c = (unit @ wd) / wd.norm(dim=0).clamp_min(1e-12)
+        top = c.abs().topk(min(k, len(c)))
+        cos_rows += [dict(neuron=f"L{l}:{int(i)}", cos=float(c[i])) for i in top.indices]
+    cos_rows = sorted(cos_rows, key=lambda r: -abs(r["cos"]))[:k]
+    out = dict(direction=d.name, layer=layer, hook=hook_name("vlm", layer, d.hook), norm=float(v.norm()),
+               logit_lens=lens, top_neurons=cos_rows, cos_null_sd=1 / model.info.d_model ** 0.5)
+    if concept:
+        out["concept"] = dict(name=concept, neurons=_concept_cos(model, w, unit, concept))
+    out["sae"] = _sae_features(model, d, k, sae) if sae is not None else None
+    return out
+
+
+def _concept_cos(model, w, unit, concept: str, n: int = 5) -> list[dict]:
+    """cos(v, sign · value vector) of the concept's top-n signed neurons (what `concept:NAME/n` clamps)."""
+    from core.analysis.concepts import cluster
+    from core.analysis.vocab import project_all
+
+    steerable = model.info.steerable_vlm_layers  # the neurons `concept:NAME/n` clamps
+    refs = cluster(project_all(model.language_weights(), final_norm=True, progress=False), concept, k=n,
+                   layers=(steerable[0], steerable[-1]))
+    rows = []
+    for r in refs:
+        col = w.down_proj[r.layer][:, r.index].detach().float()
+        rows.append(dict(neuron=str(r), cos=float(r.sign * unit @ col / col.norm())))
+    return rows
+
+
+def _sae_features(model, d: Direction, k: int, sae: str) -> dict | None:
+    """The SAE's decoder features closest to the direction at the residual the SAE reads (resid_post of l
+    is resid_pre of l + 1), or None when no SAE reads a layer the direction holds."""
+    from core.sae.saes import hook_name_of, load_sae
+
+    try:
+        s = load_sae(sae or None)
+    except (FileNotFoundError, LoadError):
+        return None
+    hook = hook_name_of(s)
+    if not hook:
+        return None
+    _, layer, kind = hook.split(".")
+    layer = int(layer[1:]) + (1 if kind == "resid_post" else 0)  # as a resid_pre layer
+    if layer not in d.vectors or s.cfg.d_in != d.vectors[layer].shape[0]:
+        return None
+    v = d.vectors[layer].float()
+    wd = s.W_dec.detach().float()
+    c = (wd @ (v / v.norm())) / wd.norm(dim=1).clamp_min(1e-12)
+    top = c.abs().topk(min(k, len(c)))
+    return dict(sae=getattr(s, "source", ""), hook=hook, direction_layer=layer,
+                features=[dict(feature=int(i), cos=float(c[i])) for i in top.indices],
+                cos_null_sd=1 / wd.shape[1] ** 0.5)

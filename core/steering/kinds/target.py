@@ -1,0 +1,156 @@
+"""`target:` — steer to a target speed: a feedback controller that sets the α of another steer once per
+action chunk from the end-effector speed measured over the steps just executed.
+
+    target:1.3(dir:L1:v=fast_slow@0[pos=text])[ref=5.2]
+        drive the arm at 1.3 x 5.2 mm/step (ref = the unsteered speed, e.g. a baseline cell's mean_disp in
+        mm); the inner steer's α (here 0) is where the controller starts
+    options: ref=<mm/step> (required), gain=<α per unit log error> (default 10), max=<|α| bound> (default 20)
+
+At each new chunk after the first, with s the mean ‖Δeef‖ (mm) per step since the last chunk:
+
+    α ← clip(α + gain · clip(ln(ratio · ref / max(s, ref/20)), −1, 1), −max, max)
+
+an integral controller on the log speed error (so a 2x too slow arm and a 2x too fast one move α by the same
+amount), bounded. +α must be the fast side of the inner steer (a `dir:` built with the speed contrast is).
+The controlled α of every step is the step table's `alpha` column; the rollout's metrics gain
+`tracking_error` (mean |s ÷ (ratio · ref) − 1| over the chunks after the first), `alpha_mean`, `alpha_final`.
+Any steer with an α can be inside, its matched control too: `control(d)` wraps the inner's control."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import ClassVar
+
+import numpy as np
+
+from core.steering.grammar import SpecError, format_alpha, parse_alpha, split_options
+from core.steering.registry import Steer, register_steer
+
+DEFAULT_GAIN, DEFAULT_MAX = 10.0, 20.0
+
+
+class _State:
+    """What the controller changes while a rollout runs (the steer itself is a frozen value)."""
+
+    def __init__(self):
+        self.model, self.alpha, self.fns, self.last = None, 0.0, {}, None
+        self.chunks: list[dict] = []  # step, speed (mm/step), alpha set for the next chunk
+
+
+@register_steer
+@dataclass(frozen=True)
+class TargetSteer(Steer):
+    ratio: float
+    inner: Steer
+    ref: float  # the unsteered speed, mm per control step
+    gain: float = DEFAULT_GAIN
+    bound: float = DEFAULT_MAX
+    state: _State = field(default_factory=_State, init=False, compare=False, repr=False)
+
+    kind: ClassVar[str] = "target"
+    words: ClassVar[tuple[str, ...]] = ("target",)
+    example: ClassVar[str] = "target:1.3(dir:L1:v=fast_slow@0[pos=text])[ref=5.2]"
+    alpha: ClassVar[None] = None
+
+    @classmethod
+    def parse(cls, word: str, body: str, text: str) -> TargetSteer:
+        from core.steering.spec import parse_spec
+
+        body, opts = split_options(body, text, {"ref", "gain", "max"}) if body.endswith("]") else (body, {})
+        head, sep, rest = body.partition("(")
+        if not sep or not rest.endswith(")"):
+            raise SpecError(f"{text!r}: expected target:<ratio>(<steer with an alpha>)[ref=<mm/step>], e.g. {cls.example}")
+        ratio = parse_alpha(head, text)
+        inner = parse_spec(rest[:-1])
+        if len(inner) != 1 or inner[0].alpha is None or isinstance(inner[0], TargetSteer):
+            raise SpecError(f"{text!r}: the controlled steer must be one steer with an alpha (dir:, clamp:, sae:, ...)")
+        if "ref" not in opts:
+            raise SpecError(f"{text!r} needs ref=<the unsteered speed in mm/step> (a baseline's mean_disp x 1000)")
+        values = {k: parse_alpha(opts[k], text) for k in ("ref", "gain", "max") if k in opts}
+        steer = cls(ratio, inner[0], values["ref"], values.get("gain", DEFAULT_GAIN), values.get("max", DEFAULT_MAX))
+        steer.check()
+        return steer
+
+    def check(self) -> None:
+        for what, v, ok in (("ratio", self.ratio, self.ratio > 0), ("ref", self.ref, self.ref > 0),
+                            ("gain", self.gain, self.gain >= 0), ("max", self.bound, self.bound > 0)):
+            if not ok:
+                raise SpecError(f"{self.format()!r}: {what}={v} is invalid: expected {'>= 0' if what == 'gain' else '> 0'}")
+        if abs(self.inner.alpha) > self.bound:
+            raise SpecError(f"{self.format()!r}: the start alpha {self.inner.alpha} lies outside ±max={self.bound}")
+
+    def format(self) -> str:
+        opts = [f"ref={format_alpha(self.ref)}"]
+        opts += [f"gain={format_alpha(self.gain)}"] if self.gain != DEFAULT_GAIN else []
+        opts += [f"max={format_alpha(self.bound)}"] if self.bound != DEFAULT_MAX else []
+        return f"target:{format_alpha(self.ratio)}({self.inner.format()})[{','.join(opts)}]"
+
+    # ----- the steer contract ------------------------------------------------------------------
+    @property
+    def drawable(self) -> bool:
+        return self.inner.drawable
+
+    def with_draw(self, draw: int) -> TargetSteer:
+        return replace(self, inner=self.inner.with_draw(draw))
+
+    def control(self, draw: int = 0):
+        c = self.inner.control(draw)
+        return None if c is None else replace(self, inner=c)
+
+    def resolve(self, model) -> TargetSteer:
+        return replace(self, inner=self.inner.resolve(model))  # and a fresh controller state
+
+    def files(self) -> dict[str, list]:
+        return self.inner.files()
+
+    def validate(self, model) -> None:
+        self.check()
+        self.inner.validate(model)
+
+    def hooks(self, model, record: bool = False) -> list:
+        """One dispatching hook per point the inner steer edits, running the inner steer's hooks at the
+        current α (rebuilt when the controller changes it)."""
+        from core.models.hooks import run_hooks
+
+        self.validate(model)
+        st = self.state
+        st.model, st.alpha, st.last, st.chunks = model, float(self.inner.alpha), None, []
+        self._rebuild()
+
+        def dispatch(name):
+            return lambda act, ctx: run_hooks(st.fns.get(name, []), act, ctx)
+
+        names = list(dict.fromkeys(st.fns))
+        return [(n, dispatch(n)) for n in names]
+
+    def _rebuild(self) -> None:
+        st = self.state
+        fns: dict[str, list] = {}
+        for name, fn in self.inner.with_alpha(st.alpha).hooks(st.model):
+            fns.setdefault(name, []).append(fn)
+        st.fns = fns
+
+    # ----- the controller ----------------------------------------------------------------------
+    @property
+    def alpha_now(self) -> float:
+        return self.state.alpha
+
+    def on_chunk(self, step: int, eef: list) -> None:
+        """Called by the rollout before the chunk that starts at `step`; eef[j] is the position before step j."""
+        st = self.state
+        if st.last is not None and step > st.last:
+            seg = np.asarray(eef[st.last: step + 1], dtype=np.float64)
+            speed = 1000.0 * float(np.linalg.norm(np.diff(seg, axis=0), axis=1).mean())
+            goal = self.ratio * self.ref
+            err = float(np.clip(math.log(goal / max(speed, self.ref / 20)), -1.0, 1.0))
+            st.alpha = float(np.clip(st.alpha + self.gain * err, -self.bound, self.bound))
+            st.chunks.append(dict(step=step, speed=speed, error=speed / goal - 1, alpha=st.alpha))
+            self._rebuild()
+        st.last = step
+
+    def summary(self) -> dict:
+        c = self.state.chunks
+        return dict(tracking_error=float(np.mean([abs(x["error"]) for x in c])) if c else float("nan"),
+                    alpha_mean=float(np.mean([x["alpha"] for x in c])) if c else self.state.alpha,
+                    alpha_final=self.state.alpha, target_speed=self.ratio * self.ref)

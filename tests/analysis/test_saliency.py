@@ -1,0 +1,143 @@
+"""Image saliency and token-type attribution where the answer is known: a LlamaVLA whose vision tower
+passes one image patch and blanks the rest, and the prefix layouts of both adapters."""
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from core.analysis import saliency as S
+from core.analysis.token_attribution import attribute_tokens, by_kind
+
+# The one image token (row 3, col 2 of the 4×4 grid) the action can depend on; the tokens after it would
+# attend to it (causal decoder) and so differ from the blank ones in attention.
+KEEP = 14
+
+
+class OnePatch(nn.Module):
+    """ConvStem's tokens with every token but KEEP replaced by zeros: the decoder sees one patch only."""
+
+    def __init__(self, stem):
+        super().__init__()
+        self.stem = stem
+
+    def forward(self, img):
+        r, c = divmod(KEEP, 4)  # 64 px / 4 cells = one 16-px patch per token
+        pixels = torch.zeros_like(img)
+        pixels[..., 16 * r:16 * (r + 1), 16 * c:16 * (c + 1)] = 1.0
+        x = self.stem(img * pixels) * 4.0  # the stem mixes neighbouring patches: feed it the one patch only
+        keep = torch.zeros(x.shape[1], 1, device=x.device)
+        keep[KEEP] = 1.0
+        return x * keep
+
+
+@pytest.fixture(scope="module")
+def one_patch_model():
+    from core.models.llama_vla import tiny_llama_vla
+
+    m = tiny_llama_vla(hidden=64, layers=3, image_size=64, seed=1)
+    m.vision = OnePatch(m.vision).eval()
+    return m
+
+
+def frames(model, n):
+    return [model.example_observation(seed=i) for i in range(n)]
+
+
+def metric(chunk):  # the first action dimension: smooth in the surrogate, and moved by the image
+    return chunk[..., 0].mean() * 100
+
+
+def test_maps_find_the_one_patch(one_patch_model):
+    m = one_patch_model
+    for obs in frames(m, 2):
+        s = S.frame_saliency(m, obs, metric, ig_steps=8)
+        assert set(s.maps) == {"gradient", "occlusion", "attention"}
+        r, c = divmod(KEEP, 4)
+        for method in ("gradient", "occlusion"):
+            grid = np.abs(s.maps[method])
+            assert grid.shape == (4, 4)
+            assert grid[r, c] > 0, method
+            assert np.count_nonzero(grid) == 1, (method, grid)  # nothing else moves the action
+        att = s.maps["attention"]
+        # blank tokens stay zero through every layer (no biases), so get equal attention: the one real
+        # token is the one that differs (the last token after it reads it, so is left out)
+        others = att.ravel()[:KEEP]
+        assert np.ptp(others) < 1e-8 and abs(att[r, c] - others[0]) > 1e-6
+        # integrated gradients' completeness: attributions sum to the metric change from the baseline
+        assert s.ig_delta < 0.05 * max(abs(s.maps["gradient"]).sum(), 1e-6)
+
+
+def test_deletion_counts_a_map_only_above_random(one_patch_model):
+    m = one_patch_model
+    fs = frames(m, 4)
+    maps = [S.frame_saliency(m, o, metric, methods=["gradient", "attention"], noise_seed=i, ig_steps=4)
+            for i, o in enumerate(fs)]
+    # A map that points away from the patch: deleting its top cells changes nothing.
+    for s in maps:
+        s.maps["wrong"] = np.where(np.arange(16).reshape(4, 4) == KEEP, 0.0, 1.0 + np.arange(16).reshape(4, 4))
+    d = S.deletion(m, fs, maps, metric, ks=(1, 2), draws=6)
+    assert d.top["gradient"].shape == (4, 2) and d.random.shape == (4, 2, 6)
+    assert d.summary["gradient"]["faithful"] and d.summary["gradient"]["ci"][0] > 0
+    assert not d.summary["wrong"]["faithful"] and d.summary["wrong"]["excess"] < 0
+    assert np.all(d.top["wrong"] == 0)
+
+
+def test_token_attribution_sums_and_causal_image(one_patch_model):
+    """Groups sum to each layer's total; in a decoder whose image tokens come before the prompt, a text
+    contrast cannot reach the image tokens (causal attention): their attribution is exactly 0."""
+    m = one_patch_model
+    df = attribute_tokens(m, "speed", frames(m, 2), contrast=("fast {t}", "slow {t}"))
+    for _, rows in df.groupby("layer"):
+        np.testing.assert_allclose(rows["attribution"].sum(), rows["total"].iloc[0], rtol=1e-6, atol=1e-12)
+    kinds = by_kind(df)
+    assert (kinds[kinds["kind"] == "image"]["attribution"] == 0).all()
+    assert any(g.endswith("fast|slow") for g in df["group"])
+
+
+def test_token_attribution_smolvla_layer0_only_words(tiny_model):
+    """SmolVLA's prefix is bidirectional, but at layer 0's input only the embeddings differ: the contrast's
+    whole attribution sits on the changed word there, and spreads to image and state tokens deeper."""
+    from core.experiments.frames import gather_frames
+
+    fs = gather_frames(tiny_model, 2, synthetic=True)
+    df = attribute_tokens(tiny_model, "speed", fs, contrast=("quickly {t}", "slowly {t}"))
+    l0 = df[df["layer"] == 0].set_index("group")["attribution"]
+    changed = [g for g in l0.index if "|" in g]
+    assert changed and all(abs(l0[g]) > 0 for g in changed)
+    assert (l0.drop(changed) == 0).all()
+    deeper = by_kind(df[df["layer"] == df["layer"].max()])
+    assert (deeper[deeper["kind"] != "text"]["attribution"].abs() > 0).any()
+
+
+def test_bad_inputs(one_patch_model):
+    with pytest.raises(ValueError, match="saliency method \\['heat'\\].*gradient, occlusion, attention"):
+        S.check_methods(["heat"])
+    with pytest.raises(ValueError, match="camera 'wrist'.*image"):
+        S.camera_of(one_patch_model, "wrist")
+    with pytest.raises(ValueError, match="action:x"):
+        S.metric_of("action:x")
+    with pytest.raises(ValueError, match="baseline 'white'"):
+        S.baseline_image(torch.zeros(1, 3, 8, 8), "white")
+
+
+def test_cli_saliency_and_attribute_by_token(tmp_path, capsys):
+    """Both commands end to end on a LlamaVLA checkpoint dir (the contract, not SmolVLA internals)."""
+    import json
+
+    from core.cli import main
+    from core.models.llama_vla import save_llama_vla, tiny_llama_vla
+
+    ckpt = save_llama_vla(tiny_llama_vla(hidden=64, layers=2, image_size=32), tmp_path / "ckpt")
+    out = tmp_path / "sal"
+    assert main(["saliency", "--model", str(ckpt), "--synthetic", "--frames", "2", "--ig-steps", "2", "--ks", "1",
+                 "--draws", "2", "--png", "1", "--out", str(out), "--metric", "action:0"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_frames"] == 2 and set(summary["deletion"]) == {"gradient", "occlusion", "attention"}
+    assert sorted(p.name for p in out.glob("*.png")) == [f"frame0_{m}.png" for m in ("attention", "gradient", "occlusion")]
+    maps = np.load(out / "maps.npz")
+    assert maps["gradient"].shape == (2, 2, 2) and maps["deletion_random"].shape == (2, 1, 2)
+    capsys.readouterr()
+    assert main(["attribute", "--by", "token", "--model", str(ckpt), "--synthetic", "--frames", "1", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert {k["kind"] for k in res["kinds"]} == {"image", "text"} and res["meta"]["n_frames"] == 1

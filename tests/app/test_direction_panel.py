@@ -1,0 +1,66 @@
+"""The direction tab on a real viser server (no browser), and the live rollout running a `target:` controller:
+the worker feeds it the measured speed at every chunk boundary, so its α moves while the rollout runs."""
+
+import threading
+
+import pytest
+import torch
+
+from app.headless import free_port
+
+
+@pytest.fixture(scope="module")
+def tiny_dir(tiny_model, tmp_path_factory):
+    from core.analysis.directions import Direction, save_direction
+
+    g = torch.Generator().manual_seed(0)
+    d = Direction({l: torch.randn(tiny_model.info.d_model, generator=g) for l in tiny_model.info.steerable_vlm_layers})
+    return str(save_direction(d, tmp_path_factory.mktemp("dir") / "tiny.safetensors"))
+
+
+def test_panel_spec_explain_and_add(tiny_model, tiny_dir):
+    import viser
+
+    from app.panels.direction import DirectionPanel, direction_spec
+    from core.steering.spec import format_spec, parse_spec
+
+    for s in (direction_spec("fast_slow", 2, "text", 5.0), direction_spec("fast_slow", 2, "all", -2.5, 1.3, 6.36)):
+        assert format_spec(parse_spec(s)) == s
+    assert direction_spec("fast_slow", 2, "all", -2.5, 1.3, 6.36) == "target:1.3(dir:L2:v=fast_slow@-2.5)[ref=6.36]"
+    server = viser.ViserServer(port=free_port(), verbose=False)
+    try:
+        added = []
+        panel = DirectionPanel(server.gui, tiny_model, on_add=added.append)
+        panel.name.options = [tiny_dir]
+        panel.name.value, panel.layer.value, panel.target.value = tiny_dir, 1, 1.5
+        panel.add_steer()
+        assert added == [f"target:1.5(dir:L1:v={tiny_dir}@5[pos=text])[ref=5.2]"]
+        panel.explain()
+        assert "logit lens +" in panel.out.content and "value vectors along it" in panel.out.content
+    finally:
+        server.stop()
+
+
+def test_live_rollout_runs_the_controller(tiny_model, tiny_dir, libero_assets):
+    from app.worker import RolloutWorker
+
+    w = RolloutWorker(tiny_model)
+    loaded = threading.Event()
+    w.load(done=lambda sim, err: loaded.set(), suite="libero_object", task=0, init=0, seed=0, image_size=64)
+    assert loaded.wait(180)
+    try:
+        spec = f"target:3(dir:L1:v={tiny_dir}@0)[ref=50,max=8]"  # far above what the arm does: α climbs
+        alphas, done, out = [], threading.Event(), {}
+
+        def on_step(rec, poses, frame, live):
+            alphas.append(live.feedback_steers[0].alpha_now)
+
+        def finish(result, error):
+            out.update(result=result, error=error)
+            done.set()
+
+        w.rollout(done=finish, spec_fn=lambda: spec, steps=12, seed=0, on_step=on_step)
+        assert done.wait(300) and out["error"] is None
+        assert alphas[0] == 0 and alphas[-1] > alphas[0] and max(alphas) <= 8
+    finally:
+        w.shutdown()

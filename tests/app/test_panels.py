@@ -1,0 +1,54 @@
+"""Dashboard panels on a real viser server (no browser): what they show when the spec changes under them."""
+
+import pytest
+import torch
+
+from app.headless import free_port
+
+
+@pytest.fixture
+def gui():
+    import viser
+
+    server = viser.ViserServer(port=free_port(), verbose=False)
+    yield server.gui
+    server.stop()
+
+
+def test_coactivation_bars_marked_stale_then_cleared_when_the_spec_changes(gui):
+    from app.panels.coactivation import CoactivationPanel
+
+    panel = CoactivationPanel(gui)
+    torch.manual_seed(0)
+    z_base = torch.rand(6, 32)
+    z = z_base.clone()
+    z[:, 3] += 2.0  # the intended feature
+    z[:, 7] -= 0.5  # an inadvertent one
+    panel.update((z, z_base), [3], "sae:L16:F3@8")
+    fresh = panel.out.content
+    assert "F3 ✓" in fresh and "F7" in fresh and "stale" not in fresh
+    panel.spec_changed("sae:L16:F3@8")  # the spec that ran: unchanged
+    assert panel.out.content == fresh
+    panel.spec_changed("sae:L16:F3@9")  # another SAE spec: kept, but marked as the old spec's
+    assert "stale" in panel.out.content and "sae:L16:F3@8" in panel.out.content and "F3 ✓" in panel.out.content
+    panel.spec_changed("clamp:L25:1187-@5")  # no SAE steer: nothing of the old run left
+    assert "no SAE steer" in panel.out.content and "✓" not in panel.out.content
+    assert list(panel.picks.options) == ["–"]
+    panel.spec_changed("sae:L16:F3@8")  # cleared stays cleared until a run records new latents
+    assert "✓" not in panel.out.content
+    panel.update((z, z_base), [3], "sae:L16:F3@8")
+    assert panel.out.content == fresh
+
+
+def test_effect_header_shows_the_filled_in_contrast(gui):
+    import pandas as pd
+
+    from app.panels.effect import EffectPanel
+
+    panel = EffectPanel(gui)
+    df = pd.DataFrame(dict(kind=["neuron"], layer=[25], neuron=[1187], sign=[-1], score=[0.5], ref=["L25:1187-"]))
+    df.attrs.update(metric="speed", contrast=["quickly {t}", "slowly {t}"], metric_pos=0.788, metric_neg=0.5,
+                    prompts=["quickly pick up the soup", "slowly pick up the soup"])
+    panel.show(df)
+    assert "“quickly pick up the soup” +0.788 vs “slowly pick up the soup” +0.500" in panel.out.content
+    assert "{t}" not in panel.out.content and "L25:1187-" in panel.out.content
