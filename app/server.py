@@ -200,8 +200,10 @@ class Dashboard(Experiments):
                 self.view.push(g, ghost=True)
             self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
         self.metrics.add(rec)
+        if rec["step"] == 0:
+            self.camera.rollout_started()
         if frame is not None:
-            self.camera.show(frame)
+            self.camera.show(frame)  # under the latest map while the overlay is on
             if self.camera.due():  # in this (the worker's) thread: the map reads the steered model as it acts
                 try:
                     self.camera.show_saliency(self.model, self.worker.observation(), self.effect.metric.value,

@@ -81,7 +81,8 @@ def test_sweep_goes_through_the_result_store(app):
 
 def test_saliency_overlay_drawn_at_chunk_starts_within_its_budget(app):
     """The camera overlay computes core's saliency map of the Effect tab's metric in the rollout's thread:
-    the first chunk start gets a map, the caption names it and its cost, and off means no maps."""
+    the first chunk start gets a map, the caption names it and its cost, further maps keep to the budget,
+    and off means no maps."""
     cam = app.camera
     cam.overlay.value = False
     _finish(app, app.run)
@@ -90,4 +91,13 @@ def test_saliency_overlay_drawn_at_chunk_starts_within_its_budget(app):
     _finish(app, app.run)
     assert cam.maps >= 1
     assert "occlusion map of speed at step 0" in cam.caption.content and "≤ 25%" in cam.caption.content
+    cam.method.value, steps = "gradient", app.controls.steps.value
+    app.controls.steps.value = 40  # 10 chunk starts
+    try:
+        _finish(app, app.run)  # the first gradient map is drawn at once, to learn its cost
+        drawn = cam.maps
+        _finish(app, app.run)
+    finally:
+        app.controls.steps.value = steps
+    assert cam.maps > drawn and cam._map_s <= 0.25 * app.last[0].timing["total_s"] + 1e-3
     cam.overlay.value = False

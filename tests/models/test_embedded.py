@@ -62,7 +62,7 @@ def test_dataset_round_trips_through_lerobot(demo):
 def test_a_few_training_steps_reduce_the_loss(demo):
     from lerobot.policies.factory import make_pre_post_processors
 
-    from core.models.embedded import train as T
+    from core.training import embedded as T
     from core.models.embedded.build import build_policy
 
     _, ds, _ = demo

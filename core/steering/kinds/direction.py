@@ -95,13 +95,23 @@ class DirectionSteer(Steer):
         return {"vector": [resolve_direction(self.direction)]}
 
     def validate(self, model) -> None:
-        if not math.isfinite(self.alpha):
-            raise SpecError(f"alpha {self.alpha} must be finite")
-        self.vector(model)
+        validate_direction(self, model)
 
     def hooks(self, model, record: bool = False) -> list:
-        from core.models.hooks import hook_name
+        return direction_hooks(self, model)
 
-        self.validate(model)
-        return [(hook_name("vlm", self.layer, self.at), direction_edit(model, self.alpha * self.vector(model).float(),
-                                                                        self.window))]
+
+def validate_direction(steer, model) -> None:
+    """A direction-shaped steer (this kind or its random control: alpha, layer, at, window, vector(model))."""
+    if not math.isfinite(steer.alpha):
+        raise SpecError(f"alpha {steer.alpha} must be finite")
+    steer.vector(model)
+
+
+def direction_hooks(steer, model) -> list:
+    """The one hook of a direction-shaped steer: α·v added at its layer's hook point and positions."""
+    from core.models.hooks import hook_name
+
+    validate_direction(steer, model)
+    edit = steer.alpha * steer.vector(model).float()
+    return [(hook_name("vlm", steer.layer, steer.at), direction_edit(model, edit, steer.window))]

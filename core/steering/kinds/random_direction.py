@@ -10,14 +10,14 @@ Draw d is seed d (`with_draw`: a sweep's `draws: 10` gives ten directions) and t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 from core.steering.grammar import (SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
                                    split_alpha, split_options)
 from core.analysis.directions import COVS
-from core.steering.kinds.direction import DirectionSteer, direction_edit, parse_direction_options, parse_layer_target
+from core.steering.kinds.direction import (DirectionSteer, direction_hooks, parse_direction_options, parse_layer_target,
+                                          validate_direction)
 from core.steering.registry import Steer, register_steer
 
 
@@ -78,16 +78,10 @@ class RandomDirectionSteer(Steer):
         return self.matched().files()
 
     def validate(self, model) -> None:
-        if not math.isfinite(self.alpha):
-            raise SpecError(f"alpha {self.alpha} must be finite")
-        self.vector(model)
+        validate_direction(self, model)
 
     def hooks(self, model, record: bool = False) -> list:
-        from core.models.hooks import hook_name
-
-        self.validate(model)
-        return [(hook_name("vlm", self.layer, self.at), direction_edit(model, self.alpha * self.vector(model).float(),
-                                                                        self.window))]
+        return direction_hooks(self, model)
 
     def with_draw(self, draw: int) -> RandomDirectionSteer:
         return replace(self, seed=int(draw))
