@@ -35,7 +35,7 @@ from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
 from app.panels.direction import DirectionPanel
-from app.panels.effect import EffectPanel
+from app.panels.effect import SCAN_ALPHA, SCAN_LAYERS, EffectPanel
 from app.panels.metrics import MetricsPanel
 from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
@@ -87,11 +87,13 @@ class Dashboard(Experiments):
         with analyse.add_tab("Vocabulary"):
             self.vocab = VocabPanel(gui, model, on_pick=self.controls.add)
         with analyse.add_tab("Effect"):
-            self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add)
+            self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add, scan=self._scan,
+                                      on_add=self._add_steer)
         with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
         with analyse.add_tab("Direction"):
-            self.direction = DirectionPanel(gui, model, on_add=self._add_steer)
+            self.direction = DirectionPanel(gui, model, on_add=self._add_steer, on_target=self._retarget)
+            self.ids.name(self.direction.target, "vlalens-target-speed")
         analyse.dock_right()  # its own column between the 3D view and Live, folded to a rail until opened
         analyse.minimize()
         self.panels = dict(live=live, analyse=analyse)
@@ -199,7 +201,8 @@ class Dashboard(Experiments):
                 g = self._ghost_steps.get(rec["step"]) or self._ghost_steps.get(max(self._ghost_steps))
                 self.view.push(g, ghost=True)
             self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
-        self.metrics.add(rec)
+        feedback = getattr(live, "feedback_steers", [])
+        self.metrics.add(rec, controller=feedback[0] if feedback else None)
         if rec["step"] == 0:
             self.camera.rollout_started()
         if frame is not None:
@@ -306,6 +309,20 @@ class Dashboard(Experiments):
 
         self.worker.side("effect", fn, done)
 
+    def _scan(self, direction: str, done) -> None:
+        seed = int(self.controls.seed.value)
+
+        def fn(w):
+            from core.analysis.direction_scan import scan
+            from core.analysis.directions import cached_direction
+
+            d = cached_direction(direction)
+            layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)
+            return scan(self.model, d, [w.observation()], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=4,
+                        layers=layers, positions="text", noise_seed=seed)
+
+        self.worker.side("scan", fn, done)
+
     def stop(self) -> None:
         """Stop what runs; the status then says what is true: "stopping…" until the job's own done
         line replaces it, or, with nothing running, the last line plus "nothing to stop"."""
@@ -327,6 +344,18 @@ class Dashboard(Experiments):
         """One more steer after the current ones (the direction tab's "add to steering")."""
         cur = self.controls.current_spec()
         self.controls.load_spec(spec if cur == "none" else f"{cur};{spec}")
+
+    def _retarget(self, ratio: float) -> None:
+        """The target-speed slider: every target: steer of the steering aims at `ratio` × its ref from the next
+        chunk on (a running controller keeps its α: app/worker.py LiveSteers carries it over)."""
+        from dataclasses import replace
+
+        from core.steering.spec import format_spec, parse_spec
+
+        steers = parse_spec(self.controls.current_spec())
+        new = [replace(s, ratio=ratio) if s.kind == "target" else s for s in steers]
+        if new != steers:
+            self.controls.load_spec(format_spec(new))
 
     def _pick_sae(self, feature: str, alpha: float = 5.0) -> None:
         self.controls.add(feature, alpha)  # outside an SAE mode it joins as its own sae: steer

@@ -46,10 +46,13 @@ class LiveSteers:
         steers = parse_spec(spec)
         hooks = steer_hooks(self.model, steers, record=True)  # all first: a bad spec raises here
         edits = [fn for _, fn in hooks if getattr(fn, "record", False)]  # SAE edits keep their latents
+        feedback = [s for s in steers if hasattr(s, "on_chunk")]  # target: controllers
+        for new, old in zip(feedback, getattr(self, "feedback_steers", [])):
+            new.carry_from(old)  # a new target for the same steer continues its controller
         self.close()
         self._stack.enter_context(self.model.hooks(hooks))
         self.spec, self.sae_edits, self._hooks = spec, edits, hooks
-        self.feedback_steers = [s for s in steers if hasattr(s, "on_chunk")]  # target: controllers
+        self.feedback_steers = feedback
         self.history.append((step, spec))
         return True
 

@@ -81,6 +81,18 @@ def tiny_model(tiny_smolvla_dir):
     return load_model(str(tiny_smolvla_dir), device="cpu")
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Torch on one thread for the module, as sweep workers run (a 2-thread chunk is 8-20x slower on a shared
+    2-core box, and the trajectories are the workers')."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 # ----- pieces outside pip's reach of a plain import: skip locally, fail in CI ----------------------------------
 
 IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")

@@ -44,9 +44,10 @@ def explanation_html(ex: dict) -> str:
 
 
 class DirectionPanel:
-    def __init__(self, gui, model, on_add=None):
-        """on_add(spec) adds a steer to the steering (the controls' spec)."""
-        self.model, self.on_add = model, on_add
+    def __init__(self, gui, model, on_add=None, on_target=None):
+        """on_add(spec) adds a steer to the steering (the controls' spec); on_target(ratio) moves the target of
+        the steering's target: controllers (the live rollout's next chunk aims at it)."""
+        self.model, self.on_add, self.on_target = model, on_add, on_target
         steerable = list(model.info.steerable_vlm_layers)
         self.name = gui.add_dropdown("direction", options=direction_names())
         self.layer = gui.add_slider("layer", min=steerable[0], max=steerable[-1], step=1, initial_value=min(2, steerable[-1]))
@@ -62,10 +63,15 @@ class DirectionPanel:
                                 "tokens, the value vectors and SAE features along it</i>")
         self.add.on_click(lambda _: self.add_steer())
         self.explain_button.on_click(lambda _: self.explain())
+        self.target.on_update(lambda _: self.retarget())
 
     def spec(self) -> str:
         return direction_spec(self.name.value, self.layer.value, self.pos.value, self.alpha.value,
                               self.target.value, self.ref.value)
+
+    def retarget(self) -> None:
+        if self.on_target and self.target.value > 0:
+            self.on_target(float(self.target.value))
 
     def add_steer(self) -> None:
         if self.on_add and self.name.value != "–":

@@ -1,6 +1,9 @@
 """The effect list (#11 item 5): the neurons that move a chosen action metric most at the *current*
 observation, by attribution patching (core.analysis.attribution), each with its sign and one click from
-the steering with that sign. Computed in the rollout worker (it owns the sim and the model)."""
+the steering with that sign; and the direction scan (core.analysis.direction_scan, as `vlalens direction
+scan`): per layer, how far a saved direction for the metric beats random directions of its norm at this
+frame, with the best layer's direction one click from the steering. Both run in the rollout worker (it owns
+the sim and the model)."""
 
 from __future__ import annotations
 
@@ -10,6 +13,30 @@ from app.panels import bars_html
 from core.analysis.contrasts import CONTRASTS
 
 NOTHING = "–"
+SCAN_ALPHA = 5.0  # the scan's ±α and the α of the added steer (the study's fixed α at the text positions)
+SCAN_LAYERS = 12  # the scan's last layer: the manner words act through layers 0-7 (docs/results/inputs.md)
+
+
+def direction_for(metric: str) -> str | None:
+    """The first saved direction built for `metric` (shipped ones first), None when there is none."""
+    from core.analysis.directions import DIRECTION_DIRS, load_direction, user_dir
+
+    for d in [*DIRECTION_DIRS, user_dir()]:
+        for f in sorted(d.glob("*.safetensors")) if d.is_dir() else []:
+            try:
+                if load_direction(str(f)).metric == metric:
+                    return f.stem
+            except (ValueError, OSError, KeyError):
+                continue
+    return None
+
+
+def scan_rows(df) -> list[tuple[str, float]]:
+    """(layer, mean z·sign(α)) per scanned layer: how consistently the direction beats random ones there."""
+    import numpy as np
+
+    score = (df["z"] * np.sign(df["alpha"])).groupby(df["layer"]).mean()
+    return [(f"L{int(l)}", float(v)) for l, v in score.items()]
 
 
 def effect_rows(df, top: int = 10) -> list[tuple[str, float]]:
@@ -19,17 +46,26 @@ def effect_rows(df, top: int = 10) -> list[tuple[str, float]]:
 
 
 class EffectPanel:
-    def __init__(self, gui, compute=None, on_pick=None, top: int = 10):
+    def __init__(self, gui, compute=None, on_pick=None, top: int = 10, scan=None, on_add=None):
         """compute(metric, contrast, done) runs the attribution (in the worker) and calls done(df, error);
-        contrast None: the metric's own (core.analysis.contrasts.contrast_for, as `vlalens attribute`)."""
+        contrast None: the metric's own (core.analysis.contrasts.contrast_for, as `vlalens attribute`).
+        scan(direction, done) runs the direction scan at this frame; on_add(spec) adds a steer."""
         self.compute_fn, self.on_pick, self.top = compute, on_pick, top
+        self.scan_fn, self.on_add, self.best = scan, on_add, None
         self.metric = gui.add_dropdown("metric", options=list(CONTRASTS), initial_value="speed")
         self.button = gui.add_button("rank neurons at this frame")
         self.picks = gui.add_button_group("add", options=[NOTHING], hint="add to steering with this sign")
         self.out = gui.add_html("<i>attribution of the chosen metric to every VLM neuron at the current "
                                 "observation (~2 s per frame)</i>")
+        self.scan_button = gui.add_button("scan directions at this frame")
+        self.add_best = gui.add_button("add the best layer's direction", disabled=True)
+        self.scan_out = gui.add_html("<i>per layer: the saved direction for this metric against 4 random "
+                                     f"directions of its norm, layers 0–{SCAN_LAYERS}, α = ±{SCAN_ALPHA:g} at the text tokens "
+                                     "(~30 s; the rollout waits)</i>")
         self.button.on_click(lambda _: self.compute())
         self.picks.on_click(lambda e: self.pick(e.target.value))
+        self.scan_button.on_click(lambda _: self.scan())
+        self.add_best.on_click(lambda _: self.add_best_direction())
 
     def compute(self) -> None:
         metric = self.metric.value
@@ -56,3 +92,41 @@ class EffectPanel:
     def pick(self, ref: str) -> None:
         if self.on_pick and ref != NOTHING:
             self.on_pick(ref, 5.0)
+
+    # ----- the direction scan ------------------------------------------------------------------
+    def scan(self) -> None:
+        name = direction_for(self.metric.value)
+        if name is None:
+            self.scan_out.content = (f"<b>no saved direction for {html.escape(self.metric.value)}</b>: build one with "
+                                     f"<code>vlalens direction build --name NAME --metric {html.escape(self.metric.value)}</code>")
+            return
+        self.scan_button.disabled, self.add_best.disabled, self.best = True, True, None
+        self.scan_out.content = f"<i>scanning {html.escape(name)}…</i>"
+        self.scan_fn(name, self.show_scan)
+
+    def show_scan(self, df, error=None) -> None:
+        from core.analysis.direction_scan import best_layer
+
+        self.scan_button.disabled = False
+        if error:
+            self.scan_out.content = f"<b>scan failed:</b> {html.escape(str(error))}"
+            return
+        a = df.attrs
+        self.best = (a["direction"], best_layer(df), a["positions"])
+        head = (f"{html.escape(a['direction'])} ({html.escape(a['metric'])}), {a['n_random']} random directions, "
+                f"{a['wall_s']:g} s; bar = mean z·sign(α) (how many random sd it beats them by, the α's way); "
+                f"best L{self.best[1]}")
+        self.scan_out.content = (f"<div id='vlalens-scan'><div style='font:11px sans-serif'>{head}</div>"
+                                 f"{bars_html(scan_rows(df), '#17becf', 'layers')}</div>")
+        self.add_best.disabled = False
+
+    def best_spec(self) -> str | None:
+        if self.best is None:
+            return None
+        name, layer, pos = self.best
+        return f"dir:L{layer}:v={name}@{SCAN_ALPHA:g}" + (f"[pos={pos}]" if pos != "all" else "")
+
+    def add_best_direction(self) -> None:
+        spec = self.best_spec()
+        if spec and self.on_add:
+            self.on_add(spec)

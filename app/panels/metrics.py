@@ -33,10 +33,12 @@ class MetricsPanel:
 
     def reset(self) -> None:
         self.t, self.speed, self.z, self.grip, self.cmd = [], [], [], [], []
-        self.success, self.prev = False, None
+        self.success, self.prev, self.controller = False, None, None
         self.plot.data = (np.zeros(1),) * 4
 
-    def add(self, rec: dict, force: bool = False) -> None:
+    def add(self, rec: dict, force: bool = False, controller=None) -> None:
+        """One step; `controller` = the live target: steer, if one runs (its target and α are shown)."""
+        self.controller = controller
         pos = np.array([rec["eef_x"], rec["eef_y"], rec["eef_z"]])
         self.speed.append(0.0 if self.prev is None else float(np.linalg.norm(pos - self.prev)))
         self.prev = pos
@@ -62,7 +64,15 @@ class MetricsPanel:
         self.summary.content = (
             f"<div id='vlalens-metrics' style='font:11px monospace;overflow-wrap:anywhere'>steps {v['steps']} · speed {v['speed']:.4f} m/step · "
             f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
-            f"success {'yes' if v['success'] else 'no'}</div>")
+            f"success {'yes' if v['success'] else 'no'}{self._controller_text()}</div>")
+
+    def _controller_text(self) -> str:
+        c = self.controller
+        if c is None:
+            return ""
+        last = c.state.chunks[-1]["speed"] if c.state.chunks else float("nan")
+        return (f"<br><span id='vlalens-target'>target {c.ratio:g}× = {c.ratio * c.ref:.2f} mm/step · α "
+                f"{c.alpha_now:+.1f} · last chunk {last:.2f} mm/step</span>")
 
     def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None,
                    above: dict | None = None) -> None:

@@ -9,9 +9,10 @@
 # The scan's best layer at the text positions (2026-12-18, 4 rollout frames of init 0, seed 1, 10 random
 # directions): L2, effect 0.47x / 0.51x the prompt's at alpha -5 / +5, z -5.6 / +6.6 against the random
 # directions (L1: z -3.4 / +4.9, L7: -3.6 / +7.0; layers 8-12: |z| <= 2.6).
-# `ref` is the unsteered speed in mm/step (the baseline cell's mean_disp x 1000; 5.2 = the issue's 5.17 on six
-# held-out inits): if this sweep's baseline differs by more than 5 %, set ref to it and rerun the four
-# target_* conditions (their rollout ids change with the spec; the other cells are kept).
+# `ref` is the unsteered speed in mm/step: 6 = the speed study's baseline on these 10 inits (5.98 mm/step,
+# assets/claims.yaml speed_study; this sweep's baseline cell is the same rollouts). If this sweep's baseline
+# differs by more than 5 %, set ref to it and rerun the four target_* conditions (their rollout ids change with
+# the spec; the other cells are kept).
 #
 # Cells (rollouts): baseline 10, prompts 20, direction 6 alphas x 10 = 60, its matched random directions
 # (10 draws paired with the 10 inits) 60, controller on the direction at 1.3x and 0.7x: 20, the same
@@ -39,9 +40,9 @@ conditions:
   - {name: dir_fast_slow, spec: "dir:L2:v=fast_slow@5[pos=text]", control: random_dir}
   - {name: random_dir, spec: "random-dir:L2:~fast_slow@5#0[pos=text]", draws: 10, pair_draws: true}
   # The controller: alpha set once per chunk (bounded to +-20, gain 10) from the measured eef speed.
-  - {name: target_fast, spec: "target:1.3(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]", control: target_fast_random}
-  - {name: target_slow, spec: "target:0.7(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]", control: target_slow_random}
-  - {name: target_fast_random, spec: "target:1.3(random-dir:L2:~fast_slow@0#0[pos=text])[ref=5.2]", draws: 10,
+  - {name: target_fast, spec: "target:1.3(dir:L2:v=fast_slow@0[pos=text])[ref=6]", control: target_fast_random}
+  - {name: target_slow, spec: "target:0.7(dir:L2:v=fast_slow@0[pos=text])[ref=6]", control: target_slow_random}
+  - {name: target_fast_random, spec: "target:1.3(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6]", draws: 10,
      pair_draws: true}
-  - {name: target_slow_random, spec: "target:0.7(random-dir:L2:~fast_slow@0#0[pos=text])[ref=5.2]", draws: 10,
+  - {name: target_slow_random, spec: "target:0.7(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6]", draws: 10,
      pair_draws: true}

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.experiments.stats import bootstrap_ci, d_with_ci, mean_sd, ratio_of_ratios_with_ci, ratio_with_ci, wilson
+from core.experiments.stats import (bootstrap_ci, d_with_ci, mean_sd, permutation_p, ratio_of_ratios_with_ci,
+                                   ratio_with_ci, wilson)
 
 
 def _baseline_name(df) -> str | None:
@@ -95,6 +96,7 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
                 for m, short in (("mean_disp", "spd"), ("max_height", "ht")):
                     d = d_with_ci(c[m], ref[m], n_boot=n_boot, seed=seed) if len(ref) else (math.nan,) * 3
                     row[f"d_{short}_{tag}"], row[f"d_{short}_{tag}_lo"], row[f"d_{short}_{tag}_hi"] = d
+                row[f"p_spd_{tag}"] = permutation_p(c["mean_disp"], ref["mean_disp"], seed=seed) if len(ref) else math.nan
                 # Seed A's metric against the same reference: this cell's open/closed ratio ÷ the reference's.
                 row[f"ratio_vs_{tag}"], row[f"ratio_vs_{tag}_lo"], row[f"ratio_vs_{tag}_hi"] = ratio_of_ratios_with_ci(
                     c["open_steps"], c["closed_steps"], ref["open_steps"], ref["closed_steps"], n_boot=n_boot, seed=seed)
@@ -103,8 +105,20 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
                 draws = ctrl.groupby("draw")["mean_disp"].mean().to_numpy()
                 row["spd_pct_of_draws"] = float((draws < c["mean_disp"].mean()).mean() * 100)
                 row["n_draws"] = len(draws)
+            row.update(_tracking(c))
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _tracking(c) -> dict:
+    """For target: rollouts, how close the rollout's mean speed came to its target (ratio, and how many
+    within ±10 %) and the controller's mean per-chunk tracking error; empty for every other cell."""
+    if "target_speed" not in c or not c["target_speed"].notna().any():
+        return {}
+    t = c[c["target_speed"].notna()]
+    r = t["mean_disp"].to_numpy(float) * 1000 / t["target_speed"].to_numpy(float)
+    return dict(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()),
+                tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()))
 
 
 def provenance_summary(df) -> tuple[str, list[str]]:
@@ -142,6 +156,18 @@ def _d(row, key) -> str:
     return f"{d:+.2f}{ci}"
 
 
+def _p(row, key) -> str:
+    p = row.get(key)
+    return "" if p is None or math.isnan(p) else f" p={p:.3g}"
+
+
+def _target(row) -> str:
+    x = row.get("speed_vs_target")
+    if x is None or math.isnan(x):
+        return "—"
+    return f"{x:.2f}× ({int(row['within_10pct'])}/{row.n}; chunk error {row['tracking_error']:.2f}, mean α {row['alpha_mean']:+.1f})"
+
+
 def _pct(row) -> str:
     """Where the condition's mean speed ranks among its random control's per-draw means."""
     p = row.get("spd_pct_of_draws")
@@ -158,16 +184,16 @@ def _ratio(row, key, unit: str = "") -> str:
 
 def _table(s) -> str:
     head = ["Condition", "Avg Disp. (m/step) mean ± sd [95% CI]", "Max Ht. (m)", "d_spd vs base [95% CI]", "d_spd vs random",
-            "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "÷ random [95% CI]", "failed"]
+            "d_ht vs base", "Succ. k/n [Wilson 95%]", "open/closed [95% CI]", "÷ random [95% CI]",
+            "speed ÷ target (within ±10 %)", "failed"]
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for _, r in s.iterrows():
         succ = f"{r.success_k}/{r.n}" + ("" if r.n == 0 else f" [{r.success_lo:.2f}, {r.success_hi:.2f}]")
         spd_ci = "" if math.isnan(r.mean_disp_lo) else f" [{_fmt(r.mean_disp_lo)}, {_fmt(r.mean_disp_hi)}]"
         cells = [r.label, f"{_fmt(r.mean_disp_mean)} ± {_fmt(r.mean_disp_sd)}{spd_ci}",
-                 f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base"),
-                 _d(r, "d_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, _ratio(r, "open_ratio"),
-                 _ratio(r, "ratio_vs_rand", "×"),
-                 str(r.failed)]
+                 f"{_fmt(r.max_height_mean, 3)} ± {_fmt(r.max_height_sd, 3)}", _d(r, "d_spd_base") + _p(r, "p_spd_base"),
+                 _d(r, "d_spd_rand") + _p(r, "p_spd_rand") + _pct(r), _d(r, "d_ht_base"), succ, _ratio(r, "open_ratio"),
+                 _ratio(r, "ratio_vs_rand", "×"), _target(r), str(r.failed)]
         out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
     return "\n".join(out + ["</table>"])
 
@@ -262,8 +288,8 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     parts = [f"<h1>VLA Lens sweep report</h1><p>{len(df)} rollouts ({len(fails)} failed) from "
              f"<code>{html.escape(str(results_dir))}</code>; models: {html.escape(', '.join(df['model'].unique()))}; "
              f"code: {html.escape(', '.join(df['code_version'].dropna().unique()))}. Displacement = mean end-effector "
-             f"distance per control step (m); d = Cohen's d with pooled sd; CIs: seeded percentile bootstrap "
-             f"({n_boot} resamples) and Wilson for success.</p><p>Provenance: {html.escape(prov)}</p>"]
+             f"distance per control step (m); d = Cohen's d with pooled sd; CIs: seeded BCa bootstrap "
+             f"({n_boot} resamples) and Wilson for success; p = two-sided permutation test of the mean speeds.</p><p>Provenance: {html.escape(prov)}</p>"]
     parts += [f"<p><b>Warning:</b> {html.escape(w)}</p>" for w in mixed]
     for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
         parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))

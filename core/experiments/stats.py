@@ -91,6 +91,20 @@ def _percentile(reps, n_boot: int, level: float) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
+def permutation_p(a, b, n_resamples: int = 10000, seed: int = 0) -> float:
+    """Two-sided permutation p-value of the difference of means of a and b (labels shuffled,
+    `scipy.stats.permutation_test`, seeded); NaN when either side is empty."""
+    from scipy.stats import permutation_test
+
+    a, b = _clean(a), _clean(b)
+    if not len(a) or not len(b):
+        return math.nan
+    res = permutation_test((a, b), lambda x, y, axis: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+                           vectorized=True, permutation_type="independent",
+                           n_resamples=n_resamples, alternative="two-sided", random_state=seed)
+    return float(res.pvalue)
+
+
 def d_with_ci(a, b, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """Cohen's d of a vs b and its bootstrap 95 % CI: (d, lo, hi)."""
     d = cohens_d(a, b)

@@ -64,3 +64,34 @@ def test_live_rollout_runs_the_controller(tiny_model, tiny_dir, libero_assets):
         assert alphas[0] == 0 and alphas[-1] > alphas[0] and max(alphas) <= 8
     finally:
         w.shutdown()
+
+
+def test_a_new_target_mid_rollout_continues_the_controller(tiny_model, tiny_dir, libero_assets):
+    """The dashboard's target-speed slider rewrites the spec's ratio; the live controller keeps its α (no restart
+    at the start α) and from then on steers toward the new target."""
+    from app.worker import RolloutWorker
+
+    w = RolloutWorker(tiny_model)
+    loaded = threading.Event()
+    w.load(done=lambda sim, err: loaded.set(), suite="libero_object", task=0, init=0, seed=0, image_size=64)
+    assert loaded.wait(180)
+    try:
+        spec = {"now": f"target:3(dir:L1:v={tiny_dir}@0)[ref=50,max=8]"}  # far too fast a goal: α climbs
+        alphas, done, out = [], threading.Event(), {}
+
+        def on_step(rec, poses, frame, live):
+            alphas.append(live.feedback_steers[0].alpha_now)
+            if rec["step"] == 15:
+                spec["now"] = f"target:0.001(dir:L1:v={tiny_dir}@0)[ref=50,max=8]"  # far too slow: α falls
+
+        def finish(result, error):
+            out.update(result=result, error=error)
+            done.set()
+
+        w.rollout(done=finish, spec_fn=lambda: spec["now"], steps=40, seed=0, on_step=on_step)
+        assert done.wait(300) and out["error"] is None
+        top = max(alphas[:16])
+        assert top > 0 and alphas[16] >= top - 1e-9  # carried over, not back to the start α of 0
+        assert alphas[-1] < top
+    finally:
+        w.shutdown()

@@ -52,3 +52,29 @@ def test_effect_header_shows_the_filled_in_contrast(gui):
     panel.show(df)
     assert "“quickly pick up the soup” +0.788 vs “slowly pick up the soup” +0.500" in panel.out.content
     assert "{t}" not in panel.out.content and "L25:1187-" in panel.out.content
+
+
+def test_effect_scan_shows_layers_and_adds_the_best_layers_direction(gui, tiny_model, tmp_path):
+    from app.panels.effect import EffectPanel, direction_for
+    from core.analysis.direction_scan import best_layer, scan
+    from core.analysis.directions import Direction, save_direction
+    from core.experiments.frames import gather_frames
+
+    assert direction_for("speed") == "fast_slow"  # the shipped direction
+    added = []
+    panel = EffectPanel(gui, on_add=added.append)
+    panel.metric.value = "gripper"  # nothing built for it: the panel says how to build one
+    panel.scan()
+    assert "no saved direction for gripper" in panel.scan_out.content and panel.add_best.disabled
+
+    g = torch.Generator().manual_seed(0)
+    d = Direction({l: torch.randn(tiny_model.info.d_model, generator=g) for l in tiny_model.info.steerable_vlm_layers})
+    d.name = str(save_direction(d, tmp_path / "tiny.safetensors"))
+    df = scan(tiny_model, d, gather_frames(tiny_model, 1, synthetic=True), alphas=(-5, 5), n_random=3,
+              positions="text")
+    panel.show_scan(df)
+    best = best_layer(df)
+    assert all(f"L{l}" in panel.scan_out.content for l in df["layer"].unique())
+    assert f"best L{best}" in panel.scan_out.content and not panel.add_best.disabled
+    panel.add_best_direction()
+    assert added == [f"dir:L{best}:v={d.name}@5[pos=text]"]

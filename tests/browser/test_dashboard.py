@@ -185,6 +185,22 @@ def test_effect_list_ranks_neurons_and_adds_one_with_its_sign(page, dashboard):
           got=lambda: dashboard.controls.current_spec())
 
 
+def test_direction_scan_at_this_frame_adds_the_best_layer(page, dashboard):
+    _apply(page, dashboard, "none")
+    page.get_by_text("Effect", exact=True).first.click()
+    t0 = time.perf_counter()
+    page.get_by_role("button", name="scan directions at this frame").click()
+    page.locator("#vlalens-scan").wait_for(timeout=300_000)
+    wall = time.perf_counter() - t0
+    text = page.locator("#vlalens-scan").inner_text()
+    best = int(re.search(r"best L(\d+)", text).group(1))
+    assert "fast_slow" in text and all(f"L{l}" in text for l in range(13)), text[:400]
+    print(f"\ndirection scan at one frame: {wall:.1f} s click -> bars")
+    page.get_by_role("button", name="add the best layer's direction").click()
+    want = f"dir:L{best}:v=fast_slow@5[pos=text]"
+    _wait(lambda: _url_spec(page) == want, 30, "the best layer's direction added", got=lambda: _url_spec(page))
+
+
 def _whatif_for(page, spec: str) -> str:
     """The what-if summary once it is the preview of `spec` (the placeholder names no spec and no distance)."""
     text = _text(page, "#vlalens-whatif")
@@ -360,6 +376,46 @@ def test_stop_stops(page, dashboard):
         time.sleep(2)
         body = _body(page)
         assert "stopping" not in body and "rollout stopped: " in body, body[:300]
+    finally:
+        if dashboard.worker.running():
+            dashboard.stop()
+            dashboard.done_event.wait(60)
+        dashboard.controls.steps.value = 24
+
+
+def _target_line(page) -> tuple[float, float] | None:
+    """(target ratio, α) from the live metrics' controller line, None before the controller's first chunk."""
+    m = re.search(r"target ([\d.]+)× = [\d.]+ mm/step · α ([+-][\d.]+)", _text(page, "#vlalens-target"))
+    return (float(m.group(1)), float(m.group(2))) if m else None
+
+
+def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
+    """The Direction tab's target-speed slider, moved mid-rollout: the steering's target: steer re-aims (URL and
+    spec box), and the controller, shown under the live metrics, keeps its α and turns it toward the new goal."""
+    spec = "target:1.5(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]"  # 7.8 mm/step: faster than the arm goes
+    _apply(page, dashboard, spec)
+    dashboard.controls.steps.value = 300
+    try:
+        page.get_by_role("button", name="run", exact=True).click()
+        _wait(lambda: (_target_line(page) or (0, 0))[1] >= 10, 240, "the controller raising α toward 1.5x",
+              got=lambda: _text(page, "#vlalens-target"))
+        page.get_by_text("Direction", exact=True).first.click()
+        slider = page.locator("#vlalens-target-speed")
+        slider.wait_for(timeout=30_000)
+        slider.focus()
+        for _ in range(6):  # 0 -> 0.3 in slider steps of 0.05: 1.56 mm/step, slower than the arm goes
+            page.keyboard.press("ArrowRight")
+        new = spec.replace("target:1.5", "target:0.3")
+        _wait(lambda: _url_spec(page) == new, 60, "the steering re-aimed", got=lambda: _url_spec(page))
+        _wait(lambda: (_target_line(page) or (0, 0))[0] == 0.3, 60, "the new target under the live metrics",
+              got=lambda: _text(page, "#vlalens-target"))
+        carried = _target_line(page)[1]
+        assert carried > 0, "the controller restarted at its start α instead of keeping the one it reached"
+        _wait(lambda: _target_line(page)[1] < carried, 120, "α turning toward the slower target",
+              got=lambda: _text(page, "#vlalens-target"))
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "dashboard_target.png"))
+        assert dashboard.worker.busy.is_set(), "the rollout ended before the checks: they must run during it"
     finally:
         if dashboard.worker.running():
             dashboard.stop()

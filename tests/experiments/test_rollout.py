@@ -12,15 +12,7 @@ CHUNK = 8  # the embedded model's n_action_steps: one policy call per 8 steps
 STEPS = 3 * CHUNK
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """Sweep workers run torch on one thread (a 2-thread chunk is 8-20x slower on a shared 2-core box)."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

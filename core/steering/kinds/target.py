@@ -136,6 +136,18 @@ class TargetSteer(Steer):
     def alpha_now(self) -> float:
         return self.state.alpha
 
+    def carry_from(self, old: TargetSteer) -> bool:
+        """Continue `old`'s controller (its α and measurement window) when this steer controls the same
+        inner steer, up to its α, after a new target or gain: a live target change moves the goal, it does
+        not restart the controller. Call after hooks(); returns whether it carried."""
+        same = type(old) is type(self) and old.inner.with_alpha(0.0) == self.inner.with_alpha(0.0)
+        if not same or old.state.model is None or self.state.model is None:
+            return False
+        a = float(np.clip(old.state.alpha, -self.bound, self.bound))
+        self.state.alpha, self.state.last, self.state.chunks = a, old.state.last, list(old.state.chunks)
+        self._rebuild()
+        return True
+
     def on_chunk(self, step: int, eef: list) -> None:
         """Called by the rollout before the chunk that starts at `step`; eef[j] is the position before step j."""
         st = self.state
