@@ -258,9 +258,13 @@ class Dashboard(Experiments):
 
         def fn(w):
             from core.experiments.whatif import preview
+            from core.steering.kinds.target import as_running
+            from core.steering.spec import format_spec, parse_spec
 
             if w.sim is None:
                 return None
+            live = getattr(w._live, "feedback_steers", [])
+            run = format_spec(as_running(parse_spec(spec), live)) if "target:" in spec else spec  # α it has reached
             obs = w.observation()
             if instruction:
                 obs["task"] = [instruction]
@@ -268,7 +272,7 @@ class Dashboard(Experiments):
             # The unsteered chunk depends on the observation and noise only: reuse it while they stay.
             key = (id(w.sim), w.sim.steps, self._counter, seed, obs["task"][0])
             base = self._base_chunk[1] if self._base_chunk[0] == key else None
-            res = preview(self.model, obs, w.sim.eef_pos, spec, noise_seed=seed, step=step, base=base,
+            res = preview(self.model, obs, w.sim.eef_pos, run, noise_seed=seed, step=step, base=base,
                           control_draws=draws)
             self._base_chunk = (key, res.base)
             return res, step

@@ -1,5 +1,5 @@
 """The direction tab: pick a saved residual direction (core/analysis/directions.py), its layer, positions and α,
-see what it is (core's `explain`: logit-lens tokens, aligned value vectors, SAE features), and add it to the
+see what it is (core/analysis/direction_explain.py: logit-lens tokens, aligned value vectors, SAE features), and add it to the
 steering — as a fixed-α `dir:` steer, or with a target speed as a `target:` controller that the live rollout
 runs once per chunk (app/worker.py feeds it the measured speed)."""
 
@@ -78,7 +78,8 @@ class DirectionPanel:
             self.on_add(self.spec())
 
     def explain(self) -> None:
-        from core.analysis.directions import cached_direction, explain
+        from core.analysis.direction_explain import explain
+        from core.analysis.directions import cached_direction
 
         self.explain_button.disabled = True
         try:

@@ -143,6 +143,7 @@ def cmd_scan(args) -> int:
 
 def cmd_explain(args) -> int:
     from core.analysis import directions as D
+    from core.analysis.direction_explain import explain
 
     d = D.load_direction(args.direction)
     d.vector(args.layer)  # a layer the direction lacks fails before the model loads
@@ -150,7 +151,7 @@ def cmd_explain(args) -> int:
         raise ValueError(f"--top {args.top}: expected an int >= 1")
     with contextlib.redirect_stdout(sys.stderr):
         model = _load(args)
-        out = D.explain(model, d, args.layer, k=args.top, concept=args.concept,
+        out = explain(model, d, args.layer, k=args.top, concept=args.concept,
                         sae=None if args.sae == "none" else args.sae)
     if args.json:
         print(json.dumps(out))

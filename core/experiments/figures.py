@@ -203,6 +203,38 @@ def effects(s, title: str):
     return fig  # margins: _save's bbox_inches="tight" (tight_layout cannot fit the success column)
 
 
+def speed_vs_alpha(s, title: str):
+    """Mean eef speed (top) and success (bottom) against α for each steered condition that has a matched
+    control with α, beside that control (all its draws), the baseline's band and the prompts as levels."""
+    steered = [c for c in dict.fromkeys(s.loc[s["alpha"].notna(), "condition"])
+               if (ctl := str(s.loc[s["condition"] == c, "control"].iloc[0] or "")) and (s["condition"] == ctl).any()]
+    if not steered:
+        return None
+    plt = _plt()
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(6.6, 5.6), sharex=True, gridspec_kw=dict(height_ratios=[3, 2]))
+    mm = s.assign(spd=_col(s, "mean_disp_mean") * 1000, spd_lo=_col(s, "mean_disp_lo") * 1000,
+                  spd_hi=_col(s, "mean_disp_hi") * 1000, suc=_col(s, "success_rate"), suc_lo=_col(s, "success_lo"),
+                  suc_hi=_col(s, "success_hi"))
+    colours = [BLUE, RED, GREEN, "#9467bd"]
+    for i, cond in enumerate(steered):
+        ctl = str(s.loc[s["condition"] == cond, "control"].iloc[0])
+        for name, kw in ((cond, dict(color=colours[i % 4])), (ctl, dict(color=GREY, ls="--", mfc="white"))):
+            g = mm[(mm["condition"] == name) & mm["alpha"].notna()].sort_values("alpha")
+            _errbar(ax, g["alpha"], g, "spd", label=name, ms=4, lw=1, **kw)
+            _errbar(bx, g["alpha"], g, "suc", ms=4, lw=1, **kw)
+    _baseline_band(ax, mm, "spd")
+    _baseline_band(bx, mm, "suc")
+    levels = mm[mm["alpha"].isna() & (mm["condition"] != "baseline") & ~mm["condition"].str.startswith("target")]
+    for (_, r), ls in zip(levels.iterrows(), (":", "-.", (0, (1, 3)))):
+        if np.isfinite(r["spd"]):
+            ax.axhline(r["spd"], color="black", ls=ls, lw=0.9, label=f"{r['condition']} {r['spd']:.2f}")
+    ax.axvline(0, color=GREY, lw=0.6)
+    ax.set(ylabel="mean eef speed (mm/step; 95 % CI)", title=title)
+    bx.set(xlabel="α", ylabel="success (Wilson 95 %)", ylim=(-0.05, 1.05))
+    ax.legend(frameon=False, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1))
+    return fig
+
+
 def density(rows: list[dict], title: str = "Semantic density per layer, with its null"):
     if not rows:
         return None
@@ -323,6 +355,9 @@ def _sweep_figures(s, name: str, title: str, out: Path, metric: str | None = Non
         f = effects(s, title)
         if f is not None:
             figs.append(_save(f, out / f"{name}_effects.png"))
+        f = speed_vs_alpha(s, title)
+        if f is not None:
+            figs.append(_save(f, out / f"{name}_speed_vs_alpha.png"))
     return figs
 
 

@@ -85,7 +85,9 @@ def test_scan_rows_and_random_draws(tiny_model, built, frames):
 
 
 def test_explain(tiny_model, built):
-    ex = D.explain(tiny_model, built["caa"], 1, k=4, sae=None)
+    from core.analysis.direction_explain import explain
+
+    ex = explain(tiny_model, built["caa"], 1, k=4, sae=None)
     assert len(ex["logit_lens"]["pos"]) == 4 and len(ex["top_neurons"]) == 4
     assert all(-1 <= r["cos"] <= 1 for r in ex["top_neurons"]) and ex["sae"] is None
 

@@ -29,7 +29,8 @@ def _store(root, steered: bool):
 
 def test_claims_rebuild_the_committed_figures(tmp_path):
     paths = {p.name: p for p in build_figures(out=tmp_path)}
-    assert {"fig3_open_ratio.png", "fig3_lite_vs_controls.png", "speed_study_effects.png"} <= set(paths)
+    assert {"fig3_open_ratio.png", "fig3_lite_vs_controls.png", "speed_study_effects.png",
+            "speed_study_speed_vs_alpha.png"} <= set(paths)
     # The speed study measures speed: no gripper-ratio panel for it; the gripper tables draw no speed effects.
     assert "speed_study_vs_controls.png" not in paths and "fig3_effects.png" not in paths
     assert {"dashboard.jpg", "dashboard_annotated.jpg"} <= set(paths)  # from assets/screenshots/dashboard.png

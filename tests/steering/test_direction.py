@@ -123,6 +123,16 @@ def test_alpha_zero_rollout_is_bit_identical_and_the_controller_moves_alpha(embe
     assert alpha[-1] > 0 and np.all(np.abs(alpha) <= 12)  # too slow -> more α, bounded
     assert np.isfinite(t.metrics["tracking_error"]) and t.metrics["target_speed"] == pytest.approx(2 * speed, rel=1e-3)
 
+    # What the dashboard's what-if previews under a running controller: the inner steer at the α reached.
+    from core.steering.kinds.target import as_running
+
+    steers = parse_spec(f"target:0.5(dir:L6:v={dir_file}@0[pos=text])[ref=6];prompt:\"slowly \"")
+    running = parse_spec(f"target:2(dir:L6:v={dir_file}@0[pos=text])[ref={speed:.3f},max=12]")[0]
+    running.state.alpha = float(alpha[-1])
+    assert format_spec(as_running(steers, [running])) == format_spec(
+        [steers[0].inner.with_alpha(alpha[-1]), steers[1]])
+    assert format_spec(as_running(steers, [])) == f"dir:L6:v={dir_file}@0[pos=text];prompt:\"slowly \""
+
 
 def test_shipped_direction_and_the_study_sweep_fit_together():
     """assets/directions/fast_slow loads with its provenance, and the study's random_dir condition is draw d of

@@ -166,3 +166,17 @@ class TargetSteer(Steer):
         return dict(tracking_error=float(np.mean([abs(x["error"]) for x in c])) if c else float("nan"),
                     alpha_mean=float(np.mean([x["alpha"] for x in c])) if c else self.state.alpha,
                     alpha_final=self.state.alpha, target_speed=self.ratio * self.ref)
+
+
+def as_running(steers: list, controllers: list) -> list:
+    """Each target: steer as its inner steer at the α that a running controller of the same inner steer (one of
+    `controllers`) has reached, else at its start α: what the next chunk runs (the what-if previews that)."""
+    out = []
+    for s in steers:
+        if isinstance(s, TargetSteer):
+            key = s.inner.with_alpha(0.0)
+            live = next((c for c in controllers if isinstance(c, TargetSteer) and c.inner.with_alpha(0.0) == key), None)
+            s = s.inner.with_alpha(live.alpha_now if live is not None else s.inner.alpha)
+        out.append(s)
+    return out
+
