@@ -88,7 +88,7 @@ class Dashboard(Experiments):
             self.vocab = VocabPanel(gui, model, on_pick=self.controls.add)
         with analyse.add_tab("Effect"):
             self.effect = EffectPanel(gui, compute=self._effect, on_pick=self.controls.add, scan=self._scan,
-                                      on_add=self._add_steer)
+                                      on_add=self._add_steer, tokens=self._tokens)
         with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
         with analyse.add_tab("Direction"):
@@ -312,6 +312,20 @@ class Dashboard(Experiments):
             return df
 
         self.worker.side("effect", fn, done)
+
+    def _tokens(self, metric: str, done) -> None:
+        seed = int(self.controls.seed.value)
+        instruction = self.controls.instruction.value.strip() or None
+
+        def fn(w):
+            from core.analysis.token_attribution import attribute_tokens
+
+            obs = w.observation()
+            if instruction:
+                obs["task"] = [instruction]
+            return attribute_tokens(self.model, metric, [obs], noise_seed=seed)
+
+        self.worker.side("tokens", fn, done)
 
     def _scan(self, direction: str, done) -> None:
         seed = int(self.controls.seed.value)

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import html
 
-from app.panels import bars_html
+from app.panels import bars_html, stacked_html
 from core.analysis.contrasts import CONTRASTS
+from core.experiments.figures_inputs import KIND_COLOURS
 
 NOTHING = "–"
 SCAN_ALPHA = 5.0  # the scan's ±α and the α of the added steer (the study's fixed α at the text positions)
@@ -46,17 +47,21 @@ def effect_rows(df, top: int = 10) -> list[tuple[str, float]]:
 
 
 class EffectPanel:
-    def __init__(self, gui, compute=None, on_pick=None, top: int = 10, scan=None, on_add=None):
+    def __init__(self, gui, compute=None, on_pick=None, top: int = 10, scan=None, on_add=None, tokens=None):
         """compute(metric, contrast, done) runs the attribution (in the worker) and calls done(df, error);
         contrast None: the metric's own (core.analysis.contrasts.contrast_for, as `vlalens attribute`).
-        scan(direction, done) runs the direction scan at this frame; on_add(spec) adds a steer."""
+        scan(direction, done) runs the direction scan at this frame; on_add(spec) adds a steer; tokens(metric,
+        done) runs the token-type attribution at this frame (core.analysis.token_attribution)."""
         self.compute_fn, self.on_pick, self.top = compute, on_pick, top
-        self.scan_fn, self.on_add, self.best = scan, on_add, None
+        self.scan_fn, self.on_add, self.best, self.tokens_fn = scan, on_add, None, tokens
         self.metric = gui.add_dropdown("metric", options=list(CONTRASTS), initial_value="speed")
         self.button = gui.add_button("rank neurons at this frame")
         self.picks = gui.add_button_group("add", options=[NOTHING], hint="add to steering with this sign")
         self.out = gui.add_html("<i>attribution of the chosen metric to every VLM neuron at the current "
                                 "observation (~2 s per frame)</i>")
+        self.tokens_button = gui.add_button("split by token type at this frame")
+        self.tokens_out = gui.add_html("<i>the metric's contrast attributed to image, text and state tokens per "
+                                       "layer (vlalens attribute --by token; a few s)</i>")
         self.scan_button = gui.add_button("scan directions at this frame")
         self.add_best = gui.add_button("add the best layer's direction", disabled=True)
         self.scan_out = gui.add_html("<i>per layer: the saved direction for this metric against 4 random "
@@ -64,6 +69,7 @@ class EffectPanel:
                                      "(~30 s; the rollout waits)</i>")
         self.button.on_click(lambda _: self.compute())
         self.picks.on_click(lambda e: self.pick(e.target.value))
+        self.tokens_button.on_click(lambda _: self.split_tokens())
         self.scan_button.on_click(lambda _: self.scan())
         self.add_best.on_click(lambda _: self.add_best_direction())
 
@@ -92,6 +98,27 @@ class EffectPanel:
     def pick(self, ref: str) -> None:
         if self.on_pick and ref != NOTHING:
             self.on_pick(ref, 5.0)
+
+    # ----- token types ------------------------------------------------------------------------
+    def split_tokens(self) -> None:
+        self.tokens_button.disabled = True
+        self.tokens_out.content = f"<i>attributing {html.escape(self.metric.value)} to token types…</i>"
+        self.tokens_fn(self.metric.value, self.show_tokens)
+
+    def show_tokens(self, df, error=None) -> None:
+        from core.analysis.token_attribution import by_kind, headline
+
+        self.tokens_button.disabled = False
+        if error:
+            self.tokens_out.content = f"<b>token split failed:</b> {html.escape(str(error))}"
+            return
+        kinds = by_kind(df)
+        rows = [(f"L{int(l)}", {k: float(g.loc[g["kind"] == k, "attribution"].sum()) for k in KIND_COLOURS})
+                for l, g in kinds.groupby("layer")]
+        a = df.attrs
+        self.tokens_out.content = (f"<div id='vlalens-tokens'><div style='font:11px sans-serif'><b>"
+                                   f"{html.escape(headline(kinds, a['metric']))}</b> ({a['n_frames']} frame, "
+                                   f"{a['wall_s']:g} s)</div>{stacked_html(rows, KIND_COLOURS, 'per layer')}</div>")
 
     # ----- the direction scan ------------------------------------------------------------------
     def scan(self) -> None:

@@ -129,3 +129,20 @@ def by_kind(df):
     out = df.assign(kind=df["group"].map(kind_of)).groupby(["layer", "kind"], as_index=False)["attribution"].sum()
     out["share"] = out["attribution"] / out.groupby("layer")["attribution"].transform("sum").replace(0, np.nan)
     return out
+
+
+def headline(kinds, metric: str) -> str:
+    """One line for `by_kind`'s table: the largest token type's share of |attribution| over all layers and the
+    layers that hold 90 % of it, e.g. "speed: 99.6 % through text tokens, 90 % of it in layers 0–6"."""
+    a = kinds.assign(mag=kinds["attribution"].abs())
+    total = float(a["mag"].sum())
+    if total == 0:
+        return f"{metric}: no attribution (the two prompts give the same chunk)"
+    per_kind = a.groupby("kind")["mag"].sum()
+    kind = str(per_kind.idxmax())
+    per_layer = a[a["kind"] == kind].groupby("layer")["mag"].sum().sort_index()
+    cum = per_layer.cumsum() / per_layer.sum()
+    last = int(cum.index[int(np.searchsorted(cum.to_numpy(), 0.9))])
+    return (f"{metric}: {100 * per_kind[kind] / total:.1f} % through {kind} tokens, 90 % of it in layers "
+            f"{int(per_layer.index[0])}–{last}")
+

@@ -264,5 +264,5 @@ def attribute_by_token(args) -> int:
         top = words.loc[words["attribution"].abs().idxmax(), "group"].split(":", 1)[1] if len(words) else "-"
         shares = " ".join(f"{(100 * r[c] / total if total else 0):>8.1f}" for c in cols)
         print(f"{layer:>5} {total:>9.4g} {shares}  {top}")
-    print(f"{meta['total_s']:.0f} s")
+    print(f"{T.headline(kinds, args.metric)}; {meta['total_s']:.0f} s")
     return 0

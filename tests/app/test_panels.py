@@ -78,3 +78,22 @@ def test_effect_scan_shows_layers_and_adds_the_best_layers_direction(gui, tiny_m
     assert f"best L{best}" in panel.scan_out.content and not panel.add_best.disabled
     panel.add_best_direction()
     assert added == [f"dir:L{best}:v={d.name}@5[pos=text]"]
+
+
+def test_effect_token_split_draws_a_stacked_bar_per_layer(gui, tiny_model):
+    from app.panels.effect import EffectPanel
+    from core.analysis.token_attribution import attribute_tokens, by_kind
+    from core.experiments.frames import gather_frames
+
+    panel = EffectPanel(gui)
+    obs = gather_frames(tiny_model, 1, synthetic=True)[0]
+    obs["task"] = ["pick up the soup"]
+    df = attribute_tokens(tiny_model, "speed", [obs])
+    panel.show_tokens(df)
+    text = panel.tokens_out.content
+    kinds = by_kind(df)
+    top = kinds.assign(m=kinds["attribution"].abs()).groupby("kind")["m"].sum().idxmax()
+    assert f"through {top} tokens" in text and "90 % of it in layers" in text
+    for layer, g in kinds.groupby("layer"):  # one row per layer with its signed total
+        assert f"<span>L{layer}</span>" in text and f"{g['attribution'].sum():+.3f}" in text
+    assert text.count("title='text ") == df["layer"].nunique()  # a text segment in every layer's bar

@@ -185,6 +185,19 @@ def test_effect_list_ranks_neurons_and_adds_one_with_its_sign(page, dashboard):
           got=lambda: dashboard.controls.current_spec())
 
 
+def test_token_split_at_this_frame(page, dashboard):
+    _apply(page, dashboard, "none")
+    page.get_by_text("Effect", exact=True).first.click()
+    page.get_by_role("button", name="split by token type at this frame").click()
+    page.locator("#vlalens-tokens").wait_for(timeout=180_000)
+    text = page.locator("#vlalens-tokens").inner_text()
+    # The embedded policy's manner word runs through the text tokens (docs/results/inputs.md).
+    assert re.search(r"speed: [\d.]+ % through text tokens, 90 % of it in layers 0–\d+", text), text[:300]
+    assert all(f"L{l}" in text for l in dashboard.model.info.steerable_vlm_layers[:8])
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "dashboard_tokens.png"))
+
+
 def test_direction_scan_at_this_frame_adds_the_best_layer(page, dashboard):
     _apply(page, dashboard, "none")
     page.get_by_text("Effect", exact=True).first.click()
