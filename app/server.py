@@ -296,50 +296,47 @@ class Dashboard(Experiments):
         except SpecError:
             return 0
 
-    def _effect(self, metric: str, contrast, done) -> None:
+    def _at_frame(self, key: str, analyse, done) -> None:
+        """`analyse(obs, seed)` on the current observation (under the typed instruction, if any) in the worker,
+        then `done(result, error)`: the Effect tab's analyses."""
         seed = int(self.controls.seed.value)
         instruction = self.controls.instruction.value.strip() or None
 
         def fn(w):
-            from core.analysis.attribution import attribute
-            from core.analysis.contrasts import contrast_prompts
-
             obs = w.observation()
             if instruction:
                 obs["task"] = [instruction]
+            return analyse(obs, seed)
+
+        self.worker.side(key, fn, done)
+
+    def _effect(self, metric: str, contrast, done) -> None:
+        def analyse(obs, seed):
+            from core.analysis.attribution import attribute
+            from core.analysis.contrasts import contrast_prompts
+
             df = attribute(self.model, metric, [obs], contrast=contrast, noise_seed=seed)
             df.attrs["prompts"] = list(contrast_prompts(obs["task"][0], df.attrs["contrast"]))  # the words it ran on
             return df
 
-        self.worker.side("effect", fn, done)
+        self._at_frame("effect", analyse, done)
 
     def _tokens(self, metric: str, done) -> None:
-        seed = int(self.controls.seed.value)
-        instruction = self.controls.instruction.value.strip() or None
+        from core.analysis.token_attribution import attribute_tokens
 
-        def fn(w):
-            from core.analysis.token_attribution import attribute_tokens
-
-            obs = w.observation()
-            if instruction:
-                obs["task"] = [instruction]
-            return attribute_tokens(self.model, metric, [obs], noise_seed=seed)
-
-        self.worker.side("tokens", fn, done)
+        self._at_frame("tokens", lambda obs, seed: attribute_tokens(self.model, metric, [obs], noise_seed=seed), done)
 
     def _scan(self, direction: str, done) -> None:
-        seed = int(self.controls.seed.value)
-
-        def fn(w):
+        def analyse(obs, seed):
             from core.analysis.direction_scan import scan
             from core.analysis.directions import cached_direction
 
             d = cached_direction(direction)
             layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)
-            return scan(self.model, d, [w.observation()], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=4,
-                        layers=layers, positions="text", noise_seed=seed)
+            return scan(self.model, d, [obs], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=4, layers=layers,
+                        positions="text", noise_seed=seed)
 
-        self.worker.side("scan", fn, done)
+        self._at_frame("scan", analyse, done)
 
     def stop(self) -> None:
         """Stop what runs; the status then says what is true: "stopping…" until the job's own done
