@@ -16,7 +16,8 @@
 #
 # Cells (rollouts): baseline 10, prompts 20, direction 6 alphas x 10 = 60, its matched random directions
 # (10 draws paired with the 10 inits) 60, controller on the direction at 1.3x and 0.7x: 20, the same
-# controller on the matched random directions (paired draws): 20. Total 190 rollouts of <= 400 steps.
+# controller on the matched random directions (paired draws): 20; the controller at 1.1x and 0.85x with alpha
+# bounded to +-10, on the direction and on its random directions: 40. Total 230 rollouts of <= 400 steps.
 # Cost: ~36 s per 400-step rollout on one idle worker (~18 s per 200 steps); successes stop early, so
 # about 80-115 min on one worker, 45-60 min with two Ray workers on an idle 2-core box.
 # Run:    vlalens sweep assets/sweeps/direction_speed.yaml --out runs/direction_speed
@@ -45,4 +46,12 @@ conditions:
   - {name: target_fast_random, spec: "target:1.3(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6]", draws: 10,
      pair_draws: true}
   - {name: target_slow_random, spec: "target:0.7(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6]", draws: 10,
+     pair_draws: true}
+  # Targets inside the range the fixed alphas reach with the task kept (a first look at 5 inits: alpha -10 ...
+  # +5 gave 0.82x ... 1.09x of the baseline, 80-100 % success), with alpha bounded to that range (max=10).
+  - {name: target_up, spec: "target:1.1(dir:L2:v=fast_slow@0[pos=text])[ref=6,max=10]", control: target_up_random}
+  - {name: target_down, spec: "target:0.85(dir:L2:v=fast_slow@0[pos=text])[ref=6,max=10]", control: target_down_random}
+  - {name: target_up_random, spec: "target:1.1(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6,max=10]", draws: 10,
+     pair_draws: true}
+  - {name: target_down_random, spec: "target:0.85(random-dir:L2:~fast_slow@0#0[pos=text])[ref=6,max=10]", draws: 10,
      pair_draws: true}

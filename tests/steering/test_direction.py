@@ -145,10 +145,10 @@ def test_shipped_direction_and_the_study_sweep_fit_together():
     assert d.layers == list(range(29)) and d.method == "caa" and d.frames["source"] == "rollouts"
     assert d.meta["policy_sha256"] and d.contrast == ("quickly {t}", "slowly {t}")
     jobs = load_sweep(ASSETS / "sweeps" / "direction_speed.yaml")
-    assert len(jobs) == 190
+    assert len(jobs) == 230
     steer = {j.alpha: j.spec for j in jobs if j.condition == "dir_fast_slow"}
     for j in (j for j in jobs if j.condition == "random_dir"):
         assert j.spec == matched_control(steer[j.alpha], j.draw)
-    for name in ("target_fast", "target_slow"):
+    for name in ("target_fast", "target_slow", "target_up", "target_down"):
         target = next(j.spec for j in jobs if j.condition == name)
         assert {j.spec for j in jobs if j.condition == f"{name}_random"} == {matched_control(target, k) for k in range(10)}
