@@ -172,6 +172,107 @@ tables:
       - {cell: "sae_fast_slow α=8 d vs random", condition: sae_fast_slow, alpha: 8, metric: "d:mean_disp", over: {condition: random_vector, alpha: 8},
          claimed: 0.59, ci: [-0.32, 1.12], n: 10}
 
+  direction_speed:
+    title: "Direction study of issue #22 (embedded policy): a tool-found residual direction and the target-speed controller"
+    readme: "docs/results/directions.md"
+    sweep: assets/sweeps/direction_speed.yaml
+    # All 10 init states: the random directions pair one draw with each init (pair_draws), so it cannot be cut.
+    metric: "mean:mean_disp"
+    controls: {dir_fast_slow: random_dir, target_fast: target_fast_random, target_slow: target_slow_random,
+               target_up: target_up_random, target_down: target_down_random}
+    cells:
+      # mean eef displacement, m/step
+      - {cell: "baseline", claimed: 0.00618, ci: [0.0058, 0.00639], n: 10}
+      - {cell: "prompt_quickly", condition: "prompt_quickly", claimed: 0.00803, ci: [0.0061, 0.00872], n: 10}
+      - {cell: "prompt_slowly", condition: "prompt_slowly", claimed: 0.00346, ci: [0.00329, 0.00356], n: 10}
+      - {cell: "dir_fast_slow α=-10", condition: "dir_fast_slow", alpha: -10, claimed: 0.00492, ci: [0.00487, 0.00501], n: 10}
+      - {cell: "dir_fast_slow α=-5", condition: "dir_fast_slow", alpha: -5, claimed: 0.00569, ci: [0.00542, 0.00581], n: 10}
+      - {cell: "dir_fast_slow α=-2.5", condition: "dir_fast_slow", alpha: -2.5, claimed: 0.00594, ci: [0.00565, 0.00611], n: 10}
+      - {cell: "dir_fast_slow α=2.5", condition: "dir_fast_slow", alpha: 2.5, claimed: 0.0063, ci: [0.00554, 0.00677], n: 10}
+      - {cell: "dir_fast_slow α=5", condition: "dir_fast_slow", alpha: 5, claimed: 0.00661, ci: [0.00591, 0.00702], n: 10}
+      - {cell: "dir_fast_slow α=10", condition: "dir_fast_slow", alpha: 10, claimed: 0.00618, ci: [0.00553, 0.00674], n: 10}
+      - {cell: "random_dir α=-10", condition: "random_dir", alpha: -10, claimed: 0.00554, ci: [0.00413, 0.00631], n: 10}
+      - {cell: "random_dir α=-5", condition: "random_dir", alpha: -5, claimed: 0.00619, ci: [0.00534, 0.0065], n: 10}
+      - {cell: "random_dir α=-2.5", condition: "random_dir", alpha: -2.5, claimed: 0.00653, ci: [0.00646, 0.0066], n: 10}
+      - {cell: "random_dir α=2.5", condition: "random_dir", alpha: 2.5, claimed: 0.00575, ci: [0.00485, 0.0062], n: 10}
+      - {cell: "random_dir α=5", condition: "random_dir", alpha: 5, claimed: 0.00563, ci: [0.00469, 0.00619], n: 10}
+      - {cell: "random_dir α=10", condition: "random_dir", alpha: 10, claimed: 0.0052, ci: [0.00464, 0.00575], n: 10}
+      - {cell: "target_fast", condition: "target_fast", claimed: 0.0047, ci: [0.00434, 0.005], n: 10}
+      - {cell: "target_slow", condition: "target_slow", claimed: 0.00453, ci: [0.00443, 0.00457], n: 10}
+      - {cell: "target_up", condition: "target_up", claimed: 0.00633, ci: [0.00622, 0.00644], n: 10}
+      - {cell: "target_down", condition: "target_down", claimed: 0.00546, ci: [0.00536, 0.00554], n: 10}
+      - {cell: "target_fast_random", condition: "target_fast_random", claimed: 0.00483, ci: [0.00393, 0.00549], n: 10}
+      - {cell: "target_slow_random", condition: "target_slow_random", claimed: 0.00453, ci: [0.00385, 0.00512], n: 10}
+      - {cell: "target_up_random", condition: "target_up_random", claimed: 0.00607, ci: [0.00544, 0.00637], n: 10}
+      - {cell: "target_down_random", condition: "target_down_random", claimed: 0.00597, ci: [0.00545, 0.00627], n: 10}
+      # success (Wilson 95 %)
+      - {cell: "baseline success", metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "prompt_quickly success", condition: "prompt_quickly", metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "prompt_slowly success", condition: "prompt_slowly", metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "dir_fast_slow α=-10 success", condition: "dir_fast_slow", alpha: -10, metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "dir_fast_slow α=-5 success", condition: "dir_fast_slow", alpha: -5, metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "dir_fast_slow α=-2.5 success", condition: "dir_fast_slow", alpha: -2.5, metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "dir_fast_slow α=2.5 success", condition: "dir_fast_slow", alpha: 2.5, metric: "success", claimed: 0.8, ci: [0.49, 0.94], n: 10}
+      - {cell: "dir_fast_slow α=5 success", condition: "dir_fast_slow", alpha: 5, metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "dir_fast_slow α=10 success", condition: "dir_fast_slow", alpha: 10, metric: "success", claimed: 0.8, ci: [0.49, 0.94], n: 10}
+      - {cell: "random_dir α=-10 success", condition: "random_dir", alpha: -10, metric: "success", claimed: 0.8, ci: [0.49, 0.94], n: 10}
+      - {cell: "random_dir α=-5 success", condition: "random_dir", alpha: -5, metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "random_dir α=-2.5 success", condition: "random_dir", alpha: -2.5, metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "random_dir α=2.5 success", condition: "random_dir", alpha: 2.5, metric: "success", claimed: 0.8, ci: [0.49, 0.94], n: 10}
+      - {cell: "random_dir α=5 success", condition: "random_dir", alpha: 5, metric: "success", claimed: 0.7, ci: [0.4, 0.89], n: 10}
+      - {cell: "random_dir α=10 success", condition: "random_dir", alpha: 10, metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "target_fast success", condition: "target_fast", metric: "success", claimed: 0.0, ci: [0.0, 0.28], n: 10}
+      - {cell: "target_slow success", condition: "target_slow", metric: "success", claimed: 0.4, ci: [0.17, 0.69], n: 10}
+      - {cell: "target_up success", condition: "target_up", metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "target_down success", condition: "target_down", metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "target_fast_random success", condition: "target_fast_random", metric: "success", claimed: 0.7, ci: [0.4, 0.89], n: 10}
+      - {cell: "target_slow_random success", condition: "target_slow_random", metric: "success", claimed: 0.5, ci: [0.24, 0.76], n: 10}
+      - {cell: "target_up_random success", condition: "target_up_random", metric: "success", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "target_down_random success", condition: "target_down_random", metric: "success", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      # Cohen's d of mean_disp against the baseline
+      - {cell: "prompt_quickly d vs baseline", condition: "prompt_quickly", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 1.27, ci: [-0.1, 7.87], n: 10}
+      - {cell: "prompt_slowly d vs baseline", condition: "prompt_slowly", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -7.6, ci: [-12.86, -4.48], n: 10}
+      - {cell: "dir_fast_slow α=-10 d vs baseline", condition: "dir_fast_slow", alpha: -10, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -3.81, ci: [-7.71, -1.62], n: 10}
+      - {cell: "dir_fast_slow α=-5 d vs baseline", condition: "dir_fast_slow", alpha: -5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -1.29, ci: [-2.68, 0.27], n: 10}
+      - {cell: "dir_fast_slow α=-2.5 d vs baseline", condition: "dir_fast_slow", alpha: -2.5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.57, ci: [-1.51, 0.56], n: 10}
+      - {cell: "dir_fast_slow α=2.5 d vs baseline", condition: "dir_fast_slow", alpha: 2.5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 0.15, ci: [-0.78, 1.89], n: 10}
+      - {cell: "dir_fast_slow α=5 d vs baseline", condition: "dir_fast_slow", alpha: 5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 0.6, ci: [-0.5, 1.84], n: 10}
+      - {cell: "dir_fast_slow α=10 d vs baseline", condition: "dir_fast_slow", alpha: 10, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.01, ci: [-1.01, 0.96], n: 10}
+      - {cell: "random_dir α=-10 d vs baseline", condition: "random_dir", alpha: -10, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.5, ci: [-1.25, 0.48], n: 10}
+      - {cell: "random_dir α=-5 d vs baseline", condition: "random_dir", alpha: -5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 0.01, ci: [-0.94, 1.09], n: 10}
+      - {cell: "random_dir α=-2.5 d vs baseline", condition: "random_dir", alpha: -2.5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 1.04, ci: [0.28, 1.67], n: 10}
+      - {cell: "random_dir α=2.5 d vs baseline", condition: "random_dir", alpha: 2.5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.54, ci: [-1.32, 0.41], n: 10}
+      - {cell: "random_dir α=5 d vs baseline", condition: "random_dir", alpha: 5, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.59, ci: [-1.46, 0.32], n: 10}
+      - {cell: "random_dir α=10 d vs baseline", condition: "random_dir", alpha: 10, metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -1.32, ci: [-2.28, -0.31], n: 10}
+      - {cell: "target_fast d vs baseline", condition: "target_fast", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -2.91, ci: [-4.43, -1.38], n: 10}
+      - {cell: "target_slow d vs baseline", condition: "target_slow", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -4.99, ci: [-9.73, -2.41], n: 10}
+      - {cell: "target_up d vs baseline", condition: "target_up", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: 0.42, ci: [-0.53, 1.26], n: 10}
+      - {cell: "target_down d vs baseline", condition: "target_down", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -2.13, ci: [-4.5, -0.36], n: 10}
+      - {cell: "target_fast_random d vs baseline", condition: "target_fast_random", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -1.39, ci: [-2.07, -0.52], n: 10}
+      - {cell: "target_slow_random d vs baseline", condition: "target_slow_random", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -1.95, ci: [-2.98, -0.94], n: 10}
+      - {cell: "target_up_random d vs baseline", condition: "target_up_random", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.19, ci: [-1.07, 0.82], n: 10}
+      - {cell: "target_down_random d vs baseline", condition: "target_down_random", metric: "d:mean_disp", over: {condition: "baseline"}, claimed: -0.37, ci: [-1.14, 0.7], n: 10}
+      # ... and against the matched random control (same α, all its draws)
+      - {cell: "dir_fast_slow α=-10 d vs random", condition: "dir_fast_slow", alpha: -10, metric: "d:mean_disp", over: {condition: "random_dir", alpha: -10}, claimed: -0.5, ci: [-2.6, 0.62], n: 10}
+      - {cell: "dir_fast_slow α=-5 d vs random", condition: "dir_fast_slow", alpha: -5, metric: "d:mean_disp", over: {condition: "random_dir", alpha: -5}, claimed: -0.78, ci: [-3.56, 0.51], n: 10}
+      - {cell: "dir_fast_slow α=-2.5 d vs random", condition: "dir_fast_slow", alpha: -2.5, metric: "d:mean_disp", over: {condition: "random_dir", alpha: -2.5}, claimed: -2.09, ci: [-3.06, -1.19], n: 10}
+      - {cell: "dir_fast_slow α=2.5 d vs random", condition: "dir_fast_slow", alpha: 2.5, metric: "d:mean_disp", over: {condition: "random_dir", alpha: 2.5}, claimed: 0.54, ci: [-0.41, 1.56], n: 10}
+      - {cell: "dir_fast_slow α=5 d vs random", condition: "dir_fast_slow", alpha: 5, metric: "d:mean_disp", over: {condition: "random_dir", alpha: 5}, claimed: 0.9, ci: [-0.08, 1.69], n: 10}
+      - {cell: "dir_fast_slow α=10 d vs random", condition: "dir_fast_slow", alpha: 10, metric: "d:mean_disp", over: {condition: "random_dir", alpha: 10}, claimed: 0.98, ci: [0.02, 1.95], n: 10}
+      - {cell: "target_fast d vs random", condition: "target_fast", metric: "d:mean_disp", over: {condition: "target_fast_random"}, claimed: -0.12, ci: [-1.16, 0.87], n: 10}
+      - {cell: "target_slow d vs random", condition: "target_slow", metric: "d:mean_disp", over: {condition: "target_slow_random"}, claimed: 0.0, ci: [-1.05, 1.04], n: 10}
+      - {cell: "target_up d vs random", condition: "target_up", metric: "d:mean_disp", over: {condition: "target_up_random"}, claimed: 0.5, ci: [-0.49, 1.19], n: 10}
+      - {cell: "target_down d vs random", condition: "target_down", metric: "d:mean_disp", over: {condition: "target_down_random"}, claimed: -1.06, ci: [-3.04, 0.27], n: 10}
+      # the controller's mean per-chunk tracking error |s / target - 1|
+      - {cell: "target_fast tracking error", condition: "target_fast", metric: "mean:tracking_error", claimed: 0.449, ci: [0.42, 0.487], n: 10}
+      - {cell: "target_slow tracking error", condition: "target_slow", metric: "mean:tracking_error", claimed: 0.336, ci: [0.323, 0.354], n: 10}
+      - {cell: "target_up tracking error", condition: "target_up", metric: "mean:tracking_error", claimed: 0.253, ci: [0.232, 0.27], n: 10}
+      - {cell: "target_down tracking error", condition: "target_down", metric: "mean:tracking_error", claimed: 0.314, ci: [0.3, 0.328], n: 10}
+      - {cell: "target_fast_random tracking error", condition: "target_fast_random", metric: "mean:tracking_error", claimed: 0.391, ci: [0.302, 0.507], n: 10}
+      - {cell: "target_slow_random tracking error", condition: "target_slow_random", metric: "mean:tracking_error", claimed: 0.541, ci: [0.495, 0.608], n: 10}
+      - {cell: "target_up_random tracking error", condition: "target_up_random", metric: "mean:tracking_error", claimed: 0.266, ci: [0.24, 0.321], n: 10}
+      - {cell: "target_down_random tracking error", condition: "target_down_random", metric: "mean:tracking_error", claimed: 0.463, ci: [0.423, 0.486], n: 10}
+
   benchmarks:
     title: "Benchmark figures (benchmarks/, one run each, checked against their targets)"
     readme: "docs/benchmarks.md"

@@ -11,15 +11,15 @@
 # directions (L1: z -3.4 / +4.9, L7: -3.6 / +7.0; layers 8-12: |z| <= 2.6).
 # `ref` is the unsteered speed in mm/step: 6 = the speed study's baseline on these 10 inits (5.98 mm/step,
 # assets/claims.yaml speed_study; this sweep's baseline cell is the same rollouts). If this sweep's baseline
-# differs by more than 5 %, set ref to it and rerun the four target_* conditions (their rollout ids change with
+# differs by more than 5 %, set ref to it and rerun the eight target_* conditions (their rollout ids change with
 # the spec; the other cells are kept).
 #
 # Cells (rollouts): baseline 10, prompts 20, direction 6 alphas x 10 = 60, its matched random directions
 # (10 draws paired with the 10 inits) 60, controller on the direction at 1.3x and 0.7x: 20, the same
 # controller on the matched random directions (paired draws): 20; the controller at 1.1x and 0.85x with alpha
 # bounded to +-10, on the direction and on its random directions: 40. Total 230 rollouts of <= 400 steps.
-# Cost: ~36 s per 400-step rollout on one idle worker (~18 s per 200 steps); successes stop early, so
-# about 80-115 min on one worker, 45-60 min with two Ray workers on an idle 2-core box.
+# Cost (2026-12-18, AMD EPYC 2-core box, 2 Ray workers, partly loaded by tests): 230 rollouts in 53 min
+# (86.6 worker-minutes, 22.6 s per rollout: successes stop early). Results: docs/results/directions.md.
 # Run:    vlalens sweep assets/sweeps/direction_speed.yaml --out runs/direction_speed
 # Report: vlalens report runs/direction_speed  (per cell speed, Wilson success, d vs baseline and vs the
 #         matched control with bootstrap CIs and permutation p); the controller's tracking error per rollout
