@@ -93,11 +93,11 @@ def _percentile(reps, n_boot: int, level: float) -> tuple[float, float]:
 
 def permutation_p(a, b, n_resamples: int = 10000, seed: int = 0) -> float:
     """Two-sided permutation p-value of the difference of means of a and b (labels shuffled,
-    `scipy.stats.permutation_test`, seeded); NaN when either side is empty."""
+    `scipy.stats.permutation_test`, seeded); NaN when either side has fewer than two values."""
     from scipy.stats import permutation_test
 
     a, b = _clean(a), _clean(b)
-    if not len(a) or not len(b):
+    if len(a) < 2 or len(b) < 2:
         return math.nan
     res = permutation_test((a, b), lambda x, y, axis: np.mean(x, axis=axis) - np.mean(y, axis=axis),
                            vectorized=True, permutation_type="independent",

@@ -135,3 +135,18 @@ def test_default_control_matches_the_steer_kind():
     assert s.loc["neurons", "d_spd_rand"] == pytest.approx(cohens_d([1, 2, 3], [0, 1, 2]))
     assert s.loc["vector", "d_spd_rand"] == pytest.approx(cohens_d([2, 3, 4], [10, 11, 12]))
     assert math.isnan(s.loc["prompt", "d_spd_rand"]) and math.isnan(s.loc["rnd_vector", "d_spd_rand"])
+
+
+def test_permutation_p_matches_the_exact_enumeration():
+    """Two-sided p of the mean difference, checked against every one of the C(6, 3) = 20 relabellings."""
+    import itertools
+
+    from core.experiments.stats import permutation_p
+
+    a, b = [1.0, 2.0, 9.0], [0.5, 0.4, 0.3]
+    pooled, obs = a + b, np.mean(a) - np.mean(b)
+    diffs = [np.mean([pooled[i] for i in s]) - np.mean([pooled[i] for i in range(6) if i not in s])
+             for s in itertools.combinations(range(6), 3)]
+    exact = np.mean([abs(d) >= abs(obs) - 1e-12 for d in diffs])
+    assert permutation_p(a, b) == pytest.approx(exact)  # scipy enumerates when it can: exact, not sampled
+    assert math.isnan(permutation_p([1.0], b)) and math.isnan(permutation_p([], b))
