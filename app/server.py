@@ -201,8 +201,7 @@ class Dashboard(Experiments):
                 g = self._ghost_steps.get(rec["step"]) or self._ghost_steps.get(max(self._ghost_steps))
                 self.view.push(g, ghost=True)
             self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
-        feedback = getattr(live, "feedback_steers", [])
-        self.metrics.add(rec, controller=feedback[0] if feedback else None)
+        self.metrics.add(rec, controller=live.feedback_steers[0] if live.feedback_steers else None)
         if rec["step"] == 0:
             self.camera.rollout_started()
         if frame is not None:
@@ -263,7 +262,7 @@ class Dashboard(Experiments):
 
             if w.sim is None:
                 return None
-            live = getattr(w._live, "feedback_steers", [])
+            live = w._live.feedback_steers if w._live is not None else []
             run = format_spec(as_running(parse_spec(spec), live)) if "target:" in spec else spec  # α it has reached
             obs = w.observation()
             if instruction:

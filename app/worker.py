@@ -35,6 +35,7 @@ class LiveSteers:
     def __init__(self, model):
         self.model, self.spec, self._stack = model, None, ExitStack()
         self.sae_edits = []  # SaeEdit hooks recording latents, for co-activation
+        self.feedback_steers = []  # target: controllers, fed the measured speed at chunk boundaries
         self.history: list[tuple[int, str]] = []
 
     def update(self, spec: str, step: int = 0) -> bool:
@@ -47,7 +48,7 @@ class LiveSteers:
         hooks = steer_hooks(self.model, steers, record=True)  # all first: a bad spec raises here
         edits = [fn for _, fn in hooks if getattr(fn, "record", False)]  # SAE edits keep their latents
         feedback = [s for s in steers if hasattr(s, "on_chunk")]  # target: controllers
-        for new, old in zip(feedback, getattr(self, "feedback_steers", [])):
+        for new, old in zip(feedback, self.feedback_steers):
             new.carry_from(old)  # a new target for the same steer continues its controller
         self.close()
         self._stack.enter_context(self.model.hooks(hooks))
@@ -58,7 +59,7 @@ class LiveSteers:
 
     def feedback(self, step: int, eef: list) -> None:
         """Before the chunk at `step`: feedback steers (target:) set their α from the eef positions so far."""
-        for s in getattr(self, "feedback_steers", []):
+        for s in self.feedback_steers:
             s.on_chunk(step, eef)
 
     @contextmanager

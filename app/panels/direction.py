@@ -11,10 +11,9 @@ from app.panels import bars_html
 
 
 def direction_names() -> list[str]:
-    from core.analysis.directions import DIRECTION_DIRS, user_dir
+    from core.analysis.directions import saved_directions
 
-    dirs = [*DIRECTION_DIRS, user_dir()]
-    return sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.safetensors")}) or ["–"]
+    return sorted(saved_directions()) or ["–"]
 
 
 def direction_spec(name: str, layer: int, pos: str, alpha: float, target: float = 0.0, ref: float = 5.2) -> str:

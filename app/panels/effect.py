@@ -20,24 +20,22 @@ SCAN_LAYERS = 12  # the scan's last layer: the manner words act through layers 0
 
 def direction_for(metric: str) -> str | None:
     """The first saved direction built for `metric` (shipped ones first), None when there is none."""
-    from core.analysis.directions import DIRECTION_DIRS, load_direction, user_dir
+    from core.analysis.directions import load_direction, saved_directions
 
-    for d in [*DIRECTION_DIRS, user_dir()]:
-        for f in sorted(d.glob("*.safetensors")) if d.is_dir() else []:
-            try:
-                if load_direction(str(f)).metric == metric:
-                    return f.stem
-            except (ValueError, OSError, KeyError):
-                continue
+    for name, f in saved_directions().items():
+        try:
+            if load_direction(str(f)).metric == metric:
+                return name
+        except (ValueError, OSError, KeyError):
+            continue
     return None
 
 
 def scan_rows(df) -> list[tuple[str, float]]:
     """(layer, mean z·sign(α)) per scanned layer: how consistently the direction beats random ones there."""
-    import numpy as np
+    from core.analysis.direction_scan import layer_scores
 
-    score = (df["z"] * np.sign(df["alpha"])).groupby(df["layer"]).mean()
-    return [(f"L{int(l)}", float(v)) for l, v in score.items()]
+    return [(f"L{int(l)}", float(v)) for l, v in layer_scores(df).items()]
 
 
 def effect_rows(df, top: int = 10) -> list[tuple[str, float]]:

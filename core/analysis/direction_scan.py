@@ -115,11 +115,15 @@ def scan(model, d: Direction, frames, alphas=(-10, -5, 5, 10), n_random: int = 1
     return df
 
 
+def layer_scores(df):
+    """Per layer, the mean over the scanned alphas of z·sign(α): how consistently the direction beats its
+    random directions the α's way (a Series indexed by layer)."""
+    return (df["z"] * np.sign(df["alpha"])).groupby(df["layer"]).mean()
+
+
 def best_layer(df) -> int:
-    """The layer whose direction beats its random directions most consistently: the largest mean z·sign(α)
-    over the scanned alphas (a direction that moves the metric the α's way in both signs)."""
-    score = (df["z"] * np.sign(df["alpha"])).groupby(df["layer"]).mean()
-    return int(score.idxmax())
+    """The layer whose direction beats its random directions most consistently (the largest layer_scores)."""
+    return int(layer_scores(df).idxmax())
 
 
 def plot_scan(df, path: str | Path) -> Path:

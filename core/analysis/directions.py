@@ -83,6 +83,16 @@ def _ranges(layers) -> str:
 
 # ----- files -----------------------------------------------------------------------------------
 
+def saved_directions() -> dict[str, Path]:
+    """name -> file of every saved direction (assets/directions/ first, then the user dir; a name found in
+    both is the shipped one, as resolve_direction finds it)."""
+    out: dict[str, Path] = {}
+    for d in [*DIRECTION_DIRS, user_dir()]:
+        for f in sorted(d.glob("*.safetensors")) if d.is_dir() else []:
+            out.setdefault(f.stem, f)
+    return out
+
+
 def resolve_direction(name_or_path: str) -> Path:
     """A *.safetensors path, or a name under assets/directions/ or the user dir."""
     p = Path(name_or_path)
@@ -92,7 +102,7 @@ def resolve_direction(name_or_path: str) -> Path:
     for d in dirs:
         if (d / f"{name_or_path}.safetensors").exists():
             return allowed_path(d / f"{name_or_path}.safetensors", "direction file")
-    known = sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.safetensors")})
+    known = sorted(saved_directions())
     raise FileNotFoundError(f"direction {name_or_path!r} not found in {[str(d) for d in dirs]}; known: {known}; "
                             f"build one with `vlalens direction build --name NAME`")
 

@@ -100,6 +100,12 @@ def token_grid(model, obs: dict, camera: str) -> int:
     return g
 
 
+def _image(obs: dict, camera: str) -> torch.Tensor:
+    """The camera's image of an observation as float [1, 3, H, W]."""
+    img = torch.as_tensor(obs[camera]).float()
+    return img[None] if img.ndim == 3 else img
+
+
 def _cells(size: int, g: int) -> list[tuple[int, int]]:
     edges = np.linspace(0, size, g + 1).round().astype(int)
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
@@ -156,8 +162,7 @@ def frame_saliency(model, obs: dict, metric, methods=METHODS, camera: str | None
     methods = check_methods(methods)
     camera = camera_of(model, camera)
     fn = metric_of(metric)
-    img = torch.as_tensor(obs[camera]).float()
-    img = img[None] if img.ndim == 3 else img
+    img = _image(obs, camera)
     obs = {**obs, camera: img}
     g = token_grid(model, obs, camera)
     base = baseline_image(img, baseline)
@@ -202,8 +207,7 @@ def deletion(model, frames: list[dict], maps: list[FrameSaliency], metric, ks=(1
     top = {m: np.zeros((len(frames), len(ks))) for m in methods}
     rand = np.zeros((len(frames), len(ks), draws))
     for i, (obs, sal) in enumerate(zip(frames, maps)):
-        img = torch.as_tensor(obs[sal.camera]).float()
-        img = img[None] if img.ndim == 3 else img
+        img = _image(obs, sal.camera)
         g = next(iter(sal.maps.values())).shape[0]
         if max(ks) > g * g:
             raise ValueError(f"deletion k={max(ks)}: the grid has only {g * g} cells")

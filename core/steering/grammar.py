@@ -123,6 +123,14 @@ def split_alpha(body: str, where: str) -> tuple[str, str]:
     return head, alpha
 
 
+def split_seed(tail: str, where: str, example: str) -> tuple[str, str]:
+    """'α#seed' (what follows the '@' of a random control) -> (α text, seed text)."""
+    alpha, sep, seed = tail.partition("#")
+    if not sep:
+        raise SpecError(f"{where!r} needs '#seed', e.g. {example}")
+    return alpha, seed
+
+
 def format_options(window: Window, extra: list[str] = ()) -> str:
     items = []
     if window.pos != "all":

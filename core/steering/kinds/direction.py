@@ -101,17 +101,17 @@ class DirectionSteer(Steer):
         return direction_hooks(self, model)
 
 
-def validate_direction(steer, model) -> None:
-    """A direction-shaped steer (this kind or its random control: alpha, layer, at, window, vector(model))."""
+def validate_direction(steer, model):
+    """A direction-shaped steer (this kind or its random control: alpha, layer, at, window, vector(model)):
+    raises on a bad one, else returns its vector."""
     if not math.isfinite(steer.alpha):
         raise SpecError(f"alpha {steer.alpha} must be finite")
-    steer.vector(model)
+    return steer.vector(model)
 
 
 def direction_hooks(steer, model) -> list:
     """The one hook of a direction-shaped steer: α·v added at its layer's hook point and positions."""
     from core.models.hooks import hook_name
 
-    validate_direction(steer, model)
-    edit = steer.alpha * steer.vector(model).float()
+    edit = steer.alpha * validate_direction(steer, model).float()
     return [(hook_name("vlm", steer.layer, steer.at), direction_edit(model, edit, steer.window))]

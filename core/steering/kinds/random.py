@@ -19,7 +19,8 @@ from typing import ClassVar
 import numpy as np
 
 from core.steering.grammar import (NeuronRef, SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
-                                   parse_range, parse_signed_layer, parse_window, split_alpha, split_options)
+                                   parse_range, parse_signed_layer, parse_window, split_alpha, split_options,
+                                   split_seed)
 from core.steering.kinds.neuron import NeuronSteer
 from core.steering.registry import Steer, register_steer
 
@@ -47,9 +48,7 @@ class RandomSteer(Steer):
     def parse(cls, word: str, body: str, text: str) -> RandomSteer:
         body, opts = split_options(body, text, {"pos", "steps", "op"})
         head, tail = split_alpha(body, text)
-        alpha, sep, seed = tail.partition("#")
-        if not sep:
-            raise SpecError(f"{text!r} needs '#seed', e.g. random:5@5#0")
+        alpha, seed = split_seed(tail, text, "random:5@5#0")
         op = opts.get("op", "clamp")
         if op not in ("clamp", "add"):
             raise SpecError(f"op={op!r} in {text!r}: expected 'clamp' or 'add'")

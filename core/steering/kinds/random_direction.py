@@ -13,13 +13,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
-from core.steering.grammar import (SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
-                                   split_alpha, split_options)
 from core.analysis.directions import COVS
+from core.steering.grammar import (SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
+                                   split_alpha, split_options, split_seed)
 from core.steering.kinds.direction import (DirectionSteer, direction_hooks, parse_direction_options, parse_layer_target,
                                           validate_direction)
 from core.steering.registry import Steer, register_steer
-
 
 
 @register_steer
@@ -43,9 +42,7 @@ class RandomDirectionSteer(Steer):
     def parse(cls, word: str, body: str, text: str) -> RandomDirectionSteer:
         body, opts = split_options(body, text, {"pos", "steps", "at", "cov"})
         head, tail = split_alpha(body, text)
-        alpha, sep, seed = tail.partition("#")
-        if not sep:
-            raise SpecError(f"{text!r} needs '#seed', e.g. {cls.example}")
+        alpha, seed = split_seed(tail, text, cls.example)
         layer, name = parse_layer_target(head, text, "~", cls.example)
         cov = opts.get("cov", "iso")
         if cov not in COVS:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 from typing import ClassVar
 
 from core.steering.grammar import (SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
-                                   parse_window, split_alpha, split_options)
+                                   parse_window, split_alpha, split_options, split_seed)
 from core.steering.kinds.sae import SaeSteer
 from core.steering.registry import Steer, register_steer
 
@@ -45,9 +45,7 @@ class RandomVectorSteer(Steer):
     def parse(cls, word: str, body: str, text: str) -> RandomVectorSteer:
         body, opts = split_options(body, text, {"pos", "steps", "err", "sae"})
         head, tail = split_alpha(body, text)
-        alpha, sep, seed = tail.partition("#")
-        if not sep:
-            raise SpecError(f"{text!r} needs '#seed', e.g. {cls.example}")
+        alpha, seed = split_seed(tail, text, cls.example)
         layer, _, target = head.partition(":")
         if not (layer[:1] == "L" and layer[1:].isdigit() and target.startswith("~") and len(target) > 1):
             raise SpecError(f"{text!r}: expected random-vector:L<layer>:~<vector>@alpha#seed or "

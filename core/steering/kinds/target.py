@@ -136,12 +136,15 @@ class TargetSteer(Steer):
     def alpha_now(self) -> float:
         return self.state.alpha
 
+    def controls_same(self, other) -> bool:
+        """Whether `other` is a target: steer controlling the same inner steer as this one, up to its α."""
+        return type(other) is type(self) and other.inner.with_alpha(0.0) == self.inner.with_alpha(0.0)
+
     def carry_from(self, old: TargetSteer) -> bool:
         """Continue `old`'s controller (its α and measurement window) when this steer controls the same
         inner steer, up to its α, after a new target or gain: a live target change moves the goal, it does
         not restart the controller. Call after hooks(); returns whether it carried."""
-        same = type(old) is type(self) and old.inner.with_alpha(0.0) == self.inner.with_alpha(0.0)
-        if not same or old.state.model is None or self.state.model is None:
+        if not self.controls_same(old) or old.state.model is None or self.state.model is None:
             return False
         a = float(np.clip(old.state.alpha, -self.bound, self.bound))
         self.state.alpha, self.state.last, self.state.chunks = a, old.state.last, list(old.state.chunks)
@@ -174,8 +177,7 @@ def as_running(steers: list, controllers: list) -> list:
     out = []
     for s in steers:
         if isinstance(s, TargetSteer):
-            key = s.inner.with_alpha(0.0)
-            live = next((c for c in controllers if isinstance(c, TargetSteer) and c.inner.with_alpha(0.0) == key), None)
+            live = next((c for c in controllers if s.controls_same(c)), None)
             s = s.inner.with_alpha(live.alpha_now if live is not None else s.inner.alpha)
         out.append(s)
     return out
