@@ -11,7 +11,7 @@ import html
 
 from app.panels import bars_html, stacked_html
 from core.analysis.contrasts import CONTRASTS
-from core.experiments.figures_inputs import KIND_COLOURS
+from core.experiments.figures_analysis import KIND_COLOURS
 
 NOTHING = "–"
 SCAN_ALPHA = 5.0  # the scan's ±α and the α of the added steer (the study's fixed α at the text positions)

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from core.experiments.figures_analysis import BLUE, GREEN, GREY, RED
 from core.paths import REPO
 
 DATA = REPO / "docs" / "results" / "data"
-BLUE, GREY, RED, GREEN = "#1f77b4", "#555555", "#d62728", "#2ca02c"
 
 
 # ----- summaries: one row per (condition, α) with the columns report.summarize gives ----------------------
@@ -235,68 +235,6 @@ def speed_vs_alpha(s, title: str):
     return fig
 
 
-def density(rows: list[dict], title: str = "Semantic density per layer, with its null"):
-    if not rows:
-        return None
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 3.2))
-    x = [r["layer"] for r in rows]
-    for key, color in (("lexical", BLUE), ("embedding", GREEN)):
-        ax.plot(x, [100 * r[key] for r in rows], marker="o", ms=3, color=color, label=key)
-        ax.plot(x, [100 * r[f"{key}_null"] for r in rows], ls="--", color=color, alpha=0.6, label=f"{key} null")
-    ax.set(xlabel="layer", ylabel="% of value vectors coherent", title=title)
-    ax.legend(frameon=False, fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
-def attribution_layers(data: dict) -> dict:
-    """Compact form of an attribution JSON: Σ|attribution| of the neurons per layer, plus the check."""
-    if "layers" in data:
-        return data
-    per: dict[int, float] = {}
-    for r in data["rows"]:
-        if r["kind"] == "neuron" and r["attribution"] is not None:
-            per[r["layer"]] = per.get(r["layer"], 0.0) + abs(r["attribution"])
-    keep = ("metric", "contrast", "n_frames", "metric_pos", "metric_neg", "frames_from")
-    return dict(kind="attribution", meta={k: v for k, v in data["meta"].items() if k in keep},
-                layers=[dict(layer=k, abs_attribution=round(v, 6)) for k, v in sorted(per.items())],
-                check=data.get("check"))
-
-
-def attribution(data: dict):
-    """Where the manner word's effect runs (Σ|attribution| per layer) and how well the linear estimate
-    matches real patching (the check), side by side."""
-    data = attribution_layers(data)
-    if not data["layers"]:
-        return None
-    plt = _plt()
-    check = data.get("check")
-    fig, axes = plt.subplots(1, 2 if check else 1, figsize=(9 if check else 5.6, 3.3), squeeze=False)
-    ax = axes[0][0]
-    ax.bar([r["layer"] for r in data["layers"]], [r["abs_attribution"] for r in data["layers"]], color=BLUE)
-    m = data["meta"]
-    ax.set(xlabel="layer", ylabel="Σ |attribution| of its neurons")
-    ax.set_title(f"where the contrast's effect on {m.get('metric')} runs ({m.get('n_frames')} frames)", fontsize=9)
-    if check:
-        ax = axes[0][1]
-        pts = check["rows"]
-        for top, color, lab in ((True, BLUE, "top by attribution"), (False, GREY, "random")):
-            p = [r for r in pts if r["top"] == top]
-            ax.scatter([r["estimate"] for r in p], [r["actual"] for r in p], s=12, color=color, label=lab)
-        lim = max(max(abs(r["estimate"]), abs(r["actual"])) for r in pts) * 1.1
-        ax.plot([-lim, lim], [-lim, lim], color=GREY, lw=0.8, ls="--")
-        from matplotlib.ticker import MaxNLocator
-
-        ax.xaxis.set_major_locator(MaxNLocator(5))
-        ax.set(xlabel="linear estimate", ylabel="real patching")
-        ax.set_title(f"{check['n_neurons']} neurons × {check['n_frames']} frames: Pearson {check['pearson']:.3f}, "
-                     f"Spearman {check['spearman']:.3f}", fontsize=9)
-        ax.legend(frameon=False, fontsize=7)
-    fig.tight_layout()
-    return fig
-
-
 # Panels of the dashboard screenshot (assets/screenshots/dashboard.png, 1400 x 900, `make screenshot`):
 # number, label, (x0, y0, x1, y1) in pixels. docs/dashboard.md explains each number.
 PANELS = [(1, "Run", (10, 64, 324, 236)), (2, "Steering", (10, 240, 324, 742)), (3, "Task; Replay, sweep, export",
@@ -387,13 +325,9 @@ def _load_json(path: Path):
 
 def _json_figure(kind: str, data):
     """(compact data, figure or None, file stem) of one JSON source."""
-    from core.experiments import figures_inputs as inputs
+    from core.experiments import figures_analysis
 
-    if kind in ("tokens", "saliency"):
-        return getattr(inputs, f"{kind}_figure")(data, _plt())
-    compact = data if kind == "density" else attribution_layers(data)
-    stem = "density" if kind == "density" else f"attribution_{compact['meta'].get('metric', 'metric')}"
-    return compact, density(data) if kind == "density" else attribution(compact), stem
+    return getattr(figures_analysis, f"{kind}_figure")(data, _plt())
 
 
 def build_figures(sources: list[str] | None = None, out: str | Path = "docs/img", data_out: str | Path | None = None,
