@@ -104,15 +104,21 @@ def with_task(obs: dict, text: str) -> dict:
 
 # ----- the differentiable chunk (model.action_chunk) ------------------------------------------
 
-class Tap:
-    """Hook fn recording an activation and adding a zero leaf to it, so autograd yields ∂m/∂act."""
+def valid_tokens(act, ctx) -> torch.Tensor | None:
+    """[T] the valid tokens of one fire (row 0), None where the point has no pad mask (the expert)."""
+    return ctx.pad_mask[0].bool() if ctx.pad_mask is not None else None
 
-    def __init__(self, grad: bool = True):
-        self.grad, self.acts, self.leaves, self.masks = grad, [], [], []
+
+class Tap:
+    """Hook fn recording an activation and adding a zero leaf to it, so autograd yields ∂m/∂act; `mask(act,
+    ctx)` gives each fire's tokens to keep (default: the valid ones)."""
+
+    def __init__(self, grad: bool = True, mask: Callable = valid_tokens):
+        self.grad, self.mask_of, self.acts, self.leaves, self.masks = grad, mask, [], [], []
 
     def __call__(self, act, ctx):
         self.acts.append(act.detach()[0])
-        self.masks.append(ctx.pad_mask[0].bool() if ctx.pad_mask is not None else None)
+        self.masks.append(self.mask_of(act, ctx))
         if not self.grad:
             return None
         leaf = torch.zeros_like(act, requires_grad=True)
@@ -123,14 +129,15 @@ class Tap:
         return None if any(m is None for m in self.masks) else torch.cat(self.masks)
 
 
-def metric_pass(model, obs, metric, noise, names) -> tuple[float, dict]:
-    """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], valid mask [T]).
+def metric_pass(model, obs, metric, noise, names, mask: Callable = valid_tokens) -> tuple[float, dict]:
+    """metric value and, per hook point, (activation [T, d], ∂m/∂activation [T, d], mask [T]): `mask(act,
+    ctx)` per fire, by default the valid tokens.
 
     A point that fires more than once is read over all its fires, concatenated along the tokens: a
     decoder's later passes (LlamaVLA: one per further action token) hold further positions; a prefix
     that is recomputed (SmolVLA with use_cache off) repeats equal activations, whose gradients then add
     up in every sum over positions."""
-    taps = {n: Tap() for n in names}
+    taps = {n: Tap(mask=mask) for n in names}
     with torch.enable_grad(), model.hooks(list(taps.items()), editing=False):
         m = metric(model.action_chunk(obs, noise))
         leaves = [leaf for t in taps.values() for leaf in t.leaves]

@@ -6,9 +6,10 @@ core/analysis/direction_explain.py).
     v_l (grad) = mean over frames of  Σ_t ∂m/∂R_l[t]  on the plain instruction, rescaled to ‖v_l (caa)‖
 
 R_l is the residual at `vlm.L{l}.resid_pre` and t runs over the valid prefix tokens of the chosen positions
-("all", "text", "image", "state": named by the model's prefix_layout()). The contrast (+, −) comes from the
-metric's row of core.analysis.contrasts; "+" is the side that raises the metric, so +α·v pushes it up for
-both methods. Both are saved at the contrast's own size, so α = 1 is about as large an edit as the prompt
+("all", "text", "image", "state": named by the model's prefix_layout()); for grad, over every pass of the
+chunk that a steer at those positions edits (LlamaVLA: also its decoding passes' one token each, under "all").
+The contrast (+, −) comes from the metric's row of core.analysis.contrasts; "+" is the side that raises the
+metric, so +α·v pushes it up for both methods. Both are saved at the contrast's own size, so α = 1 is about as large an edit as the prompt
 difference, whatever the method: `dir:L6:v=NAME@10` means ten times that.
 
 A direction file is NAME.safetensors (tensors "L{l}" [d_model], and "pc.L{l}" [k, d_model]: the top
@@ -28,6 +29,7 @@ import numpy as np
 import torch
 
 from core.files import LoadError, check_safetensors, read_json
+from core.hashes import policy_sha256, sha256_file
 from core.models.hooks import chunk_noise, hook_name
 from core.paths import ASSETS, allowed_path, cache_dir
 
@@ -113,8 +115,6 @@ def save_direction(d: Direction, name_or_path: str | Path) -> Path:
 
     from safetensors.torch import save_file
 
-    from core.experiments.provenance import sha256_file
-
     p = Path(name_or_path)
     if p.suffix != ".safetensors":
         p = user_dir() / f"{name_or_path}.safetensors"
@@ -138,8 +138,6 @@ def save_direction(d: Direction, name_or_path: str | Path) -> Path:
 def load_direction(name_or_path: str) -> Direction:
     """LoadError naming the file when it is corrupt or its JSON does not belong to it."""
     from safetensors import safe_open
-
-    from core.experiments.provenance import sha256_file
 
     p = resolve_direction(name_or_path)
     check_safetensors(p, "direction file")
@@ -237,25 +235,16 @@ def _resid(model, obs, names, positions):
 
 
 def _grads(model, obs, fn, noise, names, positions) -> tuple[float, dict]:
-    """metric and {name: Σ over `positions` of ∂m/∂R [d]} on one frame (one backward pass for all layers)."""
-    leaves: dict[str, list] = {n: [] for n in names}
-    masks = {}
+    """metric and {name: Σ over `positions` of ∂m/∂R [d]} on one frame (one backward pass for all layers),
+    over every fire of each point (LlamaVLA: the prefix pass, then one pass per further action token), as a
+    steer at those positions edits them."""
+    from core.analysis.attribution import metric_pass
 
-    def tap(act, ctx):
-        leaf = torch.zeros_like(act, requires_grad=True)
-        leaves[ctx.name].append(leaf)
-        masks[ctx.name] = position_mask(model, positions, act.shape[1], ctx.pad_mask)[0]
-        return act + leaf
+    def keep(act, ctx):
+        return position_mask(model, positions, act.shape[1], ctx.pad_mask)[0]
 
-    with torch.enable_grad(), model.hooks([(n, tap) for n in names], editing=False):
-        m = fn(model.action_chunk(obs, noise))
-        flat = [leaf for n in names for leaf in leaves[n]]
-        grads = iter(torch.autograd.grad(m, flat, allow_unused=True))
-    out = {}
-    for n in names:
-        g = sum((gi if gi is not None else torch.zeros_like(leaf)) for leaf, gi in ((x, next(grads)) for x in leaves[n]))
-        out[n] = g[0][masks[n]].float().sum(0)
-    return float(m.detach()), out
+    m, taps = metric_pass(model, obs, fn, noise, names, mask=keep)
+    return m, {n: g[mask].sum(0) for n, (_, g, mask) in taps.items()}
 
 
 def build_direction(model, frames, metric: str = "speed", method: str = "caa", contrast=None, layers=None,
@@ -310,10 +299,7 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
         _, s, vh = torch.linalg.svd(x, full_matrices=False)
         k = min(n_pcs, len(s))
         pcs[l] = (s[:k, None] / max(len(x) - 1, 1) ** 0.5 * vh[:k]).float()
-    from core.experiments.provenance import policy_weights, sha256_file
-
-    w = policy_weights(model)
-    meta.update(model=model.info.name, policy_sha256=sha256_file(w) if w is not None and w.exists() else "",
+    meta.update(model=model.info.name, policy_sha256=policy_sha256(model),
                 wall_s=round(time.perf_counter() - t0, 1), noise_seed=noise_seed)
     if method == "caa":
         meta.pop("cos_caa"), meta.pop("grad_norm")

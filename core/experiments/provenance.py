@@ -6,36 +6,22 @@ closed-loop rollout is bit-identical only when all of these match (see README, "
                                   sae_lens_version, mujoco_version, torch_threads, cpu_model}
 
 sae_sha256 / vector_sha256 are "" when no steer uses an SAE / a vector; several SAE steers give the
-hashes joined with ";" in spec order. Hashes are cached per (path, mtime, size): a sweep hashes each
-file once per worker, not once per row.
+hashes joined with ";" in spec order. The hashes are core.hashes' (cached per file version), the ones a
+direction file records too.
 """
 
 from __future__ import annotations
 
-import hashlib
 from functools import lru_cache
 from pathlib import Path
+
+from core.hashes import policy_sha256, sha256_file
 
 FIELDS = ("policy_sha256", "sae_sha256", "vector_sha256", "torch_version", "lerobot_version", "sae_lens_version",
           "mujoco_version", "torch_threads", "cpu_model")
 # Fields that must agree for two results to be comparable bit for bit (the report warns on a mix).
 PACKAGES = {"torch_version": "torch", "lerobot_version": "lerobot", "sae_lens_version": "sae-lens",
             "mujoco_version": "mujoco"}
-
-
-@lru_cache(maxsize=64)
-def _sha256_cached(path: str, mtime_ns: int, size: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def sha256_file(path: str | Path) -> str:
-    """SHA-256 of a file, recomputed only when its mtime or size changes."""
-    st = Path(path).stat()
-    return _sha256_cached(str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
 
 
 @lru_cache(maxsize=1)
@@ -65,14 +51,6 @@ def versions() -> dict[str, str]:
     return out
 
 
-def policy_weights(model) -> Path | None:
-    """The weights file the model was loaded from (`info.weights_file`, set by core.models.load_model: the
-    assembled embedded checkpoint, whose dir name carries the hash of assets/embedded, a checkpoint dir's
-    model.safetensors, or the hub cache's copy); None for a model built in memory."""
-    w = getattr(getattr(model, "info", None), "weights_file", "")
-    return Path(w) if w else None
-
-
 def steer_files(steers) -> tuple[list[Path], list[Path]]:
     """(SAE weight files, vector files) the steers of a spec read (`Steer.files`), in spec order."""
     from core.steering.spec import as_steers
@@ -94,8 +72,7 @@ def provenance(model, steers=(), threads: int | None = None) -> dict[str, str]:
 
     out = dict.fromkeys(FIELDS, "")
     try:
-        w = policy_weights(model)
-        out["policy_sha256"] = sha256_file(w) if w is not None and w.exists() else ""
+        out["policy_sha256"] = policy_sha256(model)
     except (OSError, RuntimeError, ValueError):
         pass
     try:

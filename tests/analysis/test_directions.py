@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
 from core.analysis import direction_scan as S, directions as D
+from core.analysis.attribution import metric_fn, task_of, with_task
+from core.analysis.contrasts import base_instruction
 from core.files import LoadError
+from core.models.hooks import chunk_noise
+from core.steering import apply_steers
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +48,9 @@ def test_build_both_methods(tiny_model, built):
         D.build_direction(tiny_model, [], positions="middle")
 
 
-def test_saved_direction_round_trips_with_provenance(built, tmp_path):
+def test_saved_direction_round_trips_with_provenance(tiny_model, built, tmp_path):
+    from core.experiments.provenance import provenance
+
     d = built["grad"]
     p = D.save_direction(d, tmp_path / "g.safetensors")
     info = json.loads(p.with_suffix(".json").read_text())
@@ -51,6 +58,7 @@ def test_saved_direction_round_trips_with_provenance(built, tmp_path):
                 "tensors_sha256"):
         assert key in info
     assert info["meta"]["policy_sha256"] and info["frames"]["source"] == "synthetic"
+    assert info["meta"]["policy_sha256"] == provenance(tiny_model)["policy_sha256"]  # as a results row hashes it
     back = D.load_direction(str(p))
     assert back.layers == d.layers and all(torch.equal(back.vector(l), d.vector(l)) for l in d.layers)
     assert all(torch.equal(back.pcs[l], d.pcs[l]) for l in d.layers)
@@ -70,18 +78,80 @@ def test_saved_direction_round_trips_with_provenance(built, tmp_path):
         D.load_direction("nope")
 
 
-def test_scan_rows_and_random_draws(tiny_model, built, frames):
+def test_scan_rows_and_random_draws(tiny_model, built, frames, tmp_path):
     d = built["caa"]
     df = S.scan(tiny_model, d, frames[:1], alphas=(-4, 4), n_random=3)
     assert len(df) == 2 * len(d.layers) and set(df.columns) >= {"layer", "alpha", "effect", "ratio", "rand_mean",
                                                                 "rand_sd", "z"}
     assert df["rand_sd"].gt(0).all() and df["z"].notna().all()
     assert S.best_layer(df) in d.layers
-    # row j of the scan's random directions is draw j of random-dir: the same vector
-    a = D.random_direction(d, d.layers[0], 2)
-    assert torch.equal(a, D.random_direction(d, d.layers[0], 2)) and not torch.equal(a, D.random_direction(d, d.layers[0], 1))
+    # the scan's random directions are draws 0..2 of random-dir: their effects, each run as that steer alone
+    p = D.save_direction(d, tmp_path / "caa.safetensors")
+    fn, noise = metric_fn("speed"), chunk_noise(tiny_model, 0)
+    plain = with_task(frames[0], base_instruction(task_of(frames[0])))
+
+    def speed(spec):
+        with torch.no_grad(), apply_steers(tiny_model, spec):
+            return float(fn(torch.as_tensor(np.asarray(tiny_model.predict_chunk(plain, noise=noise)))))
+
+    m0 = speed(None)
+    for l in d.layers:
+        effects = [speed(f"random-dir:L{l}:~{p}@4#{j}[pos=text]") - m0 for j in range(3)]
+        row = df[(df["layer"] == l) & (df["alpha"] == 4)].iloc[0]
+        tol = 1e-3 * max(map(abs, effects))  # batched vs one at a time: other GEMM shapes
+        assert row["rand_mean"] == pytest.approx(np.mean(effects), abs=tol)
+        assert row["rand_sd"] == pytest.approx(np.std(effects, ddof=1), abs=tol)
+    draws = [D.random_direction(d, d.layers[0], j) for j in range(2)]
+    assert not torch.equal(draws[0], draws[1]) and float(draws[0].norm()) == pytest.approx(d.norm(d.layers[0]), rel=1e-5)
     with pytest.raises(ValueError, match="n_random=1"):
         S.scan(tiny_model, d, frames, n_random=1)
+
+
+def test_caa_is_the_mean_prompt_difference_by_hand():
+    """v_l = mean over frames of (mean over the positions of R_l under "quickly …") − (the same under "slowly …"),
+    read here with run_with_cache: "+" is the first prompt of the contrast, and the means are per prompt (the
+    two prompts differ in length by a byte on LlamaVLA's byte tokens)."""
+    from core.models.llama_vla.model import tiny_llama_vla
+
+    m = tiny_llama_vla()
+    frames = [m.example_observation("pick up the soup", seed=0), m.example_observation("open the drawer", seed=1)]
+    layout = m.prefix_layout  # read after a prefix pass: the text slice is the prompt's
+
+    def mean_resid(obs, text, l, pos):
+        name = f"vlm.L{l}.resid_pre"
+        with m.run_with_cache([name]) as cache:
+            m.run_prefix({**obs, "task": text})
+        r = cache[name][0][0]  # one prompt, no padding: every row is valid
+        return (r if pos == "all" else r[layout()["text"]]).mean(0)
+
+    for pos in ("text", "all"):
+        d = D.build_direction(m, frames, contrast=("quickly {t}", "slowly {t}"), layers=[1, 2], positions=pos)
+        for l in (1, 2):
+            want = sum(mean_resid(o, f"quickly {o['task']}", l, pos) - mean_resid(o, f"slowly {o['task']}", l, pos)
+                       for o in frames) / len(frames)
+            torch.testing.assert_close(d.vector(l), want, atol=1e-6, rtol=1e-5)
+
+
+def test_grad_build_on_a_llama_vla_reads_every_decoding_pass(tmp_path):
+    """LlamaVLA's hooks fire once per decoding pass; the gradient direction sums ∂m/∂R over the positions of every
+    pass that a steer at those positions edits. Oracle: the metric's slope along v under that very steer,
+    by central differences, is grad_norm · ‖v‖ (v = g/‖g‖ · ‖v_caa‖, so dm/dα = g·v)."""
+    from core.models.llama_vla.model import tiny_llama_vla
+
+    m = tiny_llama_vla()
+    obs = m.example_observation()
+    fn = metric_fn("speed")
+    plain = with_task(obs, base_instruction(task_of(obs)))
+    for pos in ("all", "text"):  # "all" holds the decoding passes' tokens too, "text" the prefix pass's only
+        d = D.build_direction(m, [obs], method="grad", layers=[1, 2], positions=pos)
+        p = D.save_direction(d, tmp_path / f"grad_{pos}.safetensors")
+        for l in (1, 2):
+            def speed(alpha):
+                with torch.no_grad(), apply_steers(m, f"dir:L{l}:v={p}@{alpha}[pos={pos}]"):
+                    return float(fn(m.action_chunk(plain)))
+
+            slope = (speed(0.1) - speed(-0.1)) / 0.2
+            assert slope == pytest.approx(d.meta["grad_norm"][str(l)] * d.norm(l), rel=1e-2), (pos, l)
 
 
 def test_explain(tiny_model, built):

@@ -8,6 +8,11 @@ import time
 from browser_helpers import ARTIFACTS, _apply, _text, _url_spec, _wait
 
 
+def _layers(text: str) -> set[int]:
+    """The layers a panel names as L<n>, whole words only ("L1" is not read out of "L10")."""
+    return {int(n) for n in re.findall(r"\bL(\d+)\b", text)}
+
+
 def test_vocabulary_search_and_one_click_add_with_sign(page, dashboard):
     _apply(page, dashboard, "none")
     page.get_by_text("Vocabulary", exact=True).first.click()  # the Analyse rail: one click opens its column
@@ -50,7 +55,7 @@ def test_token_split_at_this_frame(page, dashboard):
     text = page.locator("#vlalens-tokens").inner_text()
     # The embedded policy's manner word runs through the text tokens (docs/results/inputs.md).
     assert re.search(r"speed: [\d.]+ % through text tokens, 90 % of it in layers 0–\d+", text), text[:300]
-    assert all(f"L{l}" in text for l in dashboard.model.info.steerable_vlm_layers[:8])
+    assert set(dashboard.model.info.steerable_vlm_layers[:8]) <= _layers(text), text[:300]
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard_tokens.png"))
 
@@ -64,7 +69,7 @@ def test_direction_scan_at_this_frame_adds_the_best_layer(page, dashboard):
     wall = time.perf_counter() - t0
     text = page.locator("#vlalens-scan").inner_text()
     best = int(re.search(r"best L(\d+)", text).group(1))
-    assert "fast_slow" in text and all(f"L{l}" in text for l in range(13)), text[:400]
+    assert "fast_slow" in text and set(range(13)) <= _layers(text), text[:400]
     print(f"\ndirection scan at one frame: {wall:.1f} s click -> bars")
     page.get_by_role("button", name="add the best layer's direction").click()
     want = f"dir:L{best}:v=fast_slow@5[pos=text]"
@@ -75,6 +80,13 @@ def _target_line(page) -> tuple[float, float] | None:
     """(target ratio, α) from the live metrics' controller line, None before the controller's first chunk."""
     m = re.search(r"target ([\d.]+)× = [\d.]+ mm/step · α ([+-][\d.]+)", _text(page, "#vlalens-target"))
     return (float(m.group(1)), float(m.group(2))) if m else None
+
+
+def _target_alpha(page) -> float:
+    """The controller line's α; a failure naming what the page shows when the line is not there."""
+    line = _target_line(page)
+    assert line is not None, f"no controller line under the live metrics (got {_text(page, '#vlalens-target')!r})"
+    return line[1]
 
 
 def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
@@ -97,9 +109,9 @@ def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
         _wait(lambda: _url_spec(page) == new, 60, "the steering re-aimed", got=lambda: _url_spec(page))
         _wait(lambda: (_target_line(page) or (0, 0))[0] == 0.3, 60, "the new target under the live metrics",
               got=lambda: _text(page, "#vlalens-target"))
-        carried = _target_line(page)[1]
+        carried = _target_alpha(page)
         assert carried > 0, "the controller restarted at its start α instead of keeping the one it reached"
-        _wait(lambda: _target_line(page)[1] < carried, 120, "α turning toward the slower target",
+        _wait(lambda: (_target_line(page) or (0, carried))[1] < carried, 120, "α turning toward the slower target",
               got=lambda: _text(page, "#vlalens-target"))
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "dashboard_target.png"))

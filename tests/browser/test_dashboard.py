@@ -26,7 +26,8 @@ def test_page_loads_and_3d_canvas_is_drawn(page, dashboard):
 def test_every_spec_kind_typed_and_applied(page, dashboard):
     for spec in ["clamp:L25:1187-@10", "add:L19:1207@-3[steps=0-20]", "random:5/L21-26@5#3",
                  'prompt:"move fast, "', "sae:L16:F345@8", "sae:L16:v=open_close@8", "concept:fast/3@10",
-                 "random-vector:L16:~open_close@8#2", "clamp:L25:1187@5;sae:L16:F3@8"]:
+                 "random-vector:L16:~open_close@8#2", "dir:L2:v=fast_slow@-5[pos=text]",
+                 "random-dir:L2:~fast_slow@-5#3[pos=text]", "clamp:L25:1187@5;sae:L16:F3@8"]:
         _apply(page, dashboard, spec)
     # The SAE vector case shows its vector in the dropdown and the mode, not an empty field.
     _apply(page, dashboard, "sae:L16:v=open_close@8")

@@ -131,7 +131,7 @@ def test_a_train_embedded_out_dir_loads_as_a_model(tmp_path, embedded_model):
     like the default (the same content hash gives the same assembled checkpoint)."""
     import shutil
 
-    from core.experiments.provenance import policy_weights
+    from core.hashes import policy_weights
     from core.models import checkpoint_kind, load_model
     from core.models.embedded.build import materialize
 

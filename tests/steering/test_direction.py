@@ -68,6 +68,29 @@ def test_edit_changes_only_the_chosen_layer_and_positions(embedded_model, dir_fi
                                    atol=1e-4, rtol=1e-4)
 
 
+def test_at_resid_post_adds_the_next_layers_vector(embedded_model, tmp_path):
+    """resid_post_5 is resid_pre_6, where v_6 was built: `dir:L5:…[at=resid_post]` is `dir:L6:…`, its control draws
+    v_6's norm, and at a layer whose next one the file lacks it is refused, naming both layers."""
+    from core.analysis.directions import Direction, save_direction
+    from core.steering.kinds.random_direction import RandomDirectionSteer
+
+    m = embedded_model
+    g = torch.Generator().manual_seed(0)
+    d = Direction({5: 2 * torch.randn(m.info.d_model, generator=g), 6: torch.randn(m.info.d_model, generator=g)},
+                  name="r56")
+    p = save_direction(d, tmp_path / "r56.safetensors")
+    post = f"dir:L5:v={p}@3[pos=text,at=resid_post]"
+    base, out, want = (resid(m, spec, layers=(6,))[6] for spec in (None, post, f"dir:L6:v={p}@3[pos=text]"))
+    assert not torch.allclose(want, base)
+    torch.testing.assert_close(out, want, atol=1e-4, rtol=1e-4)
+    c = parse_spec(matched_control(parse_spec(post), 2))[0]
+    assert (c.layer, c.at) == (5, "resid_post")
+    assert float(c.vector(m).norm()) == pytest.approx(d.norm(6), rel=1e-5)
+    assert torch.equal(c.vector(m), RandomDirectionSteer(6, str(p), 3, 2).vector(m))  # draw 2 of the scan's L6 row
+    with pytest.raises(SpecError, match=r"at=resid_post of layer 6 adds v_7 .* has no layer 7: it holds layers 5..6"):
+        parse_spec(f"dir:L6:v={p}@3[at=resid_post]")[0].validate(m)
+
+
 def test_control_matches_the_steer_in_layer_positions_and_norm(embedded_model, dir_file):
     from core.analysis.directions import load_direction
 

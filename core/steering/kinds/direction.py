@@ -4,8 +4,9 @@
     dir:L1:v=fast_slow@-5[pos=text]     at the instruction's tokens only (pos=all|text|image|state|last)
     dir:L6:v=fast_slow@10[steps=0-40,at=resid_post]   control steps 0..40, at the layer's output instead
 
-v is the file's vector for that layer (a direction file holds one per layer, each at the size of the
-contrast it was built from, so α = 1 is about one prompt difference). The positions come from the model's
+v is the file's vector for the residual the edit lands in (a direction file holds one per layer, built at
+resid_pre and each at the size of the contrast it was built from, so α = 1 is about one prompt difference):
+v_L at resid_pre_L, and v_{L+1} at resid_post_L, which is resid_pre_{L+1}. The positions come from the model's
 prefix_layout(), not from a fixed token count. α = 0 leaves every activation untouched. Its matched random
 control is `random-dir:` (same layer, positions, point and norm)."""
 
@@ -87,7 +88,8 @@ class DirectionSteer(Steer):
     def vector(self, model):
         from core.analysis.directions import cached_direction, check_fits
 
-        return check_fits(cached_direction(self.direction), model, self.layer)
+        d = cached_direction(self.direction)
+        return check_fits(d, model, vector_layer(self, d))
 
     def files(self) -> dict[str, list]:
         from core.analysis.directions import resolve_direction
@@ -99,6 +101,20 @@ class DirectionSteer(Steer):
 
     def hooks(self, model, record: bool = False) -> list:
         return direction_hooks(self, model)
+
+
+def vector_layer(steer, d) -> int:
+    """The layer of direction `d` whose vector a direction-shaped steer adds: its own at resid_pre, the next
+    one at resid_post (resid_post_L is resid_pre_{L+1}, where v_{L+1} was built)."""
+    if steer.at == "resid_pre":
+        return steer.layer
+    l = steer.layer + 1
+    try:
+        d.vector(l)
+    except ValueError as e:
+        raise SpecError(f"at=resid_post of layer {steer.layer} adds v_{l} (resid_post_{steer.layer} is "
+                        f"resid_pre_{l}): {e}") from None
+    return l
 
 
 def validate_direction(steer, model):

@@ -1,5 +1,6 @@
 """`random-dir:` — the matched random control for a `dir:` steer: a random direction exactly as long as the
-direction's vector at that layer, added at the same point, positions and steps, at the same α.
+vector that steer adds (v_L at resid_pre_L, v_{L+1} at resid_post_L), added at the same point, positions and
+steps, at the same α.
 
     random-dir:L6:~fast_slow@10#3              draw 3, isotropic Gaussian (cov=iso)
     random-dir:L6:~fast_slow@10#3[cov=resid]   drawn from the residual's own covariance (its top principal
@@ -17,7 +18,7 @@ from core.analysis.directions import COVS
 from core.steering.grammar import (SpecError, Window, format_alpha, format_options, parse_alpha, parse_int,
                                    split_alpha, split_options, split_seed)
 from core.steering.kinds.direction import (DirectionSteer, direction_hooks, parse_direction_options, parse_layer_target,
-                                          validate_direction)
+                                          validate_direction, vector_layer)
 from core.steering.registry import Steer, register_steer
 
 
@@ -68,8 +69,9 @@ class RandomDirectionSteer(Steer):
         from core.analysis.directions import cached_direction, check_fits, random_direction
 
         d = cached_direction(self.direction)
-        check_fits(d, model, self.layer)
-        return random_direction(d, self.layer, self.seed, self.cov)
+        l = vector_layer(self, d)
+        check_fits(d, model, l)
+        return random_direction(d, l, self.seed, self.cov)
 
     def files(self) -> dict[str, list]:
         return self.matched().files()

@@ -1,0 +1,102 @@
+"""The `target:` speed controller's update (core/steering/kinds/target.py), chunk by chunk with end-effector
+paths of known speed, on the tiny real-architecture SmolVLA: the α step, the error clip, the speed floor, the
+|α| bound, the rebuilt hook, and carry_from (a live re-aim keeps α and the measurement window)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from core.steering.spec import parse_spec
+
+SPEC = "target:1.5(add:L1:5@0)[ref=4,gain=2,max=3]"  # goal 6 mm/step; α += 2·clip(ln(6 / s), −1, 1), |α| <= 3
+
+
+def path(speeds: list[float], per_chunk: int = 4) -> list[np.ndarray]:
+    """End-effector positions (m) before each step, moving along x at speeds[k] mm/step during chunk k."""
+    eef = [np.zeros(3)]
+    for s in speeds:
+        for _ in range(per_chunk):
+            eef.append(eef[-1] + np.array([s / 1000, 0, 0]))
+    return eef
+
+
+def controller(model, spec: str = SPEC):
+    s = parse_spec(spec)[0]
+    s.hooks(model)
+    return s
+
+
+def test_alpha_steps_by_the_clipped_log_error_within_the_bound(tiny_model):
+    s = controller(tiny_model)
+    eef = path([3, 6, 60, 3, 3, 3])  # half the goal, on it, 10x it, then too slow for three chunks
+    s.on_chunk(0, eef)
+    assert s.alpha_now == 0 and s.state.chunks == []  # the first chunk has no speed behind it
+    a = 0.0
+    for k, (speed, err) in enumerate([(3, math.log(2)), (6, 0.0), (60, -1.0), (3, math.log(2)), (3, math.log(2))]):
+        s.on_chunk(4 * (k + 1), eef)
+        a = a + 2 * err  # the error ln(1/10) of 10x the goal is clipped to −1
+        assert s.alpha_now == pytest.approx(a, abs=1e-9), (k, speed)
+        c = s.state.chunks[-1]
+        assert (c["step"], c["alpha"]) == (4 * (k + 1), s.alpha_now)
+        assert c["speed"] == pytest.approx(speed, rel=1e-9) and c["error"] == pytest.approx(speed / 6 - 1, rel=1e-9)
+    assert a == pytest.approx(6 * math.log(2) - 2)  # 2.16
+    s.on_chunk(24, eef)
+    assert s.alpha_now == 3.0  # 2.16 + 2·ln2 = 3.55, bounded by max
+    summary = s.summary()
+    assert summary["alpha_final"] == 3.0 and summary["target_speed"] == 6
+    assert summary["tracking_error"] == pytest.approx(np.mean([0.5, 0, 9, 0.5, 0.5, 0.5]), rel=1e-9)
+
+
+def test_a_standing_arm_reads_as_the_speed_floor(tiny_model):
+    """s = 0 is read as ref/20 (0.2 mm/step here): with a goal of 0.4 the error is ln 2, inside the clip."""
+    s = controller(tiny_model, "target:0.1(add:L1:5@0)[ref=4,gain=2,max=3]")
+    eef = [np.zeros(3)] * 9
+    s.on_chunk(0, eef)
+    s.on_chunk(4, eef)
+    assert s.alpha_now == pytest.approx(2 * math.log(2), abs=1e-9)
+    assert s.state.chunks[-1]["speed"] == 0 and s.state.chunks[-1]["error"] == -1
+
+
+def test_the_model_runs_the_inner_steer_at_the_alpha_reached(tiny_model):
+    s = parse_spec(SPEC)[0]
+    name = "vlm.L1.mlp.act"
+    obs = tiny_model.example_observation()
+
+    def neuron():
+        with tiny_model.run_with_cache([name]) as cache:
+            tiny_model.run_prefix(obs)
+        return cache[name][0][0][:, 5]
+
+    base = neuron()
+    with tiny_model.hooks(s.hooks(tiny_model)):
+        eef = path([3])
+        s.on_chunk(0, eef)
+        s.on_chunk(4, eef)
+        moved = neuron() - base
+    assert s.alpha_now == pytest.approx(2 * math.log(2))
+    torch.testing.assert_close(moved, torch.full_like(moved, s.alpha_now), atol=1e-5, rtol=1e-5)
+
+
+def test_carry_from_keeps_alpha_and_the_window_of_the_same_inner_steer(tiny_model):
+    old = controller(tiny_model)
+    eef = path([3, 3, 3])
+    for step in (0, 4, 8):
+        old.on_chunk(step, eef)
+    assert old.alpha_now == pytest.approx(4 * math.log(2))
+    # a new target and a tighter bound for the same inner steer (its start α aside): α carried, clipped to ±max
+    new = controller(tiny_model, "target:0.25(add:L1:5@0.5)[ref=4,gain=2,max=2]")
+    assert new.carry_from(old)
+    assert new.alpha_now == 2.0 and new.state.last == 8
+    assert new.state.chunks == old.state.chunks and new.state.chunks is not old.state.chunks
+    new.on_chunk(12, eef)  # the window runs on from old's last chunk start: 3 mm/step against a goal of 1
+    assert new.state.chunks[-1]["speed"] == pytest.approx(3) and new.alpha_now == pytest.approx(2 - 2 * 1.0)
+    assert len(old.state.chunks) == 2  # the old controller's record is its own
+
+    other = controller(tiny_model, "target:1.5(add:L1:6@0)[ref=4,gain=2,max=3]")  # another neuron: a fresh start
+    assert not other.carry_from(old) and other.alpha_now == 0 and other.state.last is None
+    unhooked = parse_spec(SPEC)[0]  # before hooks(): nothing to carry into
+    assert not unhooked.carry_from(old) and unhooked.alpha_now == 0
