@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import html
 import threading
+from contextlib import contextmanager
 
 from app.state import MODES, SteeringState, state_from_spec
 from core.sim.libero import MAX_STEPS, SUITES
@@ -43,6 +44,7 @@ class Controls:
         self.ids = ids  # DomIds: stable element ids for tests and the URL bridge
         self._alpha_handles: dict[str, object] = {}
         self._loading = False
+        self._applying_lock = threading.Lock()  # one apply at a time, whichever tab clicked
         with gui.add_folder("Run"):
             self.run = gui.add_button("run", color="green")
             self.stop = gui.add_button("stop", color="red")
@@ -53,6 +55,7 @@ class Controls:
             self.spec = gui.add_text("spec", initial_value="none", hint="the CLI's grammar; edit and press 'apply spec'")
             self.apply_spec = gui.add_button("apply spec")
             self.error = gui.add_html(_error_html(""))  # refusals show here, at the spec box
+            self.working = gui.add_html(_working_html(""))  # what a slow apply is doing (first-use builds)
             self.mode = gui.add_dropdown("mode", options=list(MODES), initial_value=self.state.mode)
             self.vector = gui.add_dropdown("SAE vector", options=[NO_VECTOR, *_vector_names()], initial_value=NO_VECTOR)
             self.vector_alpha = gui.add_slider("vector α", min=-32.0, max=32.0, step=0.5, initial_value=4.0)
@@ -178,14 +181,43 @@ class Controls:
     def load_spec(self, spec: str) -> bool:
         """A typed spec string → state and widgets (same grammar as the CLI); every kind applies. A spec
         the parser or the model refuses (`check`: a layer, neuron, feature, SAE dir or vector file the
-        CLI would refuse) leaves the steering as it was and says why under the spec box."""
-        try:
-            st = state_from_spec(spec)
-            self._check(st.spec())
-        except (ValueError, IndexError, KeyError, OSError) as e:
-            self.say(f"not applied: {e} · the steering stays {self.current_spec()!r}")
+        CLI would refuse) leaves the steering as it was and says why under the spec box. While it applies
+        (a concept's first use projects every value vector: minutes) the box and the button are disabled,
+        so nothing typed meanwhile mixes with it, and a line under the box says what is being built."""
+        if not self._applying_lock.acquire(blocking=False):
+            self.say(f"not applied: another spec is still being applied · {spec!r} was not read")
             return False
-        self.say("")
+        try:
+            with self._applying(spec):
+                try:
+                    st = state_from_spec(spec)
+                    self._check(st.spec())
+                except (ValueError, IndexError, KeyError, OSError) as e:
+                    self.say(f"not applied: {e} · the steering stays {self.current_spec()!r}")
+                    return False
+                self.say("")
+                self._set_state(st)
+            return True
+        finally:
+            self._applying_lock.release()
+
+    @contextmanager
+    def _applying(self, spec: str):
+        from core.progress import listen
+
+        def hear(what: str, done: int, total: int) -> None:
+            self.working.content = _working_html(f"applying {spec!r}: {what} · {done}/{total}")
+
+        self.spec.disabled = self.apply_spec.disabled = True
+        self.working.content = _working_html(f"applying {spec!r}…")
+        try:
+            with listen(hear):
+                yield
+        finally:
+            self.working.content = _working_html("")
+            self.spec.disabled = self.apply_spec.disabled = False
+
+    def _set_state(self, st: SteeringState) -> None:
         vec = st.vector or NO_VECTOR
         if vec not in self.vector.options:  # a path or a vector saved after start-up
             self.vector.options = [*self.vector.options, vec]
@@ -206,7 +238,6 @@ class Controls:
             self._loading = False
         self._rebuild_alphas()
         self.sync()
-        return True
 
     def _rebuild_alphas(self) -> None:
         for h in self._alpha_handles.values():
@@ -233,6 +264,11 @@ class Controls:
         for h in (self.run, self.compare, self.sweep, self.reset):
             h.disabled = busy
         self.replay.disabled = busy
+
+
+def _working_html(message: str) -> str:
+    text = html.escape(message)
+    return f"<div id='vlalens-spec-working' style='color:#5c5f66;font-size:12px;overflow-wrap:anywhere'>{text}</div>"
 
 
 def _error_html(message: str) -> str:

@@ -5,9 +5,9 @@ creation, reset, stepping and rendering all happen here. The UI talks to it thro
 queue) and `stop()` (an Event that `run_rollout` checks every control step, so a stop lands within one
 step plus at most one chunk computation).
 
-Live steering: rollouts run with `steers=()` and the worker attaches the hooks itself (`LiveSteers`),
-re-reading the UI's spec at every action-chunk boundary — so an α moved mid-rollout takes effect at the
-next chunk, and each change is logged as (step, spec).
+Live steering: rollouts run core's one rollout loop with a `LiveSteers` (core.steering.live) that reads
+the UI's spec at every chunk start — so an α moved mid-rollout takes effect at the next chunk, the
+`target:` controller is fed exactly as in `vlalens rollout`, and each change is logged as (step, spec).
 
 Side jobs (`side(key, fn, done)`: the what-if preview, the effect list) need the model and the sim too,
 so they run here as well: between jobs when idle, and *between two control steps* of a running rollout
@@ -22,71 +22,10 @@ import queue
 import threading
 import time
 import traceback
-from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-
-
-class LiveSteers:
-    """Hooks for the current spec on `model`; `update(spec)` swaps them (call between chunks)."""
-
-    def __init__(self, model):
-        self.model, self.spec, self._stack = model, None, ExitStack()
-        self.sae_edits = []  # SaeEdit hooks recording latents, for co-activation
-        self.feedback_steers = []  # target: controllers, fed the measured speed at chunk boundaries
-        self.history: list[tuple[int, str]] = []
-
-    def update(self, spec: str, step: int = 0) -> bool:
-        if spec == self.spec:
-            return False
-        from core.steering.apply import steer_hooks
-        from core.steering.spec import parse_spec
-
-        steers = parse_spec(spec)
-        hooks = steer_hooks(self.model, steers, record=True)  # all first: a bad spec raises here
-        edits = [fn for _, fn in hooks if getattr(fn, "record", False)]  # SAE edits keep their latents
-        feedback = [s for s in steers if hasattr(s, "on_chunk")]  # target: controllers
-        for new, old in zip(feedback, self.feedback_steers):
-            new.carry_from(old)  # a new target for the same steer continues its controller
-        self.close()
-        self._stack.enter_context(self.model.hooks(hooks))
-        self.spec, self.sae_edits, self._hooks = spec, edits, hooks
-        self.feedback_steers = feedback
-        self.history.append((step, spec))
-        return True
-
-    def feedback(self, step: int, eef: list) -> None:
-        """Before the chunk at `step`: feedback steers (target:) set their α from the eef positions so far."""
-        for s in self.feedback_steers:
-            s.on_chunk(step, eef)
-
-    @contextmanager
-    def suspended(self):
-        """The live hooks off inside (a side job sees the bare model), back on after, same fns."""
-        spec, hooks = self.spec, getattr(self, "_hooks", [])
-        self.close()
-        try:
-            yield
-        finally:
-            if spec is not None:
-                self._stack.enter_context(self.model.hooks(hooks))
-                self.spec = spec
-
-    def latents(self):
-        """(z_steered, z_base) [N, d_sae] at the last token of every recorded fire, or None."""
-        import torch
-
-        recs = [r for e in self.sae_edits for r in e.records]
-        if not recs:
-            return None
-        return torch.cat([r["z_edit"] for r in recs]), torch.cat([r["z"] for r in recs])
-
-    def close(self) -> None:
-        self._stack.close()
-        self._stack = ExitStack()
-        self.spec = None
 
 
 @dataclass
@@ -109,7 +48,7 @@ class RolloutWorker:
         self._jobs: queue.Queue = queue.Queue()
         self._sides: dict[str, tuple[Callable, Callable | None]] = {}  # key -> latest (fn, done)
         self._sides_lock = threading.Lock()
-        self._live: LiveSteers | None = None  # the running rollout's hooks (side jobs suspend them)
+        self._live = None  # the running rollout's hooks (side jobs suspend them)
         self.on_sim: list[Callable] = []  # on_sim(sim) after a (re)load
         self.thread = threading.Thread(target=self._main, name="rollout-worker", daemon=True)
         self.thread.start()
@@ -246,20 +185,16 @@ class RolloutWorker:
         """One rollout in this thread with live steering. `spec_fn()` is read at every chunk start;
         `on_step(rec, poses, frame_or_None, live)` after each step. Returns (Rollout, extras)."""
         from core.experiments.rollout import run_rollout
-        from core.steering.apply import steered_instruction
+        from core.steering.live import LiveSteers
 
         if self.sim is None:
             raise RuntimeError("no simulator loaded yet")
-        live = LiveSteers(self.model)
-        spec0 = spec_fn()
-        live.update(spec0, 0)
+        live = LiveSteers(self.model, spec_fn=spec_fn, record=True)
         base = instruction or self.sim.instruction
         frames: list[np.ndarray] = []
-        eef: list[tuple] = []  # eef[j] = the position before step j (the first one: after step 0)
         t0 = time.perf_counter()
 
         def step_cb(rec, poses):
-            eef.extend([(rec["eef_x"], rec["eef_y"], rec["eef_z"])] * (1 if eef else 2))
             frame = None
             if rec["chunk_start"] and (record_frames or on_step):
                 frame = policy_frame(self.sim)
@@ -269,20 +204,14 @@ class RolloutWorker:
                 on_step(rec, poses, frame, live)
             if self._sides:
                 self.run_sides()
-            if self.model.needs_new_chunk() and not self.stop_event.is_set():
-                live.feedback(rec["step"] + 1, eef)  # a target: steer sets its α from the speed just measured
-                live.update(spec_fn(), rec["step"] + 1)  # next chunk sees the current UI state
 
         self._live = live
         try:
-            ro = run_rollout(self.model, self.sim, (), steps=steps, instruction=steered_instruction(base, spec0),
-                             seed=seed, init=init, on_step=step_cb, stop_event=self.stop_event,
-                             rollout_id=rollout_id)
+            ro = run_rollout(self.model, self.sim, steps=steps, instruction=base, seed=seed, init=init,
+                             on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live)
         finally:
             self._live = None
-            live.close()
-        ro.spec = spec0
-        extras = dict(spec_history=live.history, frames=frames, latents=live.latents(),
+        extras = dict(spec_history=ro.spec_history, frames=frames, latents=live.latents(),
                       base_instruction=base, wall_s=time.perf_counter() - t0, sim=dict(self.sim_params))
         return ro, extras
 

@@ -40,6 +40,17 @@ def embedded_model():
 
 
 @pytest.fixture(scope="session")
+def embedded_vocab(embedded_model):
+    """The embedded model's vocabulary projection, built here when the cache lacks it (94 s on a fresh AVX2
+    machine). Tests that apply concept specs under a time limit (the browser's) request it, so their outcome
+    never depends on whether an earlier run left the cache warm; the cold path itself is tested on the tiny
+    model (tests/app/test_panels.py)."""
+    from core.analysis.vocab import project_all
+
+    return project_all(embedded_model.language_weights(), final_norm=True, progress=False)
+
+
+@pytest.fixture(scope="session")
 def embedded_weights_file(embedded_model) -> Path:
     """The weights file the embedded model was actually read from (seen at LeRobot's safetensors load,
     not asked of our code): what a result's policy_sha256 must be the digest of."""

@@ -28,11 +28,16 @@ class DensityPanel:
 
     def compute(self) -> None:
         from core.analysis.density import semantic_density
+        from core.progress import listen
+
+        def hear(what: str, done: int, total: int) -> None:
+            self.note.content = f"computing: {what} · {done}/{total}"
 
         self.button.disabled = True
         self.note.content = "computing… (first time on a model: several minutes, then cached)"
         try:
-            rows = semantic_density(self.model.language_weights(), progress=False)
+            with listen(hear):
+                rows = semantic_density(self.model.language_weights(), progress=False)
             fig = density_figure(list(rows))
             if self.plot is None:
                 self.plot = self.gui.add_plotly(fig, aspect=1.4, order=self.note.order + 0.01)

@@ -4,6 +4,8 @@ negative side (a clamp to α writes −α there), the side whose tokens matched.
 
 from __future__ import annotations
 
+import html
+
 from app.panels import bars_html
 from core.models.names import NeuronRef
 
@@ -52,9 +54,15 @@ class VocabPanel:
         if ref:
             self._show([ref.unsigned, ref.unsigned + "-"], ref.unsigned)
             return
-        self.out.content = "<i>searching (the first search on a model projects all value vectors: ~2 min)…</i>"
+        from core.progress import listen
+
+        def hear(what: str, done: int, total: int) -> None:
+            self.out.content = f"<i>searching {html.escape(text)!r}: {html.escape(what)} · {done}/{total}</i>"
+
+        self.out.content = "<i>searching (the first search on a model projects all value vectors: minutes)…</i>"
         try:
-            refs = concept_search(self.weights(), text)
+            with listen(hear):
+                refs = concept_search(self.weights(), text)
         except Exception as e:
             self.out.content = f"<b>search failed:</b> {type(e).__name__}: {e}"
             return

@@ -55,10 +55,13 @@ def embed_words(words: list[str], progress: bool = False) -> np.ndarray:
         from tqdm import tqdm
         from transformers import AutoModel, AutoTokenizer
 
+        from core.progress import report
+
         tok = AutoTokenizer.from_pretrained(minilm_dir())
         model = AutoModel.from_pretrained(minilm_dir()).eval()
         with torch.inference_mode():
             for i in tqdm(range(0, len(missing), 256), desc="embedding words", disable=not progress):
+                report("embedding words (first use, then cached)", i, len(missing))
                 batch = missing[i : i + 256]
                 enc = tok(batch, padding=True, return_tensors="pt")
                 h = model(**enc).last_hidden_state
@@ -175,7 +178,7 @@ def semantic_density(weights: LanguageWeights, final_norm: bool = True, n_null: 
     proj = project_all(weights, k=max(TOP_N, 50), final_norm=final_norm, cache=cache, progress=progress, root=root)
     gen = torch.Generator().manual_seed(seed)
     null = project_matrix(weights, [null_vectors(w, n_null, gen) for w in weights.down_proj], k=TOP_N,
-                          final_norm=final_norm, progress=progress, desc="null projection")
+                          final_norm=final_norm, progress=progress, desc="null projection (random directions)")
     null_ids = {s: null[f"{s}_ids"] for s in SIGNS}
     table = WordTable(token_strings(weights), keywords)
     used = np.unique(np.concatenate([table.tok2word[x[sign][:, :, :TOP_N]].ravel()

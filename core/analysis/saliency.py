@@ -91,7 +91,7 @@ def camera_of(model, camera: str | None) -> str:
 
 def token_grid(model, obs: dict, camera: str) -> int:
     """g: the camera's image tokens form a g×g grid (SmolVLA: after pixel shuffle; LlamaVLA: the patches)."""
-    model.run_prefix(obs)
+    model.run_prefix(obs, step=model.control_step)  # a map inside a rollout keeps its step (steps= windows)
     image = model.prefix_layout()["image"]
     n = (image.stop - image.start) // len(model.info.cameras)
     g = math.isqrt(n)

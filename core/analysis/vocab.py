@@ -13,6 +13,7 @@ fingerprint and cached as an .npz under `cache_dir()/vocab/`.
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,16 +162,20 @@ def project_matrix(weights: LanguageWeights, vectors: list[torch.Tensor], k: int
     """Top-k of both signs for each column of each [d_model, n] matrix in `vectors` (one per layer)."""
     from tqdm import tqdm
 
+    from core.progress import report
+
     u = _unembed(weights, final_norm)
     k = check_k(k, u.shape[0])
     res = {f"{s}_{f}": [] for s in SIGNS for f in ("ids", "scores")}
     n_max = max((m.shape[1] for m in vectors), default=1)
     buf = torch.empty(min(rows, n_max), u.shape[0])  # one product buffer for every layer (see topk_rows)
     with torch.inference_mode():
-        for m in tqdm(vectors, desc=desc, unit="layer", disable=not progress):
+        report(desc, 0, len(vectors))
+        for i, m in enumerate(tqdm(vectors, desc=desc, unit="layer", disable=not progress)):
             pv, pi, nv, ni = topk_rows(m.detach().float().cpu().T.contiguous(), u, k, rows, buf=buf)
             for name, t in (("pos_scores", pv), ("pos_ids", pi), ("neg_scores", nv), ("neg_ids", ni)):
                 res[name].append(t.numpy().astype(np.int32 if name.endswith("ids") else np.float32))
+            report(desc, i + 1, len(vectors))
     return {name: np.stack(v) for name, v in res.items()}
 
 
@@ -181,6 +186,20 @@ def cache_path(fingerprint: str, final_norm: bool, k: int, root: Path | None = N
     return root / "vocab" / f"{fingerprint}-{'norm' if final_norm else 'raw'}-k{k}.npz"
 
 
+_BUILDING = threading.Lock()
+
+
+def _cached(path: Path, fp: str, final_norm: bool, k: int) -> dict | None:
+    """The arrays of a cached table with k or more tokens per side (cut to k), else None."""
+    found = sorted(path.parent.glob(f"{fp}-{'norm' if final_norm else 'raw'}-k*.npz"),
+                   key=lambda p: int(p.stem.rsplit("-k", 1)[1]))
+    for p in found:
+        if int(p.stem.rsplit("-k", 1)[1]) >= k:
+            with np.load(p) as z:
+                return {n: z[n][:, :, :k] for n in z.files}
+    return None
+
+
 def project_all(weights: LanguageWeights, k: int = DEFAULT_K, final_norm: bool = True,
                 cache: bool = True, progress: bool = True, root: Path | None = None) -> VocabProjection:
     """Top-k projections of every value vector, loaded from the on-disk cache when present
@@ -188,22 +207,16 @@ def project_all(weights: LanguageWeights, k: int = DEFAULT_K, final_norm: bool =
     k = check_k(k, weights.unembed.shape[0])
     fp = weights.fingerprint()
     path = cache_path(fp, final_norm, k, root)
-    arrays = None
-    if cache:
-        found = sorted(path.parent.glob(f"{fp}-{'norm' if final_norm else 'raw'}-k*.npz"),
-                       key=lambda p: int(p.stem.rsplit("-k", 1)[1]))
-        for p in found:
-            if int(p.stem.rsplit("-k", 1)[1]) >= k:
-                with np.load(p) as z:
-                    arrays = {n: z[n][:, :, :k] for n in z.files}
-                break
-    if arrays is None:
-        arrays = project_matrix(weights, weights.down_proj, k, final_norm, progress)
-        if cache:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.stem + ".tmp.npz")  # atomic: parallel readers never see half a file
-            np.savez(tmp, **arrays)
-            tmp.replace(path)
+    with _BUILDING:  # a second caller (another tab, the vocabulary panel) waits and reads the cache
+        arrays = _cached(path, fp, final_norm, k) if cache else None
+        if arrays is None:
+            arrays = project_matrix(weights, weights.down_proj, k, final_norm, progress,
+                                    desc="vocabulary projection (first use on this model, then cached)")
+            if cache:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(path.stem + ".tmp.npz")  # atomic: parallel readers never see half a file
+                np.savez(tmp, **arrays)
+                tmp.replace(path)
     return VocabProjection(
         ids={s: arrays[f"{s}_ids"] for s in SIGNS},
         scores={s: arrays[f"{s}_scores"] for s in SIGNS},

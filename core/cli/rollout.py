@@ -80,7 +80,6 @@ def cmd_rollout(args) -> int:
     warnings.filterwarnings("ignore")
     from core.experiments.rollout import SimParams, run_rollout
     from core.models import load_model
-    from core.steering.apply import steer_hooks
     from core.steering.spec import format_spec, parse_spec
 
     import torch
@@ -90,7 +89,6 @@ def cmd_rollout(args) -> int:
     torch.set_num_threads(args.threads)
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it pure JSON
         model = load_model(args.model, device=args.device)
-        steer_hooks(model, steers)  # bad indices, SAE dirs and vector files fail before the sim is built
         r = run_rollout(model, SimParams(suite, task, args.init, args.seed), steers, steps=args.steps,
                         instruction=instruction, seed=args.seed, record_poses=bool(args.out))
     if args.out:

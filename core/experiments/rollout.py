@@ -22,7 +22,8 @@ import numpy as np
 
 from core.models.hooks import RolloutStopped
 from core.sim.libero import CONTROL_HZ, MAX_STEPS
-
+from core.steering.live import LiveSteers
+from core.steering.spec import as_steers
 
 
 @dataclass
@@ -46,6 +47,7 @@ class Rollout:
     timing: dict = field(default_factory=dict)  # seconds in env / policy / total (for the benchmark)
     provenance: dict = field(default_factory=dict)  # weights hashes, versions, threads, CPU (provenance.py)
     resolved: str = "none"  # the spec with random draws and concept look-ups replaced by their neurons
+    spec_history: list = field(default_factory=list)  # (step, spec) at every change of a live spec; [(0, spec)]
 
 
 def gripper_counts(gripper_cmd) -> tuple[int, int, float]:
@@ -87,24 +89,20 @@ def _poses_rows(poses: dict, step: int) -> list[tuple]:
 
 def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: str | None = None,
                 seed: int = 0, record_poses: bool = True, on_step: Callable | None = None,
-                stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None) -> Rollout:
+                stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None,
+                live: LiveSteers | None = None) -> Rollout:
     """Run `model` closed loop in a LiberoSim (or build one from SimParams/dict in this thread and close
     it after). A given sim is reset to `init` (default: its current init) with `seed`. `steers`: a spec
-    string or parsed steers. Stops after `steps` steps, on success, at the sim's max_steps, or within one
-    step of `stop_event.set()`. `on_step(record, poses)` is called after every step."""
-    import pandas as pd
-    import torch
-
-    from core.steering.apply import apply_steers, steered_instruction
-    from core.steering.spec import as_steers, format_spec
-
+    string or parsed steers; or `live`: a LiveSteers whose spec is re-read at every chunk start (the
+    dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
+    after `steps` steps, on success, at the sim's max_steps, or within one step of `stop_event.set()`.
+    `on_step(record, poses)` is called after every step."""
     _check_args(steps, seed, on_step, stop_event)
-    steers = as_steers(steers)
-    spec = format_spec(steers)
-    steers = [s.resolve(model) for s in steers]  # resolved once: what runs is what the row records
-    resolved = format_spec(steers)
-    for s in steers:  # a bad layer, neuron or SAE fails here, before a simulator is built
-        s.validate(model)
+    if live is None:
+        live = LiveSteers(model, steers)
+    elif as_steers(steers):
+        raise ValueError("give steers or live, not both: a LiveSteers carries its own spec")
+    live.prepare()  # a bad layer, neuron or SAE fails here, before a simulator is built
 
     own_sim = not hasattr(sim_or_params, "step")
     if own_sim:
@@ -117,19 +115,21 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
         sim = sim_or_params
         sim.reset(init=init, seed=seed)
     try:
-        ro = _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
-                   rollout_id, apply_steers, steered_instruction, pd, torch)
-        ro.resolved = resolved
-        return ro
+        return _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id)
     finally:
+        live.close()
         if own_sim:
             sim.close()
 
 
-def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_step, stop_event,
-          rollout_id, apply_steers, steered_instruction, pd, torch) -> Rollout:
+def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id) -> Rollout:
+    import pandas as pd
+    import torch
+
+    from core.steering.apply import steered_instruction
+
     t_start = time.perf_counter()
-    instr = steered_instruction(instruction if instruction is not None else sim.instruction, steers)
+    base = instruction if instruction is not None else sim.instruction
     n = min(steps, sim.max_steps - sim.steps)
     if n < 1:
         raise ValueError(f"the sim's episode is over (max_steps={sim.max_steps}); reset it first")
@@ -141,23 +141,23 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
 
     eef = [sim.eef_pos]
     cols: dict[str, list] = {k: [] for k in ("step", "t", "gripper_open", "gripper_cmd", "success_so_far",
-                                             "chunk_start", "hooks_fired")}
-    ctrl = [s for s in steers if hasattr(s, "on_chunk")]  # feedback steers (target:) set their α per chunk
-    if ctrl:
-        cols["alpha"] = []
+                                             "chunk_start", "hooks_fired", "alpha")}
     actions, qpos = [], []
     pose_rows = _poses_rows(sim.body_poses(), -1) if record_poses else []
     t_env = t_policy = 0.0
     stopped = False
     fired_total = 0
-    with apply_steers(model, steers), model.interruptible(stop_event):
+    instr = first_instr = None
+    with model.interruptible(stop_event):
         for k in range(n):
             if stop_event is not None and stop_event.is_set():
                 stopped = True
                 break
             chunk = bool(model.needs_new_chunk())
-            for c in ctrl if chunk else ():
-                c.on_chunk(k, eef)
+            if chunk:
+                live.at_chunk(k, eef)  # the spec now (re-read live), its controllers' α from the speed so far
+                instr = steered_instruction(base, live.steers)
+                first_instr = first_instr or instr
             t0 = time.perf_counter()
             obs = sim.observation(render=chunk)
             obs["task"] = [instr]
@@ -180,10 +180,9 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
             qpos.append(sim.qpos)
             for key, val in (("step", k), ("t", (k + 1) / CONTROL_HZ), ("gripper_open", sim.gripper_opening),
                              ("gripper_cmd", float(action[6])), ("success_so_far", bool(sim.success)),
-                             ("chunk_start", chunk), ("hooks_fired", fired_now - fired_total)):
+                             ("chunk_start", chunk), ("hooks_fired", fired_now - fired_total),
+                             ("alpha", live.alpha)):
                 cols[key].append(val)
-            if ctrl:
-                cols["alpha"].append(ctrl[0].alpha_now)
             fired_total = fired_now
             poses = sim.body_poses() if (record_poses or on_step is not None) else None
             if record_poses:
@@ -197,6 +196,8 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
                 break
     if not actions:
         raise RolloutStopped("the rollout was stopped before its first step")
+    if all(np.isnan(cols["alpha"])):
+        del cols["alpha"]  # no controller ran: the column would say nothing
 
     eef_arr = np.array(eef)
     act = np.array(actions)
@@ -213,10 +214,13 @@ def _loop(model, sim, steers, spec, steps, instruction, seed, record_poses, on_s
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
     wall = time.perf_counter() - t_start
     metrics["wall_s"] = wall
-    for c in ctrl:
+    for c in live.controllers:
         metrics.update(c.summary())
     from core.experiments.provenance import provenance
 
-    return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), instr, spec, stopped,
+    used = list(live.used.values())
+    first_spec = live.history[0][1] if live.history else "none"
+    return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), first_instr, first_spec, stopped,
                    timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)),
-                   provenance=provenance(model, steers))
+                   provenance=provenance(model, used), resolved=live.resolved[0],
+                   spec_history=list(live.history))

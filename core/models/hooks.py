@@ -125,6 +125,18 @@ class HookRegistry:
         self._fired.clear()
 
     @contextmanager
+    def counts_kept(self):
+        """Fire counts and control_step are as they were once the block ends: an analysis pass inside a
+        rollout (the live saliency map) is not counted as the rollout's."""
+        fired, step = dict(self._fired), self.control_step
+        try:
+            yield
+        finally:
+            self._fired.clear()
+            self._fired.update(fired)
+            self.control_step = step
+
+    @contextmanager
     def interruptible(self, stop_event):
         """Inside the block, setting `stop_event` aborts a running forward pass at the next layer with
         RolloutStopped: a new chunk can take seconds on a loaded CPU, and a stop must not wait for it."""
@@ -201,6 +213,7 @@ class VLAModel(Protocol):
     def run_with_cache(self, names: Iterable[str]) -> ContextManager[dict[str, list[torch.Tensor]]]: ...
     def fired(self) -> dict[str, int]: ...
     def reset_counts(self) -> None: ...
+    def counts_kept(self): ...  # context manager: fire counts and control_step restored after the block
     def prefix_layout(self) -> dict[str, slice]: ...
     def text_tokens(self) -> list[str]: ...  # the tokens at prefix_layout()["text"], as strings
     def interruptible(self, stop_event) -> ContextManager: ...

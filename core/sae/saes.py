@@ -105,9 +105,12 @@ def load_sae(name_or_dir: str | None = None, layer: int | None = None, device: s
     if name_or_dir and name_or_dir.startswith("hub:"):
         _, release, sae_id = name_or_dir.split(":", 2)
         return load_pretrained(release, sae_id, device)
+    from core.progress import report
+
     path = resolve_sae_dir(name_or_dir, layer)
     _cfg(path)
     check_safetensors(path / WEIGHTS, "SAE weights file")
+    report(f"loading the SAE {path.name}", 0, 1)
     try:
         sae = SAE.load_from_disk(str(path), device=device)
     except (KeyError, ValueError, TypeError, RuntimeError) as e:  # cfg.json and weights that do not fit SAE Lens

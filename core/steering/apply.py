@@ -12,6 +12,18 @@ def steer_hooks(model, steers: list[Steer], record: bool = False) -> list[tuple[
     return [h for s in steers for h in s.hooks(model, record)]
 
 
+def check_spec(model, spec: str) -> None:
+    """Raise naming the bad steer and value: what `vlalens rollout --steer` checks before it runs (the hooks
+    of every steer, built and thrown away: layers, neurons, features, SAE dirs, vectors, concepts)."""
+    from core.steering.spec import SpecError, parse_spec
+
+    for s in parse_spec(spec):
+        try:
+            steer_hooks(model, [s])
+        except (ValueError, IndexError, KeyError, OSError) as e:
+            raise SpecError(f"{s.format()!r}: {e}") from None
+
+
 @contextmanager
 def apply_steers(model, steers: list[Steer] | str | None):
     """`with apply_steers(model, "clamp:L25:1187@5"):` — hooks active inside, removed after."""

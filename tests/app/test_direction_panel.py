@@ -53,7 +53,7 @@ def test_live_rollout_runs_the_controller(tiny_model, tiny_dir, libero_assets):
         alphas, done, out = [], threading.Event(), {}
 
         def on_step(rec, poses, frame, live):
-            alphas.append(live.feedback_steers[0].alpha_now)
+            alphas.append(live.controllers[0].alpha_now)
 
         def finish(result, error):
             out.update(result=result, error=error)
@@ -80,7 +80,7 @@ def test_a_new_target_mid_rollout_continues_the_controller(tiny_model, tiny_dir,
         alphas, done, out = [], threading.Event(), {}
 
         def on_step(rec, poses, frame, live):
-            alphas.append(live.feedback_steers[0].alpha_now)
+            alphas.append(live.controllers[0].alpha_now)
             if rec["step"] == 15:
                 spec["now"] = f"target:0.001(dir:L1:v={tiny_dir}@0)[ref=50,max=8]"  # far too slow: α falls
 
@@ -91,7 +91,51 @@ def test_a_new_target_mid_rollout_continues_the_controller(tiny_model, tiny_dir,
         w.rollout(done=finish, spec_fn=lambda: spec["now"], steps=40, seed=0, on_step=on_step)
         assert done.wait(300) and out["error"] is None
         top = max(alphas[:16])
-        assert top > 0 and alphas[16] >= top - 1e-9  # carried over, not back to the start α of 0
+        assert top == 8  # climbed to the bound
+        # Chunk 16 reads the new spec: the controller carries α 8 (a restart would hold the start α 0 for a
+        # chunk) and moves it at once towards the new, far too slow goal by gain x the clipped log error.
+        assert alphas[16] == pytest.approx(top - 10.0)
         assert alphas[-1] < top
     finally:
         w.shutdown()
+
+
+def test_the_dashboard_and_vlalens_rollout_run_one_controller(tiny_model, tiny_smolvla_dir, tiny_dir, tmp_path,
+                                                              libero_assets, capsys):
+    """The same `target:` spec from the same init and seed through the dashboard's worker and through
+    `vlalens rollout`: one rollout loop, so the same α at every chunk, the same step table, and the
+    controller's metrics and the direction's hash in both."""
+    import json
+
+    import pandas as pd
+
+    from app.worker import RolloutWorker
+    from core.cli import main
+
+    spec = f"target:3(dir:L1:v={tiny_dir}@0)[ref=50,max=8]"
+    assert main(["rollout", "--model", str(tiny_smolvla_dir), "--suite", "libero_object", "--task", "0",
+                 "--init", "0", "--seed", "3", "--steps", "12", "--steer", spec, "--out", str(tmp_path / "cli.parquet"),
+                 "--json"]) == 0
+    cli_metrics = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    cli = pd.read_parquet(tmp_path / "cli.parquet")
+
+    w = RolloutWorker(tiny_model)
+    out, done = {}, threading.Event()
+    w.load(suite="libero_object", task=0, init=0, seed=3)
+    w.rollout(done=lambda r, e: (out.update(result=r, error=e), done.set()), spec_fn=lambda: spec, steps=12, seed=3,
+              init=0)
+    try:
+        assert done.wait(300) and out["error"] is None, out.get("error")
+    finally:
+        w.shutdown()
+    ro, _ = out["result"]
+    dash = ro.steps.drop(columns="rollout_id")
+    cli = cli.drop(columns="rollout_id")
+    chunk_starts = dash.index[dash["chunk_start"]]
+    assert len(chunk_starts) >= 3  # the controller acts on chunks 2.. (chunk 1 has no speed yet)
+    assert dash.loc[chunk_starts, "alpha"].tolist() == cli.loc[chunk_starts, "alpha"].tolist()
+    assert dash["alpha"].iloc[-1] > 0  # far too fast a goal: α climbed
+    pd.testing.assert_frame_equal(dash, cli, check_exact=False, rtol=1e-6, atol=1e-9)
+    for key in ("tracking_error", "alpha_mean", "target_speed"):
+        assert ro.metrics[key] == pytest.approx(cli_metrics[key])
+    assert ro.provenance["vector_sha256"] and ro.spec_history == [(0, spec)]

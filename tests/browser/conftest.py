@@ -12,7 +12,7 @@ ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 
 
 @pytest.fixture(scope="session")
-def dashboard(embedded_model, libero_assets):
+def dashboard(embedded_model, embedded_vocab, libero_assets):
     from app.server import Dashboard
 
     app = Dashboard(embedded_model, port=free_port(), steps=24, face_budget=8000, export_dir=ARTIFACTS / "export")
