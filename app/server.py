@@ -35,7 +35,7 @@ from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
 from app.panels.direction import DirectionPanel
-from app.panels.effect import SCAN_ALPHA, SCAN_LAYERS, EffectPanel
+from app.panels.effect import SCAN_ALPHA, SCAN_LAYERS, SCAN_RANDOM, EffectPanel
 from app.panels.metrics import MetricsPanel
 from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
@@ -332,8 +332,8 @@ class Dashboard(Experiments):
 
             d = cached_direction(direction)
             layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)
-            return scan(self.model, d, [obs], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=4, layers=layers,
-                        positions="text", noise_seed=seed)
+            return scan(self.model, d, [obs], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=SCAN_RANDOM,
+                        layers=layers, positions="text", noise_seed=seed)
 
         self._at_frame("scan", analyse, done)
 

@@ -16,6 +16,9 @@ from core.experiments.figures_analysis import KIND_COLOURS
 NOTHING = "–"
 SCAN_ALPHA = 5.0  # the scan's ±α and the α of the added steer (the study's fixed α at the text positions)
 SCAN_LAYERS = 12  # the scan's last layer: the manner words act through layers 0-7 (docs/results/inputs.md)
+# Random directions per layer: at 4 a z has 3 degrees of freedom and the best of 13 layers beats it by chance;
+# 10 (the study's scan, batched in the same forward pass) puts the rank p's floor at 1/11.
+SCAN_RANDOM = 10
 
 
 def direction_for(metric: str) -> str | None:
@@ -62,9 +65,9 @@ class EffectPanel:
                                        "layer (vlalens attribute --by token; a few s)</i>")
         self.scan_button = gui.add_button("scan directions at this frame")
         self.add_best = gui.add_button("add the best layer's direction", disabled=True)
-        self.scan_out = gui.add_html("<i>per layer: the saved direction for this metric against 4 random "
-                                     f"directions of its norm, layers 0–{SCAN_LAYERS}, α = ±{SCAN_ALPHA:g} at the text tokens "
-                                     "(~30 s; the rollout waits)</i>")
+        self.scan_out = gui.add_html(f"<i>per layer: the saved direction for this metric against {SCAN_RANDOM} random "
+                                     f"directions of its norm, layers 0–{SCAN_LAYERS}, α = ±{SCAN_ALPHA:g} at the text "
+                                     "tokens (~1 min; the rollout waits)</i>")
         self.button.on_click(lambda _: self.compute())
         self.picks.on_click(lambda e: self.pick(e.target.value))
         self.tokens_button.on_click(lambda _: self.split_tokens())
@@ -138,9 +141,12 @@ class EffectPanel:
             return
         a = df.attrs
         self.best = (a["direction"], best_layer(df), a["positions"])
-        head = (f"{html.escape(a['direction'])} ({html.escape(a['metric'])}), {a['n_random']} random directions, "
-                f"{a['wall_s']:g} s; bar = mean z·sign(α) (how many random sd it beats them by, the α's way); "
-                f"best L{self.best[1]}")
+        n = a["n_random"]
+        head = (f"{html.escape(a['direction'])} ({html.escape(a['metric'])}) against {n} random directions "
+                f"({a['cov']}) of its norm, {a['n_frames']} frame{'s' * (a['n_frames'] > 1)}, {a['wall_s']:g} s; bar = mean z·sign(α), the "
+                f"random directions' sd it beats their mean by, the α's way (their spread, not a test); "
+                f"best L{self.best[1]}, rank p = {a['best_p']:.2f} among the random directions' own best layers "
+                f"(smallest possible {1 / (n + 1):.2f})")
         self.scan_out.content = (f"<div id='vlalens-scan'><div style='font:11px sans-serif'>{head}</div>"
                                  f"{bars_html(scan_rows(df), '#17becf', 'layers')}</div>")
         self.add_best.disabled = False

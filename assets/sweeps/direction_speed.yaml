@@ -15,12 +15,15 @@
 # the spec; the other cells are kept).
 #
 # Cells (rollouts): baseline 10, prompts 20, direction 6 alphas x 10 = 60, its matched random directions
-# (10 draws paired with the 10 inits) 60, controller on the direction at 1.3x and 0.7x: 20, the same
-# controller on the matched random directions (paired draws): 20; the controller at 1.1x and 0.85x with alpha
-# bounded to +-10, on the direction and on its random directions: 40. Total 230 rollouts of <= 400 steps.
-# Cost (2026-12-18, AMD EPYC 2-core box, 2 Ray workers, partly loaded by tests): 230 rollouts in 53 min
-# (86.6 worker-minutes, 22.6 s per rollout: successes stop early). Results: docs/results/directions.md.
+# (10 draws paired with the 10 inits) 60, the same drawn from the residual's covariance (cov=resid: the
+# null beside the isotropic one) 60, controller on the direction at 1.3x and 0.7x: 20, the same controller on the
+# matched random directions (paired draws): 20; the controller at 1.1x and 0.85x with alpha bounded to +-10,
+# on the direction and on its random directions: 40. Total 290 rollouts of <= 400 steps.
+# Cost (2026-12-18, AMD EPYC 2-core box, 2 Ray workers, partly loaded by tests): the first 230 rollouts in
+# 53 min (86.6 worker-minutes, 22.6 s per rollout: successes stop early). Results: docs/results/directions.md.
 # Run:    vlalens sweep assets/sweeps/direction_speed.yaml --out runs/direction_speed
+#         (resumable: into the dir of the 230-rollout run it runs only the 60 random_dir_resid rollouts,
+#         ~23 worker-minutes, ~12 min on 2 workers)
 # Report: vlalens report runs/direction_speed  (per cell speed, Wilson success, d vs baseline and vs the
 #         matched control with bootstrap CIs and permutation p); the controller's tracking error per rollout
 #         is in the step table (`alpha` column per step) and Rollout.metrics["tracking_error"].
@@ -38,8 +41,11 @@ conditions:
   - {name: prompt_slowly, spec: 'prompt:"slowly "'}
   # L2 (the scan's best): the fast-minus-slow direction at the instruction's tokens (all-position edits broke the
   # loop in the issue's pilot); +alpha = the "quickly" side.
-  - {name: dir_fast_slow, spec: "dir:L2:v=fast_slow@5[pos=text]", control: random_dir}
+  # Two nulls: its matched control (isotropic, the report's "d vs random") and random directions from the
+  # residual's own covariance at L2 (the direction file's top 32 principal axes), shown beside it by the report.
+  - {name: dir_fast_slow, spec: "dir:L2:v=fast_slow@5[pos=text]", control: [random_dir, random_dir_resid]}
   - {name: random_dir, spec: "random-dir:L2:~fast_slow@5#0[pos=text]", draws: 10, pair_draws: true}
+  - {name: random_dir_resid, spec: "random-dir:L2:~fast_slow@5#0[pos=text,cov=resid]", draws: 10, pair_draws: true}
   # The controller: alpha set once per chunk (bounded to +-20, gain 10) from the measured eef speed.
   - {name: target_fast, spec: "target:1.3(dir:L2:v=fast_slow@0[pos=text])[ref=6]", control: target_fast_random}
   - {name: target_slow, spec: "target:0.7(dir:L2:v=fast_slow@0[pos=text])[ref=6]", control: target_slow_random}

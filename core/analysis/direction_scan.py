@@ -1,7 +1,13 @@
 """The open-loop scan of a residual direction (core/analysis/directions.py): per layer and α, how much the
 predicted chunk's metric moves when α·v is added, beside the prompt's own effect and random directions of the
 same norm at the same place (the draws of `random-dir:`). One batched forward pass per frame and layer scores
-the direction and all its random draws at every α."""
+the direction and all its random draws at every α.
+
+A z against n random directions is a spread, not a test: the best of 13 layers beats it by chance. What the
+scan reports as evidence is an empirical rank p: where the direction's score falls among its random
+directions' scores, the best layer's against each random direction's own best layer (so choosing the layer is
+paid for); with n draws the smallest p is 1/(n + 1). The random directions are isotropic (cov="iso") or drawn
+from the residual's covariance (cov="resid")."""
 
 from __future__ import annotations
 
@@ -56,7 +62,9 @@ def scan(model, d: Direction, frames, alphas=(-10, -5, 5, 10), n_random: int = 1
     """Per layer and α, the open-loop effect m(α·v) − m(0) of the direction (mean over frames) beside the
     prompt effect and n_random random directions of the same norm at the same α and positions (draws 0…n−1
     of `random-dir:…#draw`). Returns a DataFrame: layer, alpha, effect, prompt_effect (m(+) − m(0) for α > 0,
-    m(−) − m(0) for α < 0), ratio = effect ÷ prompt_effect, rand_mean, rand_sd, z = (effect − rand_mean) ÷ rand_sd."""
+    m(−) − m(0) for α < 0), ratio = effect ÷ prompt_effect, rand_mean, rand_sd, z = (effect − rand_mean) ÷ rand_sd,
+    p = the rank p of the effect among the random ones the α's way. `df.attrs`: best_layer (best_layer(df)) and
+    best_p, its rank p among the random directions' best layers (rank_p), beside the settings."""
     import pandas as pd
 
     from core.analysis.attribution import metric_fn, task_of, with_task
@@ -107,12 +115,45 @@ def scan(model, d: Direction, frames, alphas=(-10, -5, 5, 10), n_random: int = 1
             rows.append(dict(layer=l, alpha=a, effect=float(e[k, 0]), prompt_effect=prompt,
                              ratio=float(e[k, 0] / prompt) if prompt else float("nan"),
                              rand_mean=float(rand.mean()), rand_sd=sd,
-                             z=float((e[k, 0] - rand.mean()) / sd) if sd > 0 else float("nan")))
+                             z=float((e[k, 0] - rand.mean()) / sd) if sd > 0 else float("nan"),
+                             p=float(_rank_p(np.sign(a) * e[k, 0], np.sign(a) * rand))))
     df = pd.DataFrame(rows)
+    best, best_p = rank_p(np.stack([eff[l] / nf for l in layers]), alphas)
     df.attrs.update(direction=d.name, metric=metric, positions=positions, cov=cov, n_frames=nf, n_random=n_random,
+                    best_layer=int(layers[best]), best_p=best_p,
                     metric_plain=float(np.mean(base)), metric_pos=float(np.mean(pos)), metric_neg=float(np.mean(neg)),
                     contrast=list(d.contrast), wall_s=round(time.perf_counter() - t0, 1))
     return df
+
+
+def _rank_p(score, others) -> float:
+    """(1 + how many of `others` reach `score`) ÷ (1 + their number); a draw that could not be scored (NaN)
+    counts as reaching it, and an unscored `score` has no p (NaN)."""
+    others = np.asarray(others, dtype=float)
+    if not np.isfinite(score):
+        return float("nan")
+    return float((1 + np.sum(~(others < score))) / (1 + others.size))
+
+
+def rank_p(effects: np.ndarray, alphas) -> tuple[int, float]:
+    """The best layer's index and its rank p. `effects` [layers, alphas, 1 + n]: per layer and α the
+    direction's effect (member 0) and its n random directions'. Every member is scored as best_layer scores the
+    direction — mean over α of z·sign(α), its z against the other n members — so that the 1 + n are
+    exchangeable when the direction is no better than random; the p is the rank of the direction's best score
+    among the random directions' own best scores."""
+    signs = np.sign(np.asarray(alphas, dtype=float))[None, :]
+    scores = np.empty((effects.shape[0], effects.shape[2]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for j in range(effects.shape[2]):
+            others = np.delete(effects, j, axis=2)
+            z = (effects[:, :, j] - others.mean(2)) / others.std(2, ddof=1)
+            scores[:, j] = (z * signs).mean(1)
+    scored = np.isfinite(scores)
+    if not scored[:, 0].any():
+        return 0, float("nan")
+    best = np.where(scored, scores, -np.inf).max(0)
+    best[~scored.any(0)] = np.nan
+    return int(np.where(scored[:, 0], scores[:, 0], -np.inf).argmax()), _rank_p(best[0], best[1:])
 
 
 def layer_scores(df):
@@ -126,8 +167,16 @@ def best_layer(df) -> int:
     return int(layer_scores(df).idxmax())
 
 
+def band_label(df) -> str:
+    """What the dotted line is: the random directions' spread, not a threshold the best layer must pass."""
+    a = df.attrs
+    return (f"{a.get('n_random', '?')} random directions ({a.get('cov', 'iso')}): mean + 2 sd the prompt's way, "
+            f"their spread over {a.get('n_frames', '?')} frame(s), not a test")
+
+
 def plot_scan(df, path: str | Path) -> Path:
-    """effect ÷ prompt effect per layer, one line per α, with the random directions' mean ± 2 sd band."""
+    """effect ÷ prompt effect per layer, one line per α, with the random directions' mean + 2 sd (the prompt's
+    way) dotted; the title carries the best layer's rank p."""
     import plotly.graph_objects as go
 
     fig = go.Figure()
@@ -135,9 +184,11 @@ def plot_scan(df, path: str | Path) -> Path:
         p = g["prompt_effect"]
         fig.add_scatter(x=g["layer"], y=g["effect"] / p, mode="lines+markers", name=f"direction α={a:g}")
         fig.add_scatter(x=g["layer"], y=(g["rand_mean"] + 2 * g["rand_sd"] * np.sign(p)) / p, mode="lines",
-                        line=dict(dash="dot", width=1), name=f"random mean±2sd α={a:g}", showlegend=True)
-    fig.update_layout(title=f"{df.attrs.get('direction', '')}: open-loop {df.attrs.get('metric', '')} effect ÷ "
-                      f"prompt effect", xaxis_title="layer", yaxis_title="effect ÷ prompt effect")
+                        line=dict(dash="dot", width=1), name=f"α={a:g}: {band_label(df)}", showlegend=True)
+    at = df.attrs
+    best = f"; best L{at['best_layer']}, rank p = {at['best_p']:.2g}" if "best_p" in at else ""
+    fig.update_layout(title=f"{at.get('direction', '')}: open-loop {at.get('metric', '')} effect ÷ "
+                      f"prompt effect{best}", xaxis_title="layer", yaxis_title="effect ÷ prompt effect")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".html":

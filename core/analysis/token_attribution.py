@@ -9,8 +9,11 @@ the first-order estimate of the metric change from patching that token's residua
 (attribution patching, as core.analysis.attribution does per neuron). Summed per token group — each
 camera's image tokens, each instruction word, the state token — it says where the effect runs at each
 layer: at layer 0 only the words differ between the prompts; deeper, the bidirectional prefix carries
-the manner word into the image and state tokens. The groups of a layer sum to its total (Σ_t a[l, t]).
-The two prompts must tokenise to the same length (positions pair one to one).
+the manner word into the image and state tokens. A layer's total is Σ_t a[l, t] over every valid token,
+summed on its own (not from the groups), so that the groups summing to it checks that they cover every
+token; at layer 0, where patching every token's residual is running the "+" prompt, the total is the
+first-order estimate of m(+) − m(−). The two prompts must tokenise to the same length (positions pair one
+to one).
 """
 
 from __future__ import annotations
@@ -38,9 +41,10 @@ def words(tokens: list[str], valid: list[bool]) -> list[int]:
 
 
 def token_groups(model, mask: torch.Tensor | None, other: list[str] | None = None) -> list[tuple[str, list[int]]]:
-    """[(group name, prefix positions)] of the last prefix pass: "image:<camera>" per camera, "word<i>:<text>"
-    per instruction word ("word0:quickly|slowly" where `other`, the other prompt's text tokens, differs),
-    "state"; padding positions belong to no group."""
+    """[(group name, prefix positions)] of the last prefix pass: "image:<camera>" per camera (the image tokens
+    split evenly in camera order), "image:rest" for the image tokens such a split leaves over (a model's
+    extra image tokens), "word<i>:<text>" per instruction word ("word0:quickly|slowly" where `other`, the
+    other prompt's text tokens, differs), "state". Every valid position is in one group; padding in none."""
     layout = model.prefix_layout()
     t_total = layout["state"].stop
     valid = [True] * t_total if mask is None else mask[:t_total].tolist()
@@ -48,8 +52,12 @@ def token_groups(model, mask: torch.Tensor | None, other: list[str] | None = Non
     image = list(range(layout["image"].start, layout["image"].stop))
     cams = model.info.cameras
     per = len(image) // max(len(cams), 1)
-    for k, cam in enumerate(cams):
-        groups.append((f"image:{cam.removeprefix('observation.images.')}", image[k * per:(k + 1) * per]))
+    blocks = [(cam.removeprefix("observation.images."), image[k * per:(k + 1) * per]) for k, cam in enumerate(cams)]
+    blocks.append(("rest", image[len(cams) * per:]))
+    for cam, block in blocks:
+        block = [p for p in block if valid[p]]
+        if block:
+            groups.append((f"image:{cam}", block))
     text = list(range(layout["text"].start, layout["text"].stop))
     tokens = model.text_tokens()
     index = words(tokens, [valid[p] for p in text])
@@ -68,7 +76,8 @@ def token_groups(model, mask: torch.Tensor | None, other: list[str] | None = Non
 
 def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_seed: int = 0, log=None):
     """DataFrame, one row per (layer, group): attribution (mean over frames), share (of the layer's
-    total), total (the layer's Σ_t a), n_tokens. `df.attrs`: metric on the two prompts, settings."""
+    total), total (the layer's Σ_t a over every valid token, mean over frames), n_tokens. `df.attrs`: metric
+    on the two prompts (their difference is what layer 0's total estimates), settings."""
     import pandas as pd
 
     from core.analysis.attribution import check_aligned, metric_fn, metric_pass, parse_layers, prefix_acts, task_of, \
@@ -83,6 +92,7 @@ def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_se
         raise ValueError("no frames to attribute on")
     names = [hook_name("vlm", l, "resid_pre") for l in layers]
     acc: dict[tuple[int, str], float] = {}
+    totals = dict.fromkeys(layers, 0.0)
     sizes: dict[str, int] = {}
     m_pos, m_neg = [], []
     t0 = time.perf_counter()
@@ -100,9 +110,11 @@ def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_se
         t = model.prefix_layout()["state"].stop
         check_aligned(mask_p, None if mask is None else mask[:t], task_of(obs))
         groups = token_groups(model, mask, other=tokens_pos)
+        valid = slice(t) if mask is None else mask[:t].bool()
         for l, n in zip(layers, names):
             act, grad, _ = neg[n]
             per_token = (grad[:t] * (pos[n][:t] - act[:t])).sum(-1)
+            totals[l] += float(per_token[valid].sum())
             for g, positions in groups:
                 acc[(l, g)] = acc.get((l, g), 0.0) + float(per_token[positions].sum())
                 sizes[g] = len(positions)
@@ -110,7 +122,7 @@ def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_se
             log(f"[attribute --by token] {i + 1}/{len(frames)} frames ({time.perf_counter() - t0:.0f} s)")
     nf = len(frames)
     df = pd.DataFrame([dict(layer=l, group=g, attribution=v / nf, n_tokens=sizes[g]) for (l, g), v in acc.items()])
-    df["total"] = df.groupby("layer")["attribution"].transform("sum")
+    df["total"] = df["layer"].map(totals) / nf
     df["share"] = np.where(df["total"] != 0, df["attribution"] / df["total"].where(df["total"] != 0, 1), 0.0)
     df.attrs.update(metric=metric if isinstance(metric, str) else getattr(metric, "__name__", "custom"),
                     contrast=list(contrast) if contrast else None, n_frames=nf, layers=layers, noise_seed=noise_seed,

@@ -38,6 +38,14 @@ def main(argv: list[str] | None = None) -> int:
         # Bad input: one clear line naming the bad value, no traceback.
         print(f"vlalens {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:
+        from core.experiments.workers import WorkersLost
+
+        if not isinstance(e, WorkersLost):
+            raise
+        # A sweep's workers are gone, not its input bad: one line that says how to resume.
+        print(f"vlalens {args.command}: error: {e}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -258,8 +258,9 @@ def attribute_by_token(args) -> int:
     wide = kinds.pivot(index="layer", columns="kind", values="attribution").fillna(0.0)
     cols = [c for c in ("text", "image", "state") if c in wide.columns]
     print(f"{'layer':>5} {'total':>9} " + " ".join(f"{c + ' %':>8}" for c in cols) + "  top word")
+    totals = df.groupby("layer")["total"].first()  # over every valid token, summed on its own
     for layer, r in wide.iterrows():
-        total = float(r.sum())
+        total = float(totals[layer])
         words = df[(df["layer"] == layer) & df["group"].str.startswith("word")]
         top = words.loc[words["attribution"].abs().idxmax(), "group"].split(":", 1)[1] if len(words) else "-"
         shares = " ".join(f"{(100 * r[c] / total if total else 0):>8.1f}" for c in cols)

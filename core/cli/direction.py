@@ -124,20 +124,24 @@ def cmd_scan(args) -> int:
         df.to_csv(args.out, index=False)
     plot = str(S.plot_scan(df, args.plot)) if args.plot else None
     if args.json:
-        rows = [{k: (None if isinstance(v, float) and v != v else v) for k, v in r.items()} for r in df.to_dict("records")]
-        print(json.dumps(dict(meta=df.attrs, best_layer=best, plot=plot, rows=rows)))
+        def clean(d):  # NaN (a z or p with no spread) as null: strict JSON
+            return {k: (None if isinstance(v, float) and v != v else v) for k, v in d.items()}
+
+        rows = [clean(r) for r in df.to_dict("records")]
+        print(json.dumps(dict(meta=clean(df.attrs), best_layer=best, plot=plot, rows=rows)))
         return 0
     a = df.attrs
     print(f"{d.name}: {a['metric']} of the predicted chunk over {a['n_frames']} frames, positions {a['positions']}; "
           f"plain {a['metric_plain']:.4g}, + prompt {a['metric_pos']:.4g}, - prompt {a['metric_neg']:.4g}; "
           f"{a['n_random']} random directions ({a['cov']}) of the same norm per layer")
-    print(f"{'layer':>5} {'alpha':>6} {'effect':>9} {'÷prompt':>8} {'rand mean':>10} {'rand sd':>8} {'z':>7}")
+    print(f"{'layer':>5} {'alpha':>6} {'effect':>9} {'÷prompt':>8} {'rand mean':>10} {'rand sd':>8} {'z':>7} {'p':>6}")
     for r in df.to_dict("records"):
         print(f"{r['layer']:>5} {r['alpha']:>6g} {r['effect']:>9.4f} {r['ratio']:>8.2f} {r['rand_mean']:>10.4f} "
-              f"{r['rand_sd']:>8.4f} {r['z']:>7.1f}")
+              f"{r['rand_sd']:>8.4f} {r['z']:>7.1f} {r['p']:>6.3f}")
     pos = f"[pos={a['positions']}]" if a["positions"] != "all" else ""
-    print(f"best layer: {best} (largest mean z·sign(alpha)); steer: dir:L{best}:v={d.name}@{max(args.alphas):g}{pos}"
-          + (f"; plot {plot}" if plot else ""))
+    print(f"best layer: {best} (largest mean z·sign(alpha)), rank p = {a['best_p']:.3g} among the {a['n_random']} "
+          f"random directions' best layers (smallest possible {1 / (a['n_random'] + 1):.3g}); "
+          f"steer: dir:L{best}:v={d.name}@{max(args.alphas):g}{pos}" + (f"; plot {plot}" if plot else ""))
     return 0
 
 

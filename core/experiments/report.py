@@ -6,7 +6,10 @@ d_spd vs baseline, success k/n), with bootstrap 95 % CIs on every d, a Wilson in
 d vs the matched random-draw distribution (all rollouts of the condition's control — its `control:` key,
 else the first condition with random draws of a kind that controls this one's: `random:` for neurons and
 concepts, `random-vector:` for SAE vectors — at the same task and α), and for the open/closed ratio that
-ratio ÷ the control's and ÷ the baseline's. The figure is seed A's Fig. 3: open/closed gripper-step ratio vs α. Failed rollouts are counted and listed, never folded into the metrics.
+ratio ÷ the control's and ÷ the baseline's. A condition whose `control:` lists several controls (a sweep's
+isotropic and residual-covariance random directions, say) also gets a table against each (against_controls).
+The figure is seed A's Fig. 3: open/closed gripper-step ratio vs α. Failed rollouts are counted and listed,
+never folded into the metrics.
 """
 
 from __future__ import annotations
@@ -110,6 +113,35 @@ def summarize(df, n_boot: int = 2000, seed: int = 0):
     return pd.DataFrame(rows)
 
 
+def against_controls(df, controls: dict[str, list[str]], n_boot: int = 2000, seed: int = 0):
+    """One row per (suite, task, condition, alpha, control) for each condition with more than one control
+    (`controls`: {condition: its controls, as the sweep file lists them}): its speed against that control's
+    rollouts at the same α (all draws) — Cohen's d with its bootstrap CI and the permutation p — and both
+    success counts."""
+    import pandas as pd
+
+    cols = ["suite", "task", "condition", "alpha", "control", "n", "n_control", "mean_disp", "mean_disp_control",
+            "d_spd", "d_spd_lo", "d_spd_hi", "p_spd", "success_k", "success_k_control"]
+    ok = df[df["error"].isna()]
+    rows = []
+    for cond, names in controls.items():
+        if len(names) < 2:
+            continue
+        for (suite, task, alpha), c in ok[ok["condition"] == cond].groupby(["suite", "task", "alpha"], dropna=False):
+            same = ok[(ok["suite"] == suite) & (ok["task"] == task)]
+            same = same[same["alpha"].isna()] if pd.isna(alpha) else same[same["alpha"] == alpha]
+            for name in names:
+                ref = same[same["condition"] == name]
+                d = d_with_ci(c["mean_disp"], ref["mean_disp"], n_boot=n_boot, seed=seed) if len(ref) else (math.nan,) * 3
+                rows.append(dict(suite=suite, task=int(task), condition=cond, alpha=alpha, control=name, n=len(c),
+                                 n_control=len(ref), mean_disp=float(c["mean_disp"].mean()),
+                                 mean_disp_control=float(ref["mean_disp"].mean()) if len(ref) else math.nan,
+                                 d_spd=d[0], d_spd_lo=d[1], d_spd_hi=d[2],
+                                 p_spd=permutation_p(c["mean_disp"], ref["mean_disp"], seed=seed) if len(ref) else math.nan,
+                                 success_k=int(c["success"].sum()), success_k_control=int(ref["success"].sum())))
+    return pd.DataFrame(rows, columns=cols)
+
+
 def _tracking(c) -> dict:
     """For target: rollouts, how close the rollout's mean speed came to its target (ratio, and how many
     within ±10 %) and the controller's mean per-chunk tracking error; empty for every other cell."""
@@ -198,6 +230,18 @@ def _table(s) -> str:
     return "\n".join(out + ["</table>"])
 
 
+def _controls_table(a) -> str:
+    head = ["Condition", "against", "Avg Disp. (m/step)", "the control's", "d_spd vs the control [95% CI]",
+            "Succ. k/n", "the control's"]
+    out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    for _, r in a.iterrows():
+        label = r.condition if r.alpha != r.alpha else f"{r.condition} α={r.alpha:g}"
+        cells = [label, r.control, _fmt(r.mean_disp), _fmt(r.mean_disp_control), _d(r, "d_spd") + _p(r, "p_spd"),
+                 f"{r.success_k}/{r.n}", f"{r.success_k_control}/{r.n_control}"]
+        out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
+    return "\n".join(out + ["</table>"])
+
+
 def has_ratio_curve(s) -> bool:
     """Whether Fig. 3 has something to show: a steered cell with an α and a finite open/closed ratio (a sweep
     of only a baseline and prompts has no α axis)."""
@@ -266,15 +310,24 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     out = Path(out) if out else results_dir / "report.html"
     out.parent.mkdir(parents=True, exist_ok=True)
     plan = results_dir / "sweep.yaml"
-    if plan.is_file():  # the sweep file copied in by run_sweep: its condition order
+    controls = {}
+    if plan.is_file():  # the sweep file copied in by run_sweep: its condition order and each condition's controls
         import yaml
 
-        df.attrs["conditions"] = [c.get("name") for c in (yaml.safe_load(plan.read_text()) or {}).get("conditions", [])]
+        from core.experiments.sweep import control_list
+
+        conds = [c for c in (yaml.safe_load(plan.read_text()) or {}).get("conditions", []) if isinstance(c, dict)]
+        df.attrs["conditions"] = [c.get("name") for c in conds]
+        controls = {c["name"]: control_list(c.get("control"), c["name"]) for c in conds if c.get("control")}
     s = summarize(df, n_boot=n_boot, seed=seed)
+    against = against_controls(df, controls, n_boot=n_boot, seed=seed)
     base = _baseline_name(df)
     paths = {"html": out, "summary_csv": out.with_name(out.stem + "_summary.csv"),
              "ratio_csv": out.with_name(out.stem + "_open_ratio.csv"),
              "failures_csv": out.with_name(out.stem + "_failures.csv")}
+    if len(against):
+        paths["controls_csv"] = out.with_name(out.stem + "_controls.csv")
+        against.to_csv(paths["controls_csv"], index=False)
     s.to_csv(paths["summary_csv"], index=False)
     s[["suite", "task", "condition", "alpha", "n", "success_k", "open_ratio", "open_ratio_lo", "open_ratio_hi",
        "ratio_vs_base", "ratio_vs_base_lo", "ratio_vs_base_hi", "ratio_vs_rand", "ratio_vs_rand_lo",
@@ -293,6 +346,9 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     parts += [f"<p><b>Warning:</b> {html.escape(w)}</p>" for w in mixed]
     for (suite, task), g in ordered.groupby(["suite", "task"], sort=False):
         parts.append(f"<h2>{html.escape(suite)} task {task}</h2>" + _table(g))
+        a = against[(against["suite"] == suite) & (against["task"] == task)]
+        if len(a):
+            parts.append("<h3>Against each of its controls</h3>" + _controls_table(a))
     # A plot only where it has something to show; plotly.js goes inline once, with the first one.
     figs = [_ratio_figure(s, base)] if has_ratio_curve(s) else []
     if s["mean_disp_mean"].notna().any() and base is not None and (s["condition"] != base).any():

@@ -18,7 +18,11 @@ Sweep file (every key checked; see assets/sweeps/*.yaml):
 Every (task, init, seed) episode runs once per condition × alpha × draw. With `pair_draws: true` a
 condition's draws are spread over the episodes instead: episode i (in task, init, seed order) runs
 only draw i mod draws, so 10 draws over 10 inits cost 10 rollouts per alpha, each a different random
-cluster. Rollout ids hash what defines a rollout, so a rerun after SIGKILL skips finished rollouts. Store layout (all writes tmp + rename):
+cluster. `control:` names the condition's matched random control (its rows' `control`, the report's "d vs
+random"), or a list of controls, the matched one first: `vlalens report` then shows the condition against
+each (e.g. isotropic and residual-covariance random directions: core.experiments.report.against_controls).
+Rollout ids hash what defines a rollout (not its controls), so a rerun after SIGKILL, or after cells were
+added to the file, skips finished rollouts. Store layout (all writes tmp + rename):
     parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
     parts/steps/<id>.parquet     its per-step table
     poses/<id>.parquet           body poses for replay (a side file, never compacted)
@@ -64,6 +68,17 @@ def _unknown(d: dict, allowed: set, where: str) -> None:
     bad = sorted(set(d) - allowed)
     if bad:
         raise SweepError(f"{where}: unknown key {bad[0]!r} (allowed: {', '.join(sorted(allowed))})")
+
+
+def control_list(value, where: str) -> list[str]:
+    """A condition's `control:` as a list of condition names, the matched control first ([] for none)."""
+    if value is None:
+        return []
+    names = [value] if isinstance(value, str) else value
+    if not isinstance(names, list) or not names or not all(isinstance(v, str) and v for v in names) or \
+            len(set(names)) < len(names):
+        raise SweepError(f"{where}: {value!r} is invalid: expected a condition name or a list of distinct names")
+    return names
 
 
 def rollout_id(**fields) -> str:
@@ -128,9 +143,11 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
         name = c["name"]
         if names.count(name) > 1:
             raise SweepError(f"{where}.name: {name!r} is used by more than one condition")
-        control = c.get("control")
-        if control is not None and control not in names:
-            raise SweepError(f"{where}.control: {control!r} names no condition")
+        controls = control_list(c.get("control"), f"{where}.control")
+        for ctl in controls:
+            if ctl not in names or ctl == name:
+                raise SweepError(f"{where}.control: {ctl!r} names no other condition")
+        control = controls[0] if controls else None
         try:
             steers = parse_spec(c.get("spec") or "none")
         except SpecError as e:
@@ -183,7 +200,7 @@ def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: 
     in this process without Ray (debugging); otherwise one Ray actor per worker."""
     from tqdm import tqdm
 
-    from core.experiments.workers import WORKER_THREADS, Worker, run_ray
+    from core.experiments.workers import WORKER_THREADS, Worker, WorkersLost, run_ray
 
     jobs = load_sweep(path)  # validate before touching the store
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
@@ -212,13 +229,18 @@ def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: 
                             refresh=False)
         bar.update(1)
 
-    if todo and workers == 0:
-        w = Worker(todo[0].model, todo[0].device, threads=WORKER_THREADS)
-        for job in todo:
-            finish(*w.run(job, version))
-    elif todo:
-        run_ray(todo, workers, ray_address, version, finish, stats)
-    bar.close()
-    store.compact()
+    try:
+        if todo and workers == 0:
+            w = Worker(todo[0].model, todo[0].device, threads=WORKER_THREADS)
+            for job in todo:
+                finish(*w.run(job, version))
+        elif todo:
+            run_ray(todo, workers, ray_address, version, finish, stats)
+    except WorkersLost as e:
+        raise WorkersLost(f"{e}; the {stats['skipped'] + stats['done']} finished rollouts are in {store.root}: "
+                          f"rerun the same command to resume") from None
+    finally:  # whatever ended the run: the rows it wrote, folded in (compact is crash-safe)
+        bar.close()
+        store.compact()
     stats["wall_s"] = time.perf_counter() - t0
     return stats

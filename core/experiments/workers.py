@@ -122,6 +122,11 @@ class Worker:
 
 
 
+class WorkersLost(RuntimeError):
+    """The sweep cannot go on: its Ray workers died, or none could start. Every finished rollout is in the
+    results dir already (run_sweep writes each as it arrives), so rerunning the same command resumes."""
+
+
 # A job whose worker dies this many times is recorded as failed (it may be what kills the worker, e.g. a
 # segfault in the sim) instead of being resubmitted forever.
 MAX_ATTEMPTS = 3
@@ -176,13 +181,13 @@ def run_ray(todo: list[RolloutJob], workers: int, ray_address: str | None, versi
             start_actor()
         while queue or any(job is not None for _, job in pending.values()):
             if not pending:
-                raise RuntimeError(f"every Ray worker died and {MAX_ATTEMPTS * workers} replacements were used up; "
-                                   f"{len(queue)} rollouts not run (rerun the sweep to resume)")
+                raise WorkersLost(f"every Ray worker died ({min(workers, len(todo))} started, {MAX_ATTEMPTS * workers} "
+                                  f"replacements used up): {len(queue)} of {len(todo)} rollouts not run")
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=START_TIMEOUT_S)
             if not ready:
                 if all(job is None for _, job in pending.values()):
-                    raise RuntimeError(f"no Ray worker started within {START_TIMEOUT_S} s: the cluster has no free "
-                                       f"CPU for one (see `ray status`); rerun the sweep to resume")
+                    raise WorkersLost(f"no Ray worker started within {START_TIMEOUT_S} s: the cluster has no free "
+                                      f"CPU for one (see `ray status`)")
                 continue
             actor, job = pending.pop(ready[0])
             try:
@@ -190,7 +195,7 @@ def run_ray(todo: list[RolloutJob], workers: int, ray_address: str | None, versi
             except lost as e:
                 ray.kill(actor, no_restart=True)
                 if job is None and getattr(e, "actor_init_failed", False):  # a bad model path, not a lost node
-                    raise RuntimeError(f"a Ray worker failed to load model {model!r}: {e}") from None
+                    raise WorkersLost(f"a Ray worker failed to load model {model!r}: {str(e).strip().splitlines()[-1]}") from None
                 if job is not None:
                     attempts[job.rollout_id] = attempts.get(job.rollout_id, 0) + 1
                     if attempts[job.rollout_id] >= MAX_ATTEMPTS:

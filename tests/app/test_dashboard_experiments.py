@@ -101,3 +101,31 @@ def test_saliency_overlay_drawn_at_chunk_starts_within_its_budget(app):
         app.controls.steps.value = steps
     assert cam.maps > drawn and cam._map_s <= 0.25 * app.last[0].timing["total_s"] + 1e-3
     cam.overlay.value = False
+
+
+def test_the_effect_tabs_scan_runs_ten_random_directions(app, tiny_model, tmp_path):
+    """The Effect tab's direction scan as its button runs it (Dashboard._scan in the worker, at the current
+    frame): at least 10 random directions per layer, and the panel shows the best layer's rank p."""
+    import threading
+
+    import torch
+
+    from core.analysis.directions import Direction, save_direction
+
+    g = torch.Generator().manual_seed(0)
+    d = Direction({l: torch.randn(tiny_model.info.d_model, generator=g) for l in tiny_model.info.steerable_vlm_layers})
+    path = str(save_direction(d, tmp_path / "tiny.safetensors"))
+    got, ready = [], threading.Event()
+
+    def done(df, error=None):
+        got.append((df, error))
+        app.effect.show_scan(df, error)
+        ready.set()
+
+    app._scan(path, done)
+    assert ready.wait(300), app.controls.status.content
+    df, error = got[0]
+    assert error is None, error
+    assert df.attrs["n_random"] >= 10 and df.attrs["positions"] == "text"
+    assert f"against {df.attrs['n_random']} random directions" in app.effect.scan_out.content
+    assert "rank p = " in app.effect.scan_out.content

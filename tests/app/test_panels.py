@@ -55,8 +55,8 @@ def test_effect_header_shows_the_filled_in_contrast(gui):
 
 
 def test_effect_scan_shows_layers_and_adds_the_best_layers_direction(gui, tiny_model, tmp_path):
-    from app.panels.effect import EffectPanel, direction_for
-    from core.analysis.direction_scan import best_layer, scan
+    from app.panels.effect import SCAN_RANDOM, EffectPanel, direction_for
+    from core.analysis.direction_scan import scan
     from core.analysis.directions import Direction, save_direction
     from core.experiments.frames import gather_frames
 
@@ -70,14 +70,24 @@ def test_effect_scan_shows_layers_and_adds_the_best_layers_direction(gui, tiny_m
     g = torch.Generator().manual_seed(0)
     d = Direction({l: torch.randn(tiny_model.info.d_model, generator=g) for l in tiny_model.info.steerable_vlm_layers})
     d.name = str(save_direction(d, tmp_path / "tiny.safetensors"))
-    df = scan(tiny_model, d, gather_frames(tiny_model, 1, synthetic=True), alphas=(-5, 5), n_random=3,
+    df = scan(tiny_model, d, gather_frames(tiny_model, 1, synthetic=True), alphas=(-5, 5), n_random=SCAN_RANDOM,
               positions="text")
     panel.show_scan(df)
-    best = best_layer(df)
-    assert all(f"L{l}" in panel.scan_out.content for l in df["layer"].unique())
-    assert f"best L{best}" in panel.scan_out.content and not panel.add_best.disabled
+    text = panel.scan_out.content
+    assert SCAN_RANDOM >= 10 and f"against {SCAN_RANDOM} random directions (iso)" in text
+    assert all(f"L{l}" in text for l in df["layer"].unique()) and "their spread, not a test" in text
+    assert f"rank p = {df.attrs['best_p']:.2f} among the random directions' own best layers" in text
+    assert "(smallest possible 0.09)" in text and not panel.add_best.disabled
+
+    # The best layer of a table whose answer is known by hand: mean z·sign(α) is 3.0, 3.5 and 0 at L0, L1, L2,
+    # so L1 — not L0 (the largest |z|, the wrong way at +α) nor L2 (the largest z at +α, the same at -α).
+    hand = df.copy()
+    hand["z"] = hand["layer"].map({0: -8.0, 1: -3.0, 2: 6.0}) * (hand["alpha"] < 0) + \
+        hand["layer"].map({0: -2.0, 1: 4.0, 2: 6.0}) * (hand["alpha"] > 0)
+    panel.show_scan(hand)
+    assert "best L1," in panel.scan_out.content
     panel.add_best_direction()
-    assert added == [f"dir:L{best}:v={d.name}@5[pos=text]"]
+    assert added == [f"dir:L1:v={d.name}@5[pos=text]"]
 
 
 def test_effect_token_split_draws_a_stacked_bar_per_layer(gui, tiny_model):

@@ -187,3 +187,45 @@ def test_progress_shows_rate_and_eta(cluster_run):
 
 def _lines(log: str) -> list[str]:
     return log.replace("\r", "\n").splitlines()
+
+
+def test_every_worker_dead_ends_in_one_line_and_the_dir_resumes(tmp_path):
+    """`vlalens sweep --workers 1` on its own local Ray, every worker SIGKILLed as it starts (the first and its
+    MAX_ATTEMPTS replacements; found among the sweep's own descendants, by pid): the sweep ends with one line
+    saying what happened, where the results are and how to resume — exit 1, no traceback — and the results dir
+    holds the sweep file and no row, nothing marked failed, so a rerun runs every rollout."""
+    import psutil
+
+    from core.experiments.workers import MAX_ATTEMPTS
+
+    file, out, log = tmp_path / "s.yaml", tmp_path / "out", tmp_path / "sweep.log"
+    file.write_text(SWEEP)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0", "RAY_memory_monitor_refresh_ms": "0"}
+    with open(log, "w") as err:
+        sweep = subprocess.Popen(_sweep(file, out, "--workers", "1"), stdout=subprocess.PIPE, stderr=err, text=True,
+                                 env=env)
+        killed, deadline = set(), time.time() + 300
+        while sweep.poll() is None and time.time() < deadline:
+            try:
+                below = psutil.Process(sweep.pid).children(recursive=True)
+            except psutil.NoSuchProcess:
+                break
+            for p in below:
+                try:
+                    if p.pid not in killed and " ".join(p.cmdline()).startswith("ray::Worker"):
+                        p.kill()
+                        killed.add(p.pid)
+                except (psutil.NoSuchProcess, psutil.AccessDenied):
+                    pass
+            time.sleep(0.2)
+        stdout, _ = sweep.communicate(timeout=120)
+    text = log.read_text()
+    assert sweep.returncode == 1 and len(killed) == 1 + MAX_ATTEMPTS, (sweep.returncode, killed, text[-3000:])
+    assert "Traceback" not in text, text[-3000:]
+    errors = [ln for ln in _lines(text) if "error:" in ln]
+    print(f"\nkilled {len(killed)} workers; stderr's error line: {errors}")
+    assert len(errors) == 1 and errors[0].startswith("vlalens sweep: error: every Ray worker died"), errors
+    assert f"{N_JOBS} of {N_JOBS} rollouts not run" in errors[0] and str(out) in errors[0], errors[0]
+    assert "rerun the same command to resume" in errors[0] and stdout == ""
+    assert (out / "sweep.yaml").read_text() == SWEEP and not list(out.rglob("*.tmp"))
+    assert ResultStore(out).done_ids() == set() and len(load_sweep(file)) == N_JOBS  # a rerun runs all 6

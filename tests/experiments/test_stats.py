@@ -150,3 +150,41 @@ def test_permutation_p_matches_the_exact_enumeration():
     exact = np.mean([abs(d) >= abs(obs) - 1e-12 for d in diffs])
     assert permutation_p(a, b) == pytest.approx(exact)  # scipy enumerates when it can: exact, not sampled
     assert math.isnan(permutation_p([1.0], b)) and math.isnan(permutation_p([], b))
+
+
+def test_report_shows_a_condition_against_each_of_its_controls(tmp_path):
+    """A sweep whose direction lists two controls (isotropic, then residual-covariance random directions): the
+    summary's d vs random is against the first alone, and the report's controls table has the direction
+    against each, per α, with d as computed by hand. Rows go through the real results store."""
+    import pandas as pd
+
+    from core.experiments.report import build_report, summarize
+    from core.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    speeds = {"dir": [3.0, 4.0, 5.0], "iso": [0.0, 1.0, 2.0, 10.0], "resid": [2.0, 3.0, 4.0, 6.0]}
+    specs = {"dir": "dir:L2:v=fast_slow@5[pos=text]", "iso": "random-dir:L2:~fast_slow@5#{d}[pos=text]",
+             "resid": "random-dir:L2:~fast_slow@5#{d}[pos=text,cov=resid]"}
+    for cond, xs in speeds.items():
+        for i, x in enumerate(xs):
+            draw = None if cond == "dir" else i
+            store.write(dict(rollout_id=f"{cond}{i}", model="embedded", suite="libero_object", task=0, init=i, seed=0,
+                             spec=specs[cond].format(d=i), alpha=5.0, condition=cond, draw=draw, success=x > 2,
+                             control="iso" if cond == "dir" else None, mean_disp=x, max_height=0.3, open_steps=1,
+                             closed_steps=1, steps=10, wall_s=1.0))
+    (tmp_path / "sweep.yaml").write_text(
+        "conditions:\n  - {name: dir, spec: 'dir:L2:v=fast_slow@5[pos=text]', control: [iso, resid]}\n"
+        "  - {name: iso, spec: 'random-dir:L2:~fast_slow@5#0[pos=text]', draws: 4}\n"
+        "  - {name: resid, spec: 'random-dir:L2:~fast_slow@5#0[pos=text,cov=resid]', draws: 4}\n")
+    paths = build_report(tmp_path, n_boot=50)
+    s = summarize(ResultStore(tmp_path).rollouts(), n_boot=50).set_index("condition")
+    assert s.loc["dir", "d_spd_rand"] == pytest.approx(cohens_d(speeds["dir"], speeds["iso"]))
+    a = pd.read_csv(paths["controls_csv"]).set_index("control")
+    assert list(a.index) == ["iso", "resid"] and (a["condition"] == "dir").all() and (a["alpha"] == 5).all()
+    for name in ("iso", "resid"):
+        assert a.loc[name, "d_spd"] == pytest.approx(cohens_d(speeds["dir"], speeds[name]))
+        assert a.loc[name, "n"] == 3 and a.loc[name, "n_control"] == 4
+    assert (a.loc["resid", "success_k"], a.loc["resid", "success_k_control"]) == (3, 3)
+    html = open(paths["html"]).read()
+    assert "Against each of its controls" in html
+    assert "<td>dir α=5</td><td>iso</td>" in html and "<td>dir α=5</td><td>resid</td>" in html

@@ -138,20 +138,30 @@ def test_matched_control_of_each_kind():
 
 
 def test_shipped_sweeps_name_the_matched_control_of_each_cell():
-    """Every `control:` in the shipped sweeps runs exactly the cell's matched random control."""
+    """Every `control:` in the shipped sweeps runs exactly the cell's matched random control; a further control
+    in its list is that control drawn from another covariance (`cov=resid`), nothing else changed."""
+    from dataclasses import replace
+
     import yaml
 
+    from core.experiments.sweep import control_list
     from core.paths import REPO
-    from core.steering.spec import matched_control
+    from core.steering.spec import matched_control, parse_spec
 
-    checked = 0
+    checked = further = 0
     for f in sorted((REPO / "assets" / "sweeps").glob("*.yaml")):
         conds = {c["name"]: c for c in yaml.safe_load(f.read_text())["conditions"]}
         for c in conds.values():
-            if c.get("control"):
-                assert conds[c["control"]]["spec"] == matched_control(c["spec"]), (f.name, c["name"])
+            names = control_list(c.get("control"), c["name"])
+            if names:
+                matched = matched_control(c["spec"])
+                assert conds[names[0]]["spec"] == matched, (f.name, c["name"])
                 checked += 1
-    assert checked >= 6
+            for other in names[1:]:
+                (drawn,), (m,) = parse_spec(conds[other]["spec"]), parse_spec(matched)
+                assert drawn != m and replace(drawn, cov=m.cov) == m, (f.name, c["name"], other)
+                further += 1
+    assert checked >= 6 and further >= 1
 
 
 def test_random_add_draws_resolve_to_adds(tiny_model):

@@ -98,3 +98,23 @@ def test_ranges_are_inclusive_everywhere():
     (n,) = parse_spec("clamp:L1:1@1[steps=0-20]")
     assert r.layer_range == (21, 26) and n.window.steps == (0, 20)
     assert n.window.active(20) and not n.window.active(21)
+
+
+def test_a_list_of_controls_keeps_the_matched_one_in_the_rows(tmp_path):
+    """`control: [a, b]`: the rows name the first (the report's "d vs random"); the others only add report
+    tables, so the rollouts and their ids are the same as with `control: a` alone."""
+    p = tmp_path / "s.yaml"
+    cells = "  - {name: a, spec: 'random:L1@5#0', draws: 2}\n  - {name: b, spec: 'random:L2@5#0', draws: 2}\n"
+    p.write_text(BASE + "  - {name: s, spec: 'clamp:L1:3@5', control: [a, b]}\n" + cells)
+    both = load_sweep(p)
+    p.write_text(BASE + "  - {name: s, spec: 'clamp:L1:3@5', control: a}\n" + cells)
+    assert [(j.rollout_id, j.control) for j in both] == [(j.rollout_id, j.control) for j in load_sweep(p)]
+    assert {j.control for j in both if j.condition == "s"} == {"a"}
+    for bad, message in [("[a, nope]", "conditions[1].control: 'nope' names no other condition"),
+                         ("[a, a]", "conditions[1].control: ['a', 'a'] is invalid: expected a condition name or a "
+                                    "list of distinct names"),
+                         ("[]", "conditions[1].control: [] is invalid"), ("[s]", "'s' names no other condition")]:
+        p.write_text(BASE + f"  - {{name: s, spec: 'clamp:L1:3@5', control: {bad}}}\n" + cells)
+        with pytest.raises(SweepError, match=message.replace("[", r"\[").replace("]", r"\]")) as e:
+            load_sweep(p)
+        assert "\n" not in str(e.value)
