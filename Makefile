@@ -23,7 +23,7 @@ test-all: $(STAMP)
 
 # Rerun the measured tables and check each claim in assets/claims.yaml against the interval measured now;
 # fails where a claim the project says it meets falls outside (a target recorded as missed is reported, not
-# failed). Not part of `make test` (about an hour). Docs: docs/reproducibility.md.
+# failed). Not part of `make test` (several hours: 750 rollouts). Docs: docs/reproducibility.md.
 # One table: make reproduce ONLY=fig3
 reproduce: $(STAMP)
 	$(VENV)/bin/vlalens reproduce $(if $(ONLY),--only $(ONLY))

@@ -1,14 +1,21 @@
-# Every measured figure the docs quote, and how `vlalens reproduce` re-measures it (`make reproduce`;
+# The measured figures the docs' headlines quote (the README's findings, the results pages' "In short", and
+# the tables behind them), and how `vlalens reproduce` re-measures them (`make reproduce`;
 # `vlalens reproduce --only fig3` for one table, `--list` for the tables). Each value here was measured by
 # the command that checks it (the table's sweep, or the benchmark's command line), on the init states that
 # command runs; `ci` and `n` are the interval and count it was measured with (`vlalens figures` draws them
-# when no results dir is at hand). Change a figure here and in docs/ together.
+# when no results dir is at hand). Change a figure here and in docs/ together: tests/docs/test_claims.py
+# fails when a number in the README's findings table or a results page's "In short" is not a cell of the
+# tables here whose `readme` is that row's page.
 # A claim passes when the value lies inside the interval measured now (bootstrap / Wilson 95 %); a
 # benchmark figure (one run, no interval) passes when it meets its `target`. `missed: "why"` records a
 # target measured and not met: reported as a known miss, never an exit-1 failure.
 # Cells: condition (default: the baseline), alpha (absent: none), instruction (exact), metric
-# (open_ratio | success | mean:COL | ratio:COL | diff:COL | d:COL, the last three against the `over:`
-# cell; open_ratio with `over:` is the ratio of the two cells' open/closed ratios).
+# (open_ratio | success | within_target | mean:COL | ratio:COL | diff:COL | d:COL, the last three against
+# the `over:` cell; open_ratio with `over:` is the ratio of the two cells' open/closed ratios).
+# Units: mean_disp is metres per control step (the docs quote it x 1000, in mm/step), max_height metres.
+# A table with `data: FILE` and no sweep (attribution, tokens, density) was measured once by its page's
+# command; its cells record that run, FILE is the run's committed JSON (tests/docs/test_claims.py checks
+# the cells against it), and `vlalens reproduce` lists them as recorded: they are not rerun.
 # Closed-loop rollouts are bit-identical only on the same machine and library versions: on another CPU
 # a cell moves within (and now and then just outside) its interval (docs/reproducibility.md).
 tables:
@@ -177,6 +184,8 @@ tables:
     readme: "docs/results/directions.md"
     sweep: assets/sweeps/direction_speed.yaml
     # All 10 init states: the random directions pair one draw with each init (pair_draws), so it cannot be cut.
+    # Its baseline and prompt cells are the speed study's episodes (same inits, seed, horizon), measured on
+    # another CPU (AMD EPYC, 2026-12-18; the speed study: Intel Xeon, 2026-12-16), hence other values.
     metric: "mean:mean_disp"
     controls: {dir_fast_slow: random_dir, target_fast: target_fast_random, target_slow: target_slow_random,
                target_up: target_up_random, target_down: target_down_random}
@@ -272,6 +281,56 @@ tables:
       - {cell: "target_slow_random tracking error", condition: "target_slow_random", metric: "mean:tracking_error", claimed: 0.541, ci: [0.495, 0.608], n: 10}
       - {cell: "target_up_random tracking error", condition: "target_up_random", metric: "mean:tracking_error", claimed: 0.266, ci: [0.24, 0.321], n: 10}
       - {cell: "target_down_random tracking error", condition: "target_down_random", metric: "mean:tracking_error", claimed: 0.463, ci: [0.423, 0.486], n: 10}
+      # rollouts whose mean speed lies within ±10 % of their target (the report's "within ±10 %"; Wilson 95 %)
+      - {cell: "target_fast (1.3×) within ±10 %", condition: "target_fast", metric: "within_target", claimed: 0.0, ci: [0.0, 0.28], n: 10}
+      - {cell: "target_slow (0.7×) within ±10 %", condition: "target_slow", metric: "within_target", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "target_up (1.1×) within ±10 %", condition: "target_up", metric: "within_target", claimed: 1.0, ci: [0.72, 1.0], n: 10}
+      - {cell: "target_down (0.85×) within ±10 %", condition: "target_down", metric: "within_target", claimed: 0.9, ci: [0.6, 0.98], n: 10}
+      - {cell: "target_fast_random (1.3×) within ±10 %", condition: "target_fast_random", metric: "within_target", claimed: 0.0, ci: [0.0, 0.28], n: 10}
+      - {cell: "target_slow_random (0.7×) within ±10 %", condition: "target_slow_random", metric: "within_target", claimed: 0.2, ci: [0.06, 0.51], n: 10}
+      - {cell: "target_up_random (1.1×) within ±10 %", condition: "target_up_random", metric: "within_target", claimed: 0.6, ci: [0.31, 0.83], n: 10}
+      - {cell: "target_down_random (0.85×) within ±10 %", condition: "target_down_random", metric: "within_target", claimed: 0.1, ci: [0.02, 0.4], n: 10}
+
+  attribution:
+    title: "Attribution patching of the speed contrast \"quickly\" / \"slowly\" (vlalens attribute --metric speed --frames 64 --check 50)"
+    readme: "docs/results/attribution.md"
+    # One run per machine (~26 min each; deterministic on one machine, not across CPUs). The JSON is the
+    # AMD EPYC run of 2026-12-18, compacted by `vlalens figures` (no neuron ranking kept); the Intel Xeon
+    # run of 2026-12-16 is recorded from its output only.
+    data: docs/results/data/attribution_speed.json
+    cells:
+      - {cell: "Pearson, estimate vs real patching, 50 neurons × 3 frames (AMD EPYC)", claimed: 0.966}
+      - {cell: "Pearson, estimate vs real patching, 50 neurons × 3 frames (Intel Xeon)", claimed: 0.958,
+         note: "the 2026-12-16 run's output (docs/results/attribution.md); its JSON was not kept"}
+      - {cell: "Σ|attribution| per layer, layers 0–6, lowest (AMD EPYC)", claimed: 0.198}
+      - {cell: "Σ|attribution| per layer, layers 0–6, highest (AMD EPYC)", claimed: 0.385}
+      - {cell: "Σ|attribution| per layer, layers 7–28, highest (AMD EPYC)", claimed: 0.045}
+      - {cell: "rank of the keyword neuron L25:1187 of 44,544 (AMD EPYC)", claimed: 32504,
+         note: "the run's own output: the compacted JSON keeps no ranking"}
+      - {cell: "rank of the keyword neuron L25:1187 of 44,544 (Intel Xeon)", claimed: 43692,
+         note: "the 2026-12-16 run's output (docs/results/attribution.md); its JSON was not kept"}
+
+  tokens:
+    title: "Token types carrying the speed contrast (vlalens attribute --by token --metric speed --frames 32)"
+    readme: "docs/results/inputs.md"
+    # One run (AMD EPYC, 2026-12-18); the JSON is that run's, compacted by `vlalens figures`.
+    data: docs/results/data/tokens_speed.json
+    cells:
+      - {cell: "share of |attribution| on text tokens, inputs of layers 0–7 (what layers 0–6 write)", claimed: 0.996}
+
+  density:
+    title: "Semantic density per layer of SmolLM2-135M's value vectors (vlalens density --json, seed 0)"
+    readme: "docs/results/density.md"
+    # One run (AMD EPYC, 2026-12-18; an earlier Intel Xeon run agreed within a few tenths of a point): the
+    # committed JSON is its per-layer table.
+    data: docs/results/data/density.json
+    cells:
+      - {cell: "lexical density, layers 21–28, lowest", claimed: 0.0508}
+      - {cell: "lexical density, layers 21–28, highest", claimed: 0.0983}
+      - {cell: "lexical density, layer 29", claimed: 0.1868}
+      - {cell: "lexical null, layers 21–29, highest", claimed: 0.0176}
+      - {cell: "lexical density, layers 0–17, highest", claimed: 0.0124}
+      - {cell: "lexical null, layers 0–17, highest", claimed: 0.0117}
 
   benchmarks:
     title: "Benchmark figures (benchmarks/, one run each, checked against their targets)"

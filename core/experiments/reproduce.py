@@ -1,5 +1,5 @@
-"""`vlalens reproduce`: rerun the quick version of every measured table in the README and check each
-claimed figure against the 95 % CI measured now.
+"""`vlalens reproduce`: rerun the sweep and benchmark tables behind the README's findings and check each
+claimed figure against the 95 % CI measured now (tables with `data:` are listed as recorded, not rerun).
 
 The claims live in one file, assets/claims.yaml (the README quotes the same numbers), so the two
 cannot drift silently. Per table:
@@ -13,15 +13,20 @@ cannot drift silently. Per table:
 
 Cell selectors: condition (default: the baseline), alpha (absent = no alpha), instruction (exact).
 Metrics and their interval: `open_ratio` (pooled Σ open / Σ closed, bootstrap over rollouts),
-`success` (Wilson), `mean:COL`, `ratio:COL`, `diff:COL` and `d:COL` (mean of COL over the cell, over the
-cell divided by / minus the `over:` cell, Cohen's d against it as `vlalens report` computes it; percentile
-bootstrap). `ci: [lo, hi]` and `n` record the interval the claim was measured with (the figures command
-draws them when no results dir is at hand). A table without cells prints every cell of its sweep for its
-metric, measured only (no claim yet). Benchmark cells run `command` once and read one number with
-`pattern`; a one-run ratio has no CI, so it is checked against the README's `target` (e.g. ">= 1.7").
+`success` (Wilson), `within_target` (the share of a `target:` cell's rollouts whose mean speed lies within
+±10 % of their target, the report's "within ±10 %"; Wilson), `mean:COL`, `ratio:COL`, `diff:COL` and
+`d:COL` (mean of COL over the cell, over the cell divided by / minus the `over:` cell, Cohen's d against it
+as `vlalens report` computes it; percentile bootstrap). `ci: [lo, hi]` and `n` record the interval the
+claim was measured with (the figures command draws them when no results dir is at hand). A table without
+cells prints every cell of its sweep for its metric, measured only (no claim yet). Benchmark cells run
+`command` once and read one number with `pattern`; a one-run ratio has no CI, so it is checked against the
+README's `target` (e.g. ">= 1.7").
 A claim passes when it lies inside the measured interval (or meets its target). A cell marked
 `missed: "why"` records a target the project has measured and not met: missing it again is reported as
 a known miss, not a failure (`vlalens reproduce` exits 1 only for a claim the project says it meets).
+A table with `data: FILE` instead of a sweep is recorded, not rerun: its figures come from one run of its
+page's command (too long, or not a sweep), FILE is that run's committed JSON (tests/docs/test_claims.py
+checks the cells against it), and `vlalens reproduce` lists its cells as recorded without checking them.
 """
 
 from __future__ import annotations
@@ -41,7 +46,8 @@ CLAIMS = ASSETS / "claims.yaml"
 CELL_KEYS = {"cell", "condition", "alpha", "instruction", "over", "metric", "claimed", "target", "command", "pattern",
              "note", "ci", "n", "missed"}
 # controls: {condition: its matched random control condition} (drawn side by side by `vlalens figures`).
-TABLE_KEYS = {"title", "readme", "sweep", "inits", "horizon", "metric", "cells", "note", "controls"}
+# data: the committed JSON of a table measured once by its page's command and not rerun (no sweep).
+TABLE_KEYS = {"title", "readme", "sweep", "inits", "horizon", "metric", "cells", "note", "controls", "data"}
 _OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
 
 
@@ -94,6 +100,9 @@ def load_claims(path: str | Path = CLAIMS) -> dict:
         bad = sorted(set(t) - TABLE_KEYS)
         if bad:
             raise ValueError(f"{path}: table {name!r}: unknown key {bad[0]!r} (allowed: {', '.join(sorted(TABLE_KEYS))})")
+        if "data" in t and ("sweep" in t or not isinstance(t["data"], str)):
+            raise ValueError(f"{path}: table {name!r}: 'data' is the JSON file of a table that is not rerun: "
+                             "expected one path and no 'sweep'")
         for i, c in enumerate(t.get("cells") or []):
             bad = sorted(set(c) - CELL_KEYS)
             if bad:
@@ -148,10 +157,18 @@ def measure(df, cell: dict, metric: str, n_boot: int = 2000, seed: int = 0) -> t
         k = int(a["success"].sum())
         lo, hi = wilson(k, n)
         return (k / n if n else math.nan), lo, hi, n, "Wilson 95 %"
+    if metric == "within_target":  # exactly the report's "within ±10 %" of a target: cell
+        from core.experiments.report import _tracking
+
+        tr = _tracking(a)
+        m = int(a["target_speed"].notna().sum()) if tr else 0
+        k = tr.get("within_10pct", 0)
+        lo, hi = wilson(k, m)
+        return (k / m if m else math.nan), lo, hi, m, "Wilson 95 %"
     kind, _, col = metric.partition(":")
     if kind not in ("mean", "ratio", "diff", "d") or not col:
-        raise ValueError(f"metric {metric!r} is invalid: expected open_ratio, success, mean:COL, ratio:COL, diff:COL "
-                         "or d:COL")
+        raise ValueError(f"metric {metric!r} is invalid: expected open_ratio, success, within_target, mean:COL, "
+                         "ratio:COL, diff:COL or d:COL")
     x = a[col].to_numpy(dtype=float)
     if kind == "mean":
         lo, hi = bootstrap_ci(np.mean, [x], n_boot=n_boot, seed=seed)
@@ -274,6 +291,12 @@ def reproduce(only: list[str] | None = None, out: str | Path = "runs/reproduce",
             log(f"\n== {name}: {t.get('title', '')}\n   {stats['total']} rollouts in {d}{extra}; {prov}")
             for w in mixed:
                 log(f"   warning: {w}")
+        elif t.get("data"):  # measured once by its page's command: listed, not rerun, not counted as checked
+            log(f"\n== {name}: {t.get('title', '')}\n   recorded from {t['data']}, not rerun "
+                f"(rerun its page's command to remeasure)")
+            for c in t.get("cells") or []:  # the recorded value as written, then its cell
+                log(f"   recorded {str(c.get('claimed', '—')):>10}  {c.get('cell')}")
+            continue
         else:
             log(f"\n== {name}: {t.get('title', '')}")
         got += [_bench(name, c, runs) for c in t.get("cells") or [] if "command" in c]
