@@ -201,15 +201,16 @@ class Dashboard(Experiments):
                 g = self._ghost_steps.get(rec["step"]) or self._ghost_steps.get(max(self._ghost_steps))
                 self.view.push(g, ghost=True)
             self.controls.progress.value = 100.0 * (rec["step"] + 1) / max(1, int(self.controls.steps.value))
-        self.metrics.add(rec, controller=live.feedback_steers[0] if live.feedback_steers else None)
+        self.metrics.add(rec, controller=live.controllers[0] if live.controllers else None)
         if rec["step"] == 0:
             self.camera.rollout_started()
         if frame is not None:
             self.camera.show(frame)  # under the latest map while the overlay is on
             if self.camera.due():  # in this (the worker's) thread: the map reads the steered model as it acts
-                try:
-                    self.camera.show_saliency(self.model, self.worker.observation(), self.effect.metric.value,
-                                              rec["step"])
+                try:  # recording off, fire counts and the control step kept: the map is not the rollout's
+                    with live.quiet(rec["step"]):
+                        self.camera.show_saliency(self.model, self.worker.observation(), self.effect.metric.value,
+                                                  rec["step"])
                 except Exception as e:  # shown, and the rollout goes on
                     self.camera.caption_text(f"overlay failed: {html.escape(f'{type(e).__name__}: {e}')}")
             self.coact.update(live.latents(), self.intended(live.spec), live.spec)
@@ -224,16 +225,9 @@ class Dashboard(Experiments):
         return self._intended[1]
 
     def check_spec(self, spec: str) -> None:
-        """Raise naming the bad steer and value: what `vlalens rollout --steer` checks before it runs
-        (core's hooks for every steer, built and thrown away: layers, neurons, features, SAE dirs, vectors)."""
-        from core.steering.apply import steer_hooks
-        from core.steering.spec import SpecError, parse_spec
+        from core.steering.apply import check_spec
 
-        for s in parse_spec(spec):
-            try:
-                steer_hooks(self.model, [s])
-            except (ValueError, IndexError, KeyError, OSError) as e:
-                raise SpecError(f"{s.format()!r}: {e}") from None
+        check_spec(self.model, spec)
 
     # -- what-if and effect (side jobs in the worker) ----------------------------------------------
     def _spec_changed(self, spec: str) -> None:
@@ -262,7 +256,7 @@ class Dashboard(Experiments):
 
             if w.sim is None:
                 return None
-            live = w._live.feedback_steers if w._live is not None else []
+            live = w._live.controllers if w._live is not None else []
             run = format_spec(as_running(parse_spec(spec), live)) if "target:" in spec else spec  # α it has reached
             obs = w.observation()
             if instruction:
@@ -361,7 +355,7 @@ class Dashboard(Experiments):
 
     def _retarget(self, ratio: float) -> None:
         """The target-speed slider: every target: steer of the steering aims at `ratio` × its ref from the next
-        chunk on (a running controller keeps its α: app/worker.py LiveSteers carries it over)."""
+        chunk on (a running controller keeps its α: core.steering.live carries it over)."""
         from dataclasses import replace
 
         from core.steering.spec import format_spec, parse_spec

@@ -7,7 +7,9 @@ user-trained SAEs. Nothing in it is tracked by git.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,6 +21,30 @@ def cache_dir(*parts: str) -> Path:
     root = Path(os.environ.get("VLALENS_CACHE", Path.home() / ".cache" / "vlalens")).joinpath(*parts)
     root.mkdir(parents=True, exist_ok=True)
     return root
+
+
+@contextlib.contextmanager
+def exclusive(lock: Path):
+    """Hold an exclusive lock on `lock` (created if missing) for the block: processes and threads that would
+    build the same cache entry (two sweep workers or test processes on a fresh machine) take turns."""
+    import fcntl
+
+    lock = Path(lock)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as f:  # one open file per caller: flock then also orders threads of one process
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def unique_tmp(path: Path) -> Path:
+    """A name beside `path` that no other process or thread writes: write it, then `.replace(path)`, so a
+    reader never sees half a file and two writers never write into one. Hidden (a leading dot), so a glob for
+    the cache's entries never matches it; it keeps the suffix (np.savez would append one)."""
+    path = Path(path)
+    return path.with_name(f".{path.stem}.{os.getpid()}-{threading.get_ident()}.tmp{path.suffix}")
 
 
 # While the dashboard is served beyond loopback (viser has no authentication), a spec's file paths

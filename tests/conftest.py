@@ -150,8 +150,19 @@ def browser_pieces():
     need("playwright", "chromium")
 
 
+RAY_TESTS = ("test_sweep.py", "test_ray_cluster.py")  # the files whose tests start Ray
+
+
 def pytest_collection_modifyitems(config, items):
-    """In CI, one line before anything runs when a collected test needs a piece that is missing."""
+    """Groups for pytest-xdist's `--dist loadgroup` (`make test` runs two processes, one per core): a file's
+    tests run in one process, so its module fixtures are built once; all browser tests in one, so there is one
+    dashboard and one Chromium; and the Ray sweeps in one, since two at once hold four 3 GB rollout workers and
+    Ray's memory monitor then kills them. In CI, one line before anything runs when a needed piece is missing."""
+    for item in items:
+        path = Path(str(item.fspath))
+        group = ("browser" if path.parent.name == "browser" else "ray" if path.name in RAY_TESTS
+                 else f"{path.parent.name}/{path.name}")
+        item.add_marker(pytest.mark.xdist_group(group))
     if not IN_CI:
         return
     wanted = {"libero_assets": ["libero"], "browser_pieces": ["playwright", "chromium"]}

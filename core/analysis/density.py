@@ -25,6 +25,7 @@ import torch
 from core.analysis.concepts import TOP_N, load_keywords, normalize
 from core.analysis.vocab import SIGNS, project_all, project_matrix, token_strings
 from core.models.weights import LanguageWeights
+from core.paths import exclusive, unique_tmp
 
 MIN_WORDS = 4
 PREFIX = 4
@@ -46,10 +47,22 @@ def embed_words(words: list[str], progress: bool = False) -> np.ndarray:
     from core.paths import cache_dir
 
     path = cache_dir() / "minilm" / "words.npz"
-    known: dict[str, np.ndarray] = {}
-    if path.exists():
-        with np.load(path) as z:
-            known = dict(zip(z["words"].tolist(), z["emb"]))
+    known = _known_words(path)
+    if any(w not in known for w in words):
+        with exclusive(path.with_suffix(".lock")):  # read, add, write: one process at a time
+            known = _known_words(path)
+            _embed_missing(words, known, path, progress)
+    return np.stack([known[w] for w in words]).astype(np.float32) if words else np.zeros((0, 384), np.float32)
+
+
+def _known_words(path: Path) -> dict[str, np.ndarray]:
+    if not path.exists():
+        return {}
+    with np.load(path) as z:
+        return dict(zip(z["words"].tolist(), z["emb"]))
+
+
+def _embed_missing(words: list[str], known: dict, path: Path, progress: bool) -> None:
     missing = sorted({w for w in words if w not in known}, key=lambda w: (len(w), w))  # less padding
     if missing:
         from tqdm import tqdm
@@ -69,10 +82,9 @@ def embed_words(words: list[str], progress: bool = False) -> np.ndarray:
                 e = torch.nn.functional.normalize((h * m).sum(1) / m.sum(1), dim=-1)
                 known.update(zip(batch, e.numpy().astype(np.float16)))
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name("words.tmp.npz")
+        tmp = unique_tmp(path)
         np.savez(tmp, words=np.array(list(known)), emb=np.stack(list(known.values())))
         tmp.replace(path)
-    return np.stack([known[w] for w in words]).astype(np.float32) if words else np.zeros((0, 384), np.float32)
 
 
 class WordTable:
@@ -193,5 +205,7 @@ def semantic_density(weights: LanguageWeights, final_norm: bool = True, n_null: 
             for l in range(weights.n_layers)]
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(rows))
+        tmp = unique_tmp(path)
+        tmp.write_text(json.dumps(rows))
+        tmp.replace(path)
     return rows

@@ -12,8 +12,8 @@ fingerprint and cached as an .npz under `cache_dir()/vocab/`.
 
 from __future__ import annotations
 
+import contextlib
 import functools
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from core.models.weights import LanguageWeights
+from core.paths import exclusive, unique_tmp
 
 DEFAULT_K = 50
 SIGNS = ("pos", "neg")
@@ -186,11 +187,10 @@ def cache_path(fingerprint: str, final_norm: bool, k: int, root: Path | None = N
     return root / "vocab" / f"{fingerprint}-{'norm' if final_norm else 'raw'}-k{k}.npz"
 
 
-_BUILDING = threading.Lock()
-
-
 def _cached(path: Path, fp: str, final_norm: bool, k: int) -> dict | None:
     """The arrays of a cached table with k or more tokens per side (cut to k), else None."""
+    if not path.parent.is_dir():
+        return None
     found = sorted(path.parent.glob(f"{fp}-{'norm' if final_norm else 'raw'}-k*.npz"),
                    key=lambda p: int(p.stem.rsplit("-k", 1)[1]))
     for p in found:
@@ -207,16 +207,18 @@ def project_all(weights: LanguageWeights, k: int = DEFAULT_K, final_norm: bool =
     k = check_k(k, weights.unembed.shape[0])
     fp = weights.fingerprint()
     path = cache_path(fp, final_norm, k, root)
-    with _BUILDING:  # a second caller (another tab, the vocabulary panel) waits and reads the cache
-        arrays = _cached(path, fp, final_norm, k) if cache else None
-        if arrays is None:
-            arrays = project_matrix(weights, weights.down_proj, k, final_norm, progress,
-                                    desc="vocabulary projection (first use on this model, then cached)")
-            if cache:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(path.stem + ".tmp.npz")  # atomic: parallel readers never see half a file
-                np.savez(tmp, **arrays)
-                tmp.replace(path)
+    arrays = _cached(path, fp, final_norm, k) if cache else None
+    if arrays is None:
+        with exclusive(path.with_suffix(".lock")) if cache else contextlib.nullcontext():
+            # a second caller (another tab, the vocabulary panel, another process) waited: read what it built
+            arrays = _cached(path, fp, final_norm, k) if cache else None
+            if arrays is None:
+                arrays = project_matrix(weights, weights.down_proj, k, final_norm, progress,
+                                        desc="vocabulary projection (first use on this model, then cached)")
+                if cache:
+                    tmp = unique_tmp(path)
+                    np.savez(tmp, **arrays)
+                    tmp.replace(path)
     return VocabProjection(
         ids={s: arrays[f"{s}_ids"] for s in SIGNS},
         scores={s: arrays[f"{s}_scores"] for s in SIGNS},

@@ -304,7 +304,9 @@ def save_scene(scene: SceneMeshes, path: Path) -> None:
     for k, x in enumerate(g):  # few geoms (the floor) carry a texture: one entry each
         if x.texture is not None:
             arrays[f"uv{k}"], arrays[f"texture{k}"] = x.uv, x.texture
-    tmp = path.with_name(path.stem + ".tmp.npz")  # atomic: several processes may share the cache
+    from core.paths import unique_tmp
+
+    tmp = unique_tmp(path)  # several processes may share the cache
     np.savez(tmp, **arrays)
     tmp.replace(path)
 

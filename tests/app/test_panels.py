@@ -107,3 +107,36 @@ def test_effect_token_split_draws_a_stacked_bar_per_layer(gui, tiny_model):
     for layer, g in kinds.groupby("layer"):  # one row per layer with its signed total
         assert f"<span>L{layer}</span>" in text and f"{g['attribution'].sum():+.3f}" in text
     assert text.count("title='text ") == df["layer"].nunique()  # a text segment in every layer's bar
+
+
+def test_a_first_use_apply_shows_its_progress_and_locks_the_spec_box(gui, tiny_model, tmp_path, monkeypatch):
+    """A concept's first use projects every value vector (94 s for the embedded model on a fresh AVX2 box):
+    meanwhile the spec box and its button are disabled (text typed then cannot mix with the spec being
+    applied), a line under the box names the build and how far it is, and a second apply is refused
+    without touching the steering. After it the box holds the applied spec and the line is empty."""
+    import core.steering.kinds.concept as concept
+    from app.controls import Controls
+    from core.progress import listen
+    from core.steering.apply import check_spec
+
+    monkeypatch.setenv("VLALENS_CACHE", str(tmp_path))  # a cold cache: the projection is built in this test
+    monkeypatch.setattr(concept, "_RESOLVED", {})  # and no concept look-up remembered from another test
+    c = Controls(gui, tiny_model.info.n_vlm_layers, "libero_object", 0, 0, 0, 10,
+                 check=lambda spec: check_spec(tiny_model, spec))
+    during, second = [], []
+
+    def spy(what, done, total):
+        during.append((c.spec.disabled, c.apply_spec.disabled, c.working.content))
+        if not second:
+            second.append((c.load_spec("clamp:L1:3@5"), c.error.content, c.current_spec()))
+
+    with listen(spy):
+        assert c.load_spec("concept:fast/1@5")
+    n_layers = tiny_model.info.n_vlm_layers
+    assert len(during) == n_layers + 1  # 0/n, then one report per layer
+    assert all(spec_off and button_off for spec_off, button_off, _ in during)
+    assert "vocabulary projection" in during[-1][2] and f"{n_layers}/{n_layers}" in during[-1][2]
+    refused, said, steering = second[0]
+    assert not refused and "another spec is still being applied" in said and steering == "none"
+    assert c.spec.value == c.current_spec() == "concept:fast/1@5"
+    assert not c.spec.disabled and not c.apply_spec.disabled and "applying" not in c.working.content

@@ -172,7 +172,7 @@ def test_cache_builds_take_turns(tmp_path):
     import threading
     import time
 
-    from core.models.embedded.build import exclusive
+    from core.paths import exclusive
 
     order, a_in = [], threading.Event()
 

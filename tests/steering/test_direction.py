@@ -168,10 +168,12 @@ def test_shipped_direction_and_the_study_sweep_fit_together():
     assert d.layers == list(range(29)) and d.method == "caa" and d.frames["source"] == "rollouts"
     assert d.meta["policy_sha256"] and d.contrast == ("quickly {t}", "slowly {t}")
     jobs = load_sweep(ASSETS / "sweeps" / "direction_speed.yaml")
-    assert len(jobs) == 230
+    assert len(jobs) == 290  # 230 measured, 60 of the residual-covariance null (random_dir_resid) to run
     steer = {j.alpha: j.spec for j in jobs if j.condition == "dir_fast_slow"}
     for j in (j for j in jobs if j.condition == "random_dir"):
         assert j.spec == matched_control(steer[j.alpha], j.draw)
+    for j in (j for j in jobs if j.condition == "random_dir_resid"):  # the same draw, the residual's covariance
+        assert j.spec == matched_control(steer[j.alpha], j.draw).replace("]", ",cov=resid]")
     for name in ("target_fast", "target_slow", "target_up", "target_down"):
         target = next(j.spec for j in jobs if j.condition == name)
         assert {j.spec for j in jobs if j.condition == f"{name}_random"} == {matched_control(target, k) for k in range(10)}

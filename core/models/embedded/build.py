@@ -9,7 +9,6 @@ checkpoint directory in the cache, which then loads through the same code path a
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import shutil
@@ -19,7 +18,7 @@ from pathlib import Path
 import torch
 
 from core.models.embedded.smollm2 import smollm2_dir
-from core.paths import ASSETS, cache_dir
+from core.paths import ASSETS, cache_dir, exclusive
 
 ASSET_DIR = ASSETS / "embedded"
 SPECIAL_TOKENS = {
@@ -171,21 +170,6 @@ def build_policy(state_dim: int = STATE_DIM, seed: int = 0, **overrides):
         policy = SmolVLAPolicy(policy_config(vlm_dir, state_dim, **overrides))
     load_smollm2_into(policy)
     return policy.eval()
-
-
-@contextlib.contextmanager
-def exclusive(lock: Path):
-    """Hold an exclusive lock on `lock` (created if missing) for the block: processes that would
-    build the same cache entry (e.g. two sweep workers on a fresh checkpoint) take turns."""
-    import fcntl
-
-    lock.parent.mkdir(parents=True, exist_ok=True)
-    with open(lock, "w") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def materialize(verbose: bool = True, asset_dir: Path = ASSET_DIR) -> Path:

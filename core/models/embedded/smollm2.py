@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from core.paths import cache_dir
+from core.paths import cache_dir, exclusive
 
 GGUF_NAME = "SmolLM2-135M-Instruct.Q4_1.gguf"
 
@@ -43,8 +43,14 @@ def fix_tokenizer(tok):
 def smollm2_dir(verbose: bool = True) -> Path:
     """A transformers model dir (config, safetensors, tokenizer) of SmolLM2-135M-Instruct, built once."""
     out = cache_dir() / "smollm2-135m-instruct"
-    if (out / "model.safetensors").exists() and (out / "tokenizer.json").exists():
-        return out
+    if not ((out / "model.safetensors").exists() and (out / "tokenizer.json").exists()):
+        with exclusive(out.with_name(out.name + ".lock")):  # two processes on a fresh machine convert once
+            if not ((out / "model.safetensors").exists() and (out / "tokenizer.json").exists()):
+                _convert(out, verbose)
+    return out
+
+
+def _convert(out: Path, verbose: bool) -> None:
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
     src = gguf_path()
@@ -60,7 +66,6 @@ def smollm2_dir(verbose: bool = True) -> Path:
 
         shutil.rmtree(out)
     tmp.rename(out)
-    return out
 
 
 def load_smollm2(device: str = "cpu"):
