@@ -74,7 +74,7 @@ class CameraPanel:
         self.maps += 1
         self.caption_text(f"{html.escape(method)} map of {html.escape(metric)} at step {step}: {cost:.2f} s; maps "
                           f"take ≤ {BUDGET:.0%} of the rollout's time, other chunks are skipped. Checked by deletion "
-                          f"with <code>vlalens saliency</code>, not live (docs/results/inputs.md).")
+                          f"and insertion with <code>vlalens saliency</code>, not live (docs/results/inputs.md).")
 
     def caption_text(self, text: str | None) -> None:
         self.caption.content = "" if not text else f"<div style='font-size:11px;color:#555'>{text}</div>"

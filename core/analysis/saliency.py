@@ -11,14 +11,22 @@ prefix layout), so the three maps compare cell for cell. The baseline image is g
 blurred. The chunk is computed with fixed noise per frame (model.action_chunk), so the metric is a
 deterministic function of the image.
 
-Faithfulness (deletion): replace a map's top-k cells (by |value|) with the baseline and measure
-|Δ metric|, against k random cells (many draws, the same draws for every map). A map counts as an
-explanation only where its mean excess over random (over k and frames) has a bootstrap CI above 0.
+Faithfulness (the check), two tests with each of the two baselines:
+    deletion    the frame with a map's top-k cells (by |value|) taken from the baseline image:
+                |metric(edited) − metric(frame)|
+    insertion   the baseline image with the frame's top-k cells put back:
+                |metric(edited) − metric(baseline image)|
+each against k random cells (many draws, the same draws for every map, test and baseline). The check
+computes every metric itself, with frame i's noise, so |Δ| is the edit's effect alone. The baseline the
+maps were made with ("own") favours them — occlusion's map *is* one-cell deletion with it — so the other
+baseline is scored too. A map counts as an explanation under one test and baseline only where its mean
+excess over random (over k and frames) has a bootstrap CI above 0.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +36,7 @@ from core.models.hooks import chunk_noise
 
 METHODS = ("gradient", "occlusion", "attention")
 BASELINES = ("grey", "blur")
+TESTS = ("deletion", "insertion")
 
 
 @dataclass
@@ -38,12 +47,16 @@ class FrameSaliency:
     metric: float  # the metric on the unedited frame
     maps: dict[str, np.ndarray]  # method -> [g, g]
     ig_delta: float | None = None  # integrated gradients' completeness error (sum of attributions − Δ metric)
+    baseline: str = "grey"  # the baseline image the maps were made with
 
 
 @dataclass
-class Deletion:
-    """Deletion curves over frames: |Δ metric| when the top-k cells vs k random cells are replaced."""
+class Curves:
+    """One test with one baseline over frames: |Δ metric| when the top-k cells vs k random cells are changed."""
 
+    test: str  # deletion or insertion
+    baseline: str  # grey or blur
+    own: bool  # the maps were made with this baseline
     ks: list[int]
     top: dict[str, np.ndarray]  # method -> [frames, len(ks)]
     random: np.ndarray  # [frames, len(ks), draws]
@@ -167,7 +180,7 @@ def frame_saliency(model, obs: dict, metric, methods=METHODS, camera: str | None
     g = token_grid(model, obs, camera)
     base = baseline_image(img, baseline)
     f = _Metric(model, obs, camera, fn, chunk_noise(model, noise_seed))
-    out = FrameSaliency(camera, f.value(img), {})
+    out = FrameSaliency(camera, f.value(img), {}, baseline=baseline)
     if "gradient" in methods:
         with torch.enable_grad():
             attr, delta = IntegratedGradients(f).attribute(img, baselines=base, n_steps=ig_steps,
@@ -197,33 +210,54 @@ def frame_saliency(model, obs: dict, metric, methods=METHODS, camera: str | None
     return out
 
 
-def deletion(model, frames: list[dict], maps: list[FrameSaliency], metric, ks=(1, 2, 4), draws: int = 8,
-             noise_seed: int = 0, baseline: str = "grey", seed: int = 0) -> Deletion:
-    """Deletion curves of every map in `maps` (one FrameSaliency per frame, as frame_saliency gave them
-    with the same noise_seed and baseline), against `draws` random cell sets per k and frame."""
+def faithfulness(model, frames: list[dict], maps: list[FrameSaliency], metric, ks=(1, 2, 4), draws: int = 8,
+                 noise_seed: int = 0, seed: int = 0, log=None) -> dict[str, dict[str, Curves]]:
+    """test -> baseline -> Curves: deletion and insertion of every map in `maps` (one FrameSaliency per frame),
+    with each baseline, against `draws` random cell sets per k and frame. Frame i's chunk noise is
+    chunk_noise(noise_seed + i) for every metric the check computes, the unedited frame's included."""
     fn = metric_of(metric)
     methods = list(maps[0].maps)
+    own = {s.baseline for s in maps}
+    if len(own) > 1:
+        raise ValueError(f"faithfulness: the maps were made with baselines {sorted(own)}: expected one")
+    own = own.pop()
+    if len(frames) != len(maps):
+        raise ValueError(f"faithfulness: {len(frames)} frames but {len(maps)} maps: expected one map set per frame")
     rng = np.random.default_rng(seed)
-    top = {m: np.zeros((len(frames), len(ks))) for m in methods}
-    rand = np.zeros((len(frames), len(ks), draws))
+    t0 = time.perf_counter()
+    out = {t: {b: Curves(t, b, b == own, list(ks), {m: np.zeros((len(frames), len(ks))) for m in methods},
+                         np.zeros((len(frames), len(ks), draws))) for b in BASELINES} for t in TESTS}
     for i, (obs, sal) in enumerate(zip(frames, maps)):
         img = _image(obs, sal.camera)
         g = next(iter(sal.maps.values())).shape[0]
         if max(ks) > g * g:
-            raise ValueError(f"deletion k={max(ks)}: the grid has only {g * g} cells")
-        base = baseline_image(img, baseline)
+            raise ValueError(f"faithfulness k={max(ks)}: the grid has only {g * g} cells (k in 1..{g * g})")
         f = _Metric(model, {**obs, sal.camera: img}, sal.camera, fn, chunk_noise(model, noise_seed + i))
         cells = [(r, c) for r in range(g) for c in range(g)]
+        bases = {b: baseline_image(img, b) for b in BASELINES}
+        m0 = f.value(img)
+        # test -> baseline -> (the image the cells come from, the image they go into, the latter's metric)
+        edits = {"deletion": {b: (bases[b], img, m0) for b in BASELINES},
+                 "insertion": {b: (img, bases[b], f.value(bases[b])) for b in BASELINES}}
+
+        def change(picked, src, dst, ref):
+            return abs(f.value(replace_cells(dst, src, [cells[o] for o in picked], g)) - ref)
+
         for j, k in enumerate(ks):
-            for m in methods:
-                order = np.argsort(-np.abs(sal.maps[m]).ravel(), kind="stable")[:k]
-                top[m][i, j] = abs(f.value(replace_cells(img, base, [cells[o] for o in order], g)) - sal.metric)
-            for d in range(draws):
-                pick = rng.choice(len(cells), size=k, replace=False)
-                rand[i, j, d] = abs(f.value(replace_cells(img, base, [cells[o] for o in pick], g)) - sal.metric)
-    out = Deletion(list(ks), top, rand)
-    for m in methods:
-        out.summary[m] = excess_over_random(top[m], rand)
+            tops = {m: np.argsort(-np.abs(sal.maps[m]).ravel(), kind="stable")[:k] for m in methods}
+            picks = [rng.choice(len(cells), size=k, replace=False) for _ in range(draws)]
+            for t in TESTS:
+                for b in BASELINES:
+                    curves = out[t][b]
+                    for m in methods:
+                        curves.top[m][i, j] = change(tops[m], *edits[t][b])
+                    for d, pick in enumerate(picks):
+                        curves.random[i, j, d] = change(pick, *edits[t][b])
+        if log:
+            log(f"[check] {i + 1}/{len(frames)} frames ({time.perf_counter() - t0:.0f} s)")
+    for by_base in out.values():
+        for curves in by_base.values():
+            curves.summary = {m: excess_over_random(curves.top[m], curves.random) for m in methods}
     return out
 
 

@@ -1,5 +1,5 @@
 """`vlalens saliency`: where in the camera image an action metric comes from (gradient, occlusion and
-attention maps with their deletion check; core/analysis/saliency.py)."""
+attention maps with their deletion and insertion check; core/analysis/saliency.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 
 def register(sub) -> None:
     p = sub.add_parser("saliency", help="image-region saliency maps (gradient, occlusion, attention) of an action "
-                       "metric, each checked by deletion against random patches")
+                       "metric, each checked by deletion and insertion against random patches")
     p.add_argument("--metric", default="speed", help="speed, vertical, gripper, or action:N (one action dimension)")
     p.add_argument("--methods", default=",".join(_methods()), help="comma list of gradient, occlusion, attention")
     p.add_argument("--frames", type=int, default=32, help="frames to average over (default 32)")
@@ -16,10 +16,10 @@ def register(sub) -> None:
                    "rollouts on the embedded task)")
     p.add_argument("--synthetic", action="store_true", help="synthetic frames instead of rollouts (fast; off-distribution)")
     p.add_argument("--camera", default=None, help="camera name (default: the model's first)")
-    p.add_argument("--baseline", choices=["grey", "blur"], default="grey", help="what a removed patch becomes")
+    p.add_argument("--baseline", choices=["grey", "blur"], default="grey", help="what a removed patch becomes in the maps (the check scores with both)")
     p.add_argument("--ig-steps", type=int, default=16, help="integrated-gradients steps (default 16)")
-    p.add_argument("--ks", default="1,2,4", help="deletion: numbers of cells removed (default 1,2,4)")
-    p.add_argument("--draws", type=int, default=8, help="deletion: random cell sets per k and frame (default 8)")
+    p.add_argument("--ks", default="1,2,4", help="check: numbers of cells deleted or inserted (default 1,2,4)")
+    p.add_argument("--draws", type=int, default=8, help="check: random cell sets per k and frame (default 8)")
     p.add_argument("--png", type=int, default=4, help="frames to write overlay PNGs for (default 4)")
     p.add_argument("--seed", type=int, default=0, help="frame draw / rollout seed; random cells' seed")
     p.add_argument("--noise-seed", type=int, default=0, help="frame i's denoising noise seed is this + i")
@@ -75,20 +75,24 @@ def saliency(args) -> int:
             maps.append(S.frame_saliency(model, obs, metric, methods, camera, noise_seed=args.noise_seed + i,
                                          baseline=args.baseline, ig_steps=args.ig_steps))
             A.log_stderr(f"[saliency] frame {i + 1}/{len(frames)} ({time.perf_counter() - t0:.0f} s)")
-        dele = S.deletion(model, frames, maps, metric, ks=ks, draws=args.draws, noise_seed=args.noise_seed,
-                          baseline=args.baseline, seed=args.seed)
+        t_check = time.perf_counter()
+        checks = S.faithfulness(model, frames, maps, metric, ks=ks, draws=args.draws, noise_seed=args.noise_seed,
+                                seed=args.seed, log=A.log_stderr)
     summary = dict(metric=args.metric, methods=methods, camera=camera, n_frames=len(frames), baseline=args.baseline,
                    ig_steps=args.ig_steps, ks=ks, draws=args.draws, model=model.info.name,
                    frames_from="dataset" if args.dataset else "synthetic" if args.synthetic else "rollouts",
                    metric_mean=float(np.mean([m.metric for m in maps])),
                    ig_completeness_error=max((m.ig_delta for m in maps if m.ig_delta is not None), default=None),
-                   deletion={m: dict(dele.summary[m], top_curve=dele.top[m].mean(0).tolist()) for m in methods},
-                   random_curve=dele.random.mean((0, 2)).tolist(), rank_correlation=S.rank_correlations(maps),
-                   wall_s=round(time.perf_counter() - t0, 1))
+                   **{t: {b: dict(own=c.own, random_curve=c.random.mean((0, 2)).tolist(),
+                                  maps={m: dict(c.summary[m], top_curve=c.top[m].mean(0).tolist()) for m in methods})
+                              for b, c in by_base.items()} for t, by_base in checks.items()},
+                   rank_correlation=S.rank_correlations(maps),
+                   check_s=round(time.perf_counter() - t_check, 1), wall_s=round(time.perf_counter() - t0, 1))
     out.mkdir(parents=True, exist_ok=True)
+    curves = [c for by_base in checks.values() for c in by_base.values()]
     np.savez(out / "maps.npz", **{m: np.stack([s.maps[m] for s in maps]) for m in methods},
-             metric=np.array([s.metric for s in maps]), deletion_random=dele.random,
-             **{f"deletion_top_{m}": dele.top[m] for m in methods})
+             metric=np.array([s.metric for s in maps]), **{f"{c.test}_{c.baseline}_random": c.random for c in curves},
+             **{f"{c.test}_{c.baseline}_top_{m}": c.top[m] for c in curves for m in methods})
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     for i in range(min(args.png, len(frames))):
         img = frames[i][camera]
@@ -97,13 +101,16 @@ def saliency(args) -> int:
     if args.json:
         print(json.dumps(summary))
         return 0
-    print(f"{args.metric} saliency on {camera} over {len(frames)} frames ({summary['frames_from']}), baseline "
-          f"{args.baseline}; deletion of the top-k cells vs {args.draws} random draws, k = {ks}")
-    print(f"{'map':<10} {'|Δm| top-k':>11} {'random':>8} {'excess':>9} {'95% CI':>20}  explanation?")
-    for m in methods:
-        s = dele.summary[m]
-        print(f"{m:<10} {s['top_mean']:>11.4g} {s['random_mean']:>8.4g} {s['excess']:>9.3g} "
-              f"[{s['ci'][0]:>8.3g}, {s['ci'][1]:>8.3g}]  {'yes' if s['faithful'] else 'no (not above random)'}")
+    print(f"{args.metric} saliency on {camera} over {len(frames)} frames ({summary['frames_from']}), maps made with "
+          f"the {args.baseline} baseline; the top-k cells deleted / inserted vs {args.draws} random draws, k = {ks}")
+    for c in curves:
+        whose = "the maps' own baseline" if c.own else "not the maps' baseline"
+        print(f"{c.test} with {c.baseline} ({whose})")
+        print(f"  {'map':<10} {'|Δm| top-k':>11} {'random':>8} {'excess':>9} {'95% CI':>20}  above random?")
+        for m in methods:
+            s = c.summary[m]
+            print(f"  {m:<10} {s['top_mean']:>11.4g} {s['random_mean']:>8.4g} {s['excess']:>9.3g} "
+                  f"[{s['ci'][0]:>8.3g}, {s['ci'][1]:>8.3g}]  {'yes' if s['faithful'] else 'no'}")
     for pair, rho in summary["rank_correlation"].items():
         print(f"rank correlation {pair}: {rho:.2f}")
     print(f"wrote {out}/ (maps.npz, summary.json, {min(args.png, len(frames)) * len(methods)} PNGs) in "

@@ -1,8 +1,9 @@
 """Figures of the analyses (`vlalens figures`, beside core/experiments/figures.py's sweep figures), each from
 its command's JSON: semantic density per layer (`vlalens density --json`), attribution per layer with its
 check against real patching (`vlalens attribute --out`), the token-type split (`vlalens attribute --by token
---out`) and the saliency deletion curves (`vlalens saliency`'s summary.json). Each `<kind>_figure(data, plt)`
-takes the JSON and figures.py's pyplot and returns (compact data, figure or None, file stem)."""
+--out`) and the saliency deletion and insertion curves (`vlalens saliency`'s summary.json). Each
+`<kind>_figure(data, plt)` takes the JSON and figures.py's pyplot and returns (compact data, figure or None,
+file stem)."""
 
 from __future__ import annotations
 
@@ -119,20 +120,27 @@ def tokens_figure(data: dict, plt):
 
 
 def saliency_figure(data: dict, plt):
-    """|Δ metric| when each map's top-k cells are replaced, against k random cells (mean over frames)."""
+    """|Δ metric| when each map's top-k cells are deleted from the frame or inserted into the baseline image,
+    with each baseline, against k random cells (mean over frames): one panel per test and baseline."""
     if not data.get("deletion"):
         return data, None, "saliency"
     ks = data["ks"]
-    fig, ax = plt.subplots(figsize=(5.4, 3.2))
-    ax.plot(ks, data["random_curve"], color=GREY, marker="o", ls="--", label=f"random cells ({data['draws']} draws)")
-    for m, colour in zip(data["deletion"], (BLUE, RED, GREEN)):
-        s = data["deletion"][m]
-        verdict = "above random" if s["faithful"] else "not above random"
-        ax.plot(ks, s["top_curve"], color=colour, marker="o",
-                label=f"{m}: excess {s['excess']:.3g} [{s['ci'][0]:.3g}, {s['ci'][1]:.3g}], {verdict}")
-    ax.set(xlabel="cells replaced (k)", ylabel=f"|Δ {data['metric']}|", xticks=ks)
-    ax.set_title(f"deletion check of the saliency maps ({data['n_frames']} frames, {data['baseline']} baseline)",
-                 fontsize=9)
-    ax.legend(frameon=False, fontsize=6.5)
+    fig, axes = plt.subplots(2, 2, figsize=(8.4, 5.6), sharex=True)
+    for row, test in zip(axes, ("deletion", "insertion")):
+        for ax, (base, c) in zip(row, data[test].items()):
+            ax.plot(ks, c["random_curve"], color=GREY, marker="o", ls="--", label=f"random ({data['draws']} draws)")
+            for m, colour in zip(c["maps"], (BLUE, RED, GREEN)):
+                s = c["maps"][m]
+                ax.plot(ks, s["top_curve"], color=colour, marker="o",
+                        label=f"{m} {s['excess']:+.3f} [{s['ci'][0]:+.3f}, {s['ci'][1]:+.3f}]"
+                              f"{'' if s['faithful'] else ', not above random'}")
+            whose = "the maps' baseline" if c["own"] else "not the maps' baseline"
+            ax.set_title(f"{test}, {base} ({whose})", fontsize=9)
+            ax.set(xticks=ks, ylabel=f"|Δ {data['metric']}|")
+            ax.legend(frameon=False, fontsize=6.5, title="excess over random [95 % CI]", title_fontsize=6.5)
+    for ax in axes[-1]:
+        ax.set_xlabel("cells changed (k)")
+    fig.suptitle(f"saliency maps checked against random cells ({data['n_frames']} frames, maps made with the "
+                 f"{data['baseline']} baseline)", fontsize=9)
     fig.tight_layout()
     return data, fig, f"saliency_{data['metric'].replace(':', '')}"

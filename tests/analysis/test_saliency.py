@@ -68,19 +68,62 @@ def test_maps_find_the_one_patch(one_patch_model):
         assert s.ig_delta < 0.05 * max(abs(s.maps["gradient"]).sum(), 1e-6)
 
 
-def test_deletion_counts_a_map_only_above_random(one_patch_model):
+def test_check_counts_a_map_only_above_random(one_patch_model):
     m = one_patch_model
     fs = frames(m, 4)
     maps = [S.frame_saliency(m, o, metric, methods=["gradient", "attention"], noise_seed=i, ig_steps=4)
             for i, o in enumerate(fs)]
-    # A map that points away from the patch: deleting its top cells changes nothing.
+    # A map that points away from the patch: deleting or inserting its top cells changes nothing.
     for s in maps:
         s.maps["wrong"] = np.where(np.arange(16).reshape(4, 4) == KEEP, 0.0, 1.0 + np.arange(16).reshape(4, 4))
-    d = S.deletion(m, fs, maps, metric, ks=(1, 2), draws=6)
-    assert d.top["gradient"].shape == (4, 2) and d.random.shape == (4, 2, 6)
-    assert d.summary["gradient"]["faithful"] and d.summary["gradient"]["ci"][0] > 0
-    assert not d.summary["wrong"]["faithful"] and d.summary["wrong"]["excess"] < 0
-    assert np.all(d.top["wrong"] == 0)
+    checks = S.faithfulness(m, fs, maps, metric, ks=(1, 2), draws=6)
+    assert list(checks) == ["deletion", "insertion"]
+    f = S.metric_of(metric)
+    for test, by_base in checks.items():
+        assert {b: c.own for b, c in by_base.items()} == {"grey": True, "blur": False}
+        for b, c in by_base.items():
+            assert c.top["gradient"].shape == (4, 2) and c.random.shape == (4, 2, 6)
+            assert c.summary["gradient"]["faithful"] and c.summary["gradient"]["ci"][0] > 0, (test, b)
+            assert not c.summary["wrong"]["faithful"] and c.summary["wrong"]["excess"] < 0, (test, b)
+            assert np.all(c.top["wrong"] == 0), (test, b)
+            # The model sees the one patch only, so deleting it from the frame and inserting it into the
+            # baseline image both move the metric by |metric(frame) − metric(baseline image)|.
+            for i, o in enumerate(fs):
+                img = S._image(o, "observation.images.image")
+                with torch.no_grad():
+                    gap = abs(float(f(m.action_chunk({**o, "observation.images.image": img}, None)))
+                              - float(f(m.action_chunk({**o, "observation.images.image": S.baseline_image(img, b)},
+                                                       None))))
+                np.testing.assert_allclose(c.top["gradient"][i, 0], gap, rtol=1e-5, atol=1e-9)
+
+
+def test_check_computes_its_own_metric(tiny_model):
+    """Maps made with other noise than the check's give the same curves: the check computes the unedited
+    frame's metric itself, with the noise it scores with. On SmolVLA (which denoises) the noise moves the
+    chunk, so reading the maps' metric instead would add |metric(noise a) − metric(noise b)| to every |Δ|."""
+    from core.experiments.frames import gather_frames
+    from core.models.hooks import chunk_noise
+
+    m = tiny_model
+    fs = gather_frames(m, 2, synthetic=True)
+    camera = S.camera_of(m, None)
+    assert S.token_grid(m, fs[0], camera) == 1  # one cell: deleting or inserting it swaps the whole image
+    runs = []
+    for offset in (0, 5):
+        maps = [S.frame_saliency(m, o, "speed", ["attention"], noise_seed=offset + i) for i, o in enumerate(fs)]
+        runs.append(S.faithfulness(m, fs, maps, "speed", ks=(1,), draws=1))
+    f = S.metric_of("speed")
+    for test in S.TESTS:
+        for b in S.BASELINES:
+            a, c = runs[0][test][b], runs[1][test][b]
+            assert np.array_equal(a.top["attention"], c.top["attention"]), (test, b)
+            for i, o in enumerate(fs):
+                img = S._image(o, camera)
+                with torch.no_grad():
+                    gap = abs(float(f(m.action_chunk({**o, camera: img}, chunk_noise(m, i))))
+                              - float(f(m.action_chunk({**o, camera: S.baseline_image(img, b)}, chunk_noise(m, i)))))
+                assert gap > 0
+                np.testing.assert_allclose(c.top["attention"][i, 0], gap, rtol=1e-5, atol=1e-9)
 
 
 def test_token_attribution_sums_and_causal_image(one_patch_model):
@@ -119,6 +162,15 @@ def test_bad_inputs(one_patch_model):
         S.metric_of("action:x")
     with pytest.raises(ValueError, match="baseline 'white'"):
         S.baseline_image(torch.zeros(1, 3, 8, 8), "white")
+    obs = one_patch_model.example_observation(seed=0)
+    grey, blur = (S.FrameSaliency("observation.images.image", 0.0, {"attention": np.zeros((4, 4))}, baseline=b)
+                  for b in ("grey", "blur"))
+    with pytest.raises(ValueError, match="baselines \\['blur', 'grey'\\]: expected one"):
+        S.faithfulness(one_patch_model, [obs, obs], [grey, blur], metric)
+    with pytest.raises(ValueError, match="1 frames but 2 maps"):
+        S.faithfulness(one_patch_model, [obs], [grey, grey], metric)
+    with pytest.raises(ValueError, match="k=17: the grid has only 16 cells"):
+        S.faithfulness(one_patch_model, [obs], [grey], metric, ks=(1, 17))
 
 
 def test_cli_saliency_and_attribute_by_token(tmp_path, capsys):
@@ -133,10 +185,16 @@ def test_cli_saliency_and_attribute_by_token(tmp_path, capsys):
     assert main(["saliency", "--model", str(ckpt), "--synthetic", "--frames", "2", "--ig-steps", "2", "--ks", "1",
                  "--draws", "2", "--png", "1", "--out", str(out), "--metric", "action:0"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_frames"] == 2 and set(summary["deletion"]) == {"gradient", "occlusion", "attention"}
+    assert summary["n_frames"] == 2 and summary["baseline"] == "grey"
+    for test in ("deletion", "insertion"):
+        assert {b: c["own"] for b, c in summary[test].items()} == {"grey": True, "blur": False}
+        assert set(summary[test]["blur"]["maps"]) == {"gradient", "occlusion", "attention"}
     assert sorted(p.name for p in out.glob("*.png")) == [f"frame0_{m}.png" for m in ("attention", "gradient", "occlusion")]
+    from core.experiments.figures import build_figures
+
+    assert [p.name for p in build_figures([str(out)], out=tmp_path / "img")] == ["saliency_action0.png"]
     maps = np.load(out / "maps.npz")
-    assert maps["gradient"].shape == (2, 2, 2) and maps["deletion_random"].shape == (2, 1, 2)
+    assert maps["gradient"].shape == (2, 2, 2) and maps["insertion_blur_random"].shape == (2, 1, 2)
     capsys.readouterr()
     assert main(["attribute", "--by", "token", "--model", str(ckpt), "--synthetic", "--frames", "1", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
