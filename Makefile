@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 test-all: $(STAMP)
-	$(PY) -m pytest -q -m ''
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m ''
 
 # Rerun the measured tables and check each claim in assets/claims.yaml against the interval measured now;
 # fails where a claim the project says it meets falls outside (a target recorded as missed is reported, not

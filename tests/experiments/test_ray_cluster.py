@@ -25,8 +25,9 @@ import pytest
 from core.experiments.store import ResultStore
 from core.experiments.sweep import load_sweep
 
-# In the default suite in this small form (6 rollouts of 2 chunks): the time is the cluster's start, three
-# model loads (two Ray workers, the in-process reference) and a node's death to notice.
+# Marked slow (make test-all) in this small form (6 rollouts of 2 chunks): the time is the cluster's start, three
+# model loads (two Ray workers, the in-process reference) and a node's death to notice, 3-5 min on 2 cores. The
+# default suite keeps the all-workers-dead test below, which runs a real local Ray sweep.
 
 SWEEP = """\
 name: cluster
@@ -151,6 +152,7 @@ def cluster_run(tmp_path_factory, libero_assets):
                 head=next(v for k, v in nodes.items() if k != node_port), log=(root / "sweep.log").read_text())
 
 
+@pytest.mark.slow  # a two-node cluster and three model loads (3-5 min): make test-all
 def test_every_rollout_once_after_node_death(cluster_run):
     r = cluster_run
     df = ResultStore(r["out"]).rollouts()
@@ -167,6 +169,7 @@ def test_every_rollout_once_after_node_death(cluster_run):
     assert (df["node"].str.endswith(r["joined"])).sum() <= r["killed_after"]
 
 
+@pytest.mark.slow  # a two-node cluster and three model loads (3-5 min): make test-all
 def test_cluster_results_equal_in_process(cluster_run):
     r = cluster_run
     a = ResultStore(r["out"]).rollouts().sort_values("rollout_id").reset_index(drop=True)
@@ -179,6 +182,7 @@ def test_cluster_results_equal_in_process(cluster_run):
     assert (b["node"] == socket.gethostname()).all()
 
 
+@pytest.mark.slow  # a two-node cluster and three model loads (3-5 min): make test-all
 def test_progress_shows_rate_and_eta(cluster_run):
     last = [ln for ln in _lines(cluster_run["log"]) if "rollouts/min" in ln]
     assert last, cluster_run["log"][-2000:]

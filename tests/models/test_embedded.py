@@ -40,6 +40,7 @@ def test_record_rejects_bad_noise_and_inits(tmp_path):
             parse_inits(bad)
 
 
+@pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_dataset_round_trips_through_lerobot(demo):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -59,6 +60,7 @@ def test_dataset_round_trips_through_lerobot(demo):
     assert (acts[:, 6] > 0).any() and (acts[:, 6] < 0).any()  # the gripper closes and opens
 
 
+@pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_a_few_training_steps_reduce_the_loss(demo):
     from lerobot.policies.factory import make_pre_post_processors
 
@@ -98,6 +100,7 @@ def test_a_few_training_steps_reduce_the_loss(demo):
     assert all(torch.equal(before[k], after[k]) for k in before)  # VLM and state projection stay frozen
 
 
+@pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_chunk_targets_pad_at_episode_end(demo):
     from core.training.embedded import chunk_targets
 
@@ -144,6 +147,7 @@ def test_a_train_embedded_out_dir_loads_as_a_model(tmp_path, embedded_model):
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in list(a)[:80])
 
 
+@pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_recorded_observations_feed_the_policy(demo, embedded_model):
     """Demonstration frames become policy observations (real images, manner-word instructions): what
     `vlalens sae train --dataset` collects residuals from."""

@@ -155,6 +155,7 @@ def _catch(fn):
     return None
 
 
+@pytest.mark.slow  # five full scripted episodes (1-1.5 min): make test-all
 def test_scripted_expert_succeeds_on_five_inits(sim):
     """The expert whose demonstrations trained the embedded policy, on 5 of the task's init states (all 20
     and its manners are in the slow test below)."""
