@@ -352,3 +352,13 @@ tables:
          missed: "0.79 on 2026-12-16 (idle box): headless Chromium's software WebGL takes ~0.7 of a core"}
       - {cell: "what-if latency (s)", command: "benchmarks/bench_dashboard.py",
          pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.37, target: "<= 1"}
+
+  saliency:
+    title: "Image saliency of the speed metric, checked by deletion and insertion against random cells (vlalens saliency --metric speed --frames 32)"
+    readme: "docs/results/inputs.md"
+    # One run (AMD EPYC, 2026-12-19, 55 min on a loaded box); the JSON is its summary. Excess = mean |Δ speed|
+    # of the top-k cells minus that of random cells, over k = 1, 2, 4, with a BCa interval over the 32 frames.
+    data: docs/results/data/saliency_speed.json
+    cells:
+      - {cell: "occlusion, deletion, grey (its own baseline)", claimed: 0.049, ci: [0.037, 0.065], n: 32}
+      - {cell: "occlusion, deletion, blur", claimed: 0.014, ci: [0.009, 0.021], n: 32}

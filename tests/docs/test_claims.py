@@ -149,6 +149,11 @@ def _text_share(kinds, lo, hi):
     return sum(abs(r["attribution"]) for r in sel if r["kind"] == "text") / sum(abs(r["attribution"]) for r in sel)
 
 
+def _excess(d, test, baseline, method):
+    """A saliency map's excess over random cells at one check (deletion or insertion) and baseline."""
+    return d[test][baseline]["maps"][method]["excess"]
+
+
 # How each recorded cell follows from its table's data file; a cell with no entry here must say in `note`
 # where its figure comes from instead.
 RECORDED = {
@@ -162,6 +167,8 @@ RECORDED = {
         lambda d: max(_layers(d["layers"], 7, 28, "abs_attribution")),
     ("tokens", "share of |attribution| on text tokens, inputs of layers 0–7 (what layers 0–6 write)"):
         lambda d: _text_share(d["kinds"], 0, 7),
+    ("saliency", "occlusion, deletion, grey (its own baseline)"): lambda d: _excess(d, "deletion", "grey", "occlusion"),
+    ("saliency", "occlusion, deletion, blur"): lambda d: _excess(d, "deletion", "blur", "occlusion"),
     ("density", "lexical density, layers 21–28, lowest"): lambda d: min(_layers(d, 21, 28, "lexical")),
     ("density", "lexical density, layers 21–28, highest"): lambda d: max(_layers(d, 21, 28, "lexical")),
     ("density", "lexical density, layer 29"): lambda d: _layers(d, 29, 29, "lexical")[0],
@@ -214,8 +221,7 @@ def _scales(metric: str, recorded: bool) -> tuple[int, ...]:
 
 
 # README findings rows with no claims table yet, and why.
-UNRECORDED = {"image regions": "the saliency study is being remeasured (issue 27); add its table with the new "
-                               "numbers and drop this entry"}
+UNRECORDED: dict[str, str] = {}  # README rows whose numbers no claims table holds yet, with why
 
 
 def _numbers(text: str) -> list[tuple[str, float, int | None, int]]:
