@@ -17,6 +17,8 @@ from contextlib import contextmanager
 from app.state import MODES, SteeringState, state_from_spec
 from core.sim.libero import MAX_STEPS, SUITES
 
+OWN_TASK = "task's own"
+
 NO_VECTOR, DEFAULT_SAE = "–", "default for the layer"
 
 
@@ -77,6 +79,10 @@ class Controls:
             self.seed = gui.add_number("seed", initial_value=seed, min=0, max=2**31 - 1, step=1)
             self.steps = gui.add_number("steps", initial_value=steps, min=1, max=MAX_STEPS, step=1)
             self.instruction = gui.add_text("instruction", initial_value="", hint="empty = the task's own")
+            # One click names an object of the scene (set_objects fills it once a task is loaded).
+            self.fetch = gui.add_button_group("fetch", options=(OWN_TASK,),
+                                              hint="set the instruction to pick up this object of the scene")
+            self.fetch.on_click(lambda _: self.name_object(self.fetch.value))
             self.reset = gui.add_button("reset")
         with gui.add_folder("Replay, sweep, export", expand_by_default=False):
             self.replay = gui.add_slider("replay step", min=0, max=1, step=1, initial_value=0, disabled=True)
@@ -259,6 +265,16 @@ class Controls:
     def sim_params(self) -> dict:
         return dict(suite=self.suite.value, task=int(self.task.value), init=int(self.init.value),
                     seed=int(self.seed.value))
+
+    def set_objects(self, words: list[str]) -> None:
+        """The scene's graspable objects (their instruction words) as the fetch buttons."""
+        self.fetch.options = (OWN_TASK, *words)
+
+    def name_object(self, word: str) -> None:
+        """The instruction that fetches `word` (OWN_TASK: the task's own instruction)."""
+        from core.training.demos import pick_and_place
+
+        self.instruction.value = "" if word == OWN_TASK else pick_and_place(word)
 
     def set_busy(self, busy: bool) -> None:
         for h in (self.run, self.compare, self.sweep, self.reset):

@@ -41,6 +41,7 @@ from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
+from core.sim.libero import object_word
 
 NOTHING_TO_STOP = " · *stop: nothing is running*"
 SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws
@@ -118,6 +119,7 @@ class Dashboard(Experiments):
         c.compare.on_click(lambda _: self.compare())
         c.sweep.on_click(lambda _: self.sweep())
         c.export.on_click(lambda _: self.export())
+        c.instruction.on_update(lambda _: self.preview())  # the what-if paths follow the named object at once
         c.replay.on_update(lambda _: self._replay.show(c.replay.value) if self._replay and not self.worker.busy.is_set() else None)
         if load:
             self.reset()
@@ -135,6 +137,7 @@ class Dashboard(Experiments):
             return
         sim.reset()
         self.view.push_data(sim.mj_data)
+        self.controls.set_objects([object_word(o) for o in sim.graspables])
         self.camera.show(instruction=sim.instruction)
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
         self._previewed = None
@@ -178,7 +181,10 @@ class Dashboard(Experiments):
                 c.replay.max = max(1, self._replay.max_step)
                 c.replay.value = self._replay.max_step
                 why = "stopped" if ro.stopped else ("success" if ro.metrics["success"] else "done")
-                self._status(f"{label} {why}: {ro.metrics['steps']} steps in {extras['wall_s']:.1f} s · spec `{ro.spec}`")
+                placed = ro.metrics.get("placed")
+                self._status(f"{label} {why}: {ro.metrics['steps']} steps in {extras['wall_s']:.1f} s · spec `{ro.spec}`"
+                             f" · placed: {object_word(placed) if placed else 'nothing'}"
+                             + (f" · **note:** {ro.note}" if ro.note else ""))
                 self._previewed = None
                 self.preview()  # the what-if at the observation the rollout ended on
             self.done_event.set()

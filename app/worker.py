@@ -190,7 +190,6 @@ class RolloutWorker:
         if self.sim is None:
             raise RuntimeError("no simulator loaded yet")
         live = LiveSteers(self.model, spec_fn=spec_fn, record=True)
-        base = instruction or self.sim.instruction
         frames: list[np.ndarray] = []
         t0 = time.perf_counter()
 
@@ -207,12 +206,12 @@ class RolloutWorker:
 
         self._live = live
         try:
-            ro = run_rollout(self.model, self.sim, steps=steps, instruction=base, seed=seed, init=init,
+            ro = run_rollout(self.model, self.sim, steps=steps, instruction=instruction, seed=seed, init=init,
                              on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live)
         finally:
             self._live = None
         extras = dict(spec_history=ro.spec_history, frames=frames, latents=live.latents(),
-                      base_instruction=base, wall_s=time.perf_counter() - t0, sim=dict(self.sim_params))
+                      base_instruction=self.sim.instruction, note=ro.note, wall_s=time.perf_counter() - t0, sim=dict(self.sim_params))
         return ro, extras
 
 

@@ -60,6 +60,8 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="Ray workers (0: in-process, no Ray)")
     p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: start a local one)")
     p.add_argument("--retry-failed", action="store_true", help="rerun rollouts recorded as failed")
+    p.add_argument("--model", default=None, help="run this model instead of the file's (hub id or checkpoint dir)")
+    p.add_argument("--device", default=None, help="instead of the file's device")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", help="statistics of a results dir as HTML + CSV")
@@ -101,6 +103,8 @@ def cmd_rollout(args) -> int:
               "instruction": r.instruction, "spec": format_spec(steers),
               "resolved": r.resolved, **{k: _clean(v) for k, v in r.metrics.items()},
               "fired": r.fired}
+    if r.note:
+        print(f"vlalens rollout: note: {r.note}", file=sys.stderr)
     if args.json:
         print(json.dumps(result))
     else:
@@ -114,7 +118,7 @@ def cmd_sweep(args) -> int:
 
     with contextlib.redirect_stdout(sys.stderr):
         stats = run_sweep(args.file, args.out, workers=args.workers, ray_address=args.ray_address,
-                          retry_failed=args.retry_failed)
+                          retry_failed=args.retry_failed, model=args.model, device=args.device)
     print(json.dumps(stats), file=sys.stdout)
     return 0
 

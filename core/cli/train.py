@@ -25,6 +25,10 @@ def register(sub) -> None:
     p.add_argument("--attention", choices=("fused", "eager"), default="fused",
                    help="the expert's attention while training: one fused SDPA (default; 1.18x an isolated step, no "
                         "faster in the one full run) or LeRobot's eager one (the shipped checkpoint's; equal to rounding)")
+    p.add_argument("--vision-steps", type=int, default=1500,
+                   help="train the vision tower first for N steps on the datasets' fresh frames and their object "
+                        "positions (needs datasets recorded with label.points); 0 keeps it random and frozen")
+    p.add_argument("--vision-batch", type=int, default=64)
     p.set_defaults(func=run)
     p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
     p.add_argument("--suite", default="libero_object")
@@ -35,6 +39,11 @@ def register(sub) -> None:
                    help="cycle through init states START..STOP-1 (default: all of the task's)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="DART noise std on the executed translation in half the episodes (action units)")
+    p.add_argument("--objects", nargs="+", default=None, metavar="NAME",
+                   help="scene objects to fetch in turn (e.g. milk_1 butter_1, or 'all' for every graspable of the "
+                        "scene); the instruction names each (default: the task's own object)")
+    p.add_argument("--environment-state", action="store_true",
+                   help="append the privileged object and receptacle offsets to observation.state (the older recipe)")
     p.add_argument("--out", required=True, help="dataset root (replaced)")
     p.set_defaults(func=record_demos)
 
@@ -61,7 +70,8 @@ def record_demos(args) -> int:
         raise ValueError(f"--episodes {args.episodes} must be at least 1")
     bar = tqdm(total=args.episodes, desc="scripted demos")
     _, stats = record(Path(args.out), args.suite, args.task, args.episodes, seed=args.seed,
-                      inits=parse_inits(args.inits), noise=args.noise, progress=lambda st: bar.update(1))
+                      inits=parse_inits(args.inits), noise=args.noise, objects=args.objects,
+                      environment_state=args.environment_state, progress=lambda st: bar.update(1))
     bar.close()
     print(json.dumps(stats))
     return 0
@@ -74,14 +84,19 @@ def run(args) -> int:
     from core.paths import cache_dir
     from core.training.embedded import train_embedded
 
-    for name in ("episodes", "steps", "batch", "threads", "frame_stride"):
+    from core.training.vision import VisionRecipe
+
+    for name in ("episodes", "steps", "batch", "threads", "frame_stride", "vision_batch"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} {getattr(args, name)} must be at least 1")
+    if args.vision_steps < 0:
+        raise ValueError(f"--vision-steps {args.vision_steps} is invalid: expected 0 (no vision training) or more")
+    vision = VisionRecipe(steps=args.vision_steps, batch=args.vision_batch, seed=args.seed) if args.vision_steps else None
     torch.set_num_threads(args.threads)
     work = Path(args.work) if args.work else cache_dir() / "train-embedded"
     meta = train_embedded(work, Path(args.out) if args.out else ASSET_DIR, args.suite, args.task, args.episodes,
                           args.steps, batch=args.batch, seed=args.seed, frame_stride=args.frame_stride,
                           datasets=[Path(d) for d in args.dataset] if args.dataset else None,
-                          fused=args.attention == "fused")
+                          fused=args.attention == "fused", vision=vision)
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

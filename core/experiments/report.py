@@ -142,6 +142,51 @@ def against_controls(df, controls: dict[str, list[str]], n_boot: int = 2000, see
     return pd.DataFrame(rows, columns=cols)
 
 
+def object_confusion(df):
+    """Which object the instruction named × which one ended in the receptacle: one row per (suite, task,
+    condition, alpha, named, placed) with k of the n rollouts naming that object, and k/n's Wilson 95 % CI.
+    `placed` "nothing" when no object ended inside; `named` "none" when the instruction named no scene object.
+    Empty when the results predate these columns."""
+    import pandas as pd
+
+    ok = df[df["error"].isna()] if "named" in df else df.iloc[:0]
+    if not len(ok) or ok["named"].isna().all() and ok["placed"].isna().all():
+        return pd.DataFrame()
+    ok = ok.assign(named=ok["named"].fillna("none"), placed=ok["placed"].fillna("nothing"))
+    rows = []
+    for (suite, task, cond, named), g in ok.groupby(["suite", "task", "condition", "named"], sort=False):
+        for alpha, ga in g.groupby(g["alpha"].fillna(-math.inf), sort=True):
+            n = len(ga)
+            counts = ga["placed"].value_counts()
+            for placed in ["nothing", *sorted(set(ok["placed"]) - {"nothing"})]:
+                k = int(counts.get(placed, 0))
+                lo, hi = wilson(k, n)
+                rows.append(dict(suite=suite, task=int(task), condition=cond,
+                                 alpha=math.nan if alpha == -math.inf else alpha, named=named, placed=placed,
+                                 k=k, n=n, rate=k / n, lo=lo, hi=hi))
+    return pd.DataFrame(rows)
+
+
+def _confusion_table(c) -> str:
+    """One table per condition × α: rows the named object, columns the placed one, cells k/n [CI]."""
+    parts = []
+    for (cond, alpha), g in c.groupby(["condition", c["alpha"].fillna(-math.inf)], sort=False):
+        placed = list(dict.fromkeys(g["placed"]))
+        label = cond if alpha == -math.inf else f"{cond} α={alpha:g}"
+        head = "".join(f"<th>{html.escape(p)}</th>" for p in placed)
+        body = []
+        for named, gn in g.groupby("named", sort=True):
+            cells = {r.placed: r for r in gn.itertuples()}
+            tds = "".join(
+                f"<td><b>{r.k}/{r.n}</b> [{r.lo:.2f}, {r.hi:.2f}]</td>" if r.placed == named and r.k
+                else f"<td>{r.k}/{r.n} [{r.lo:.2f}, {r.hi:.2f}]</td>"
+                for r in (cells[p] for p in placed))
+            body.append(f"<tr><td>{html.escape(named)}</td>{tds}</tr>")
+        parts.append(f"<h4>{html.escape(label)}</h4><table><tr><th>named ↓ / placed →</th>{head}</tr>"
+                     f"{''.join(body)}</table>")
+    return "".join(parts)
+
+
 def _tracking(c) -> dict:
     """For target: rollouts, how close the rollout's mean speed came to its target (ratio, and how many
     within ±10 %) and the controller's mean per-chunk tracking error; empty for every other cell."""
@@ -325,6 +370,10 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     paths = {"html": out, "summary_csv": out.with_name(out.stem + "_summary.csv"),
              "ratio_csv": out.with_name(out.stem + "_open_ratio.csv"),
              "failures_csv": out.with_name(out.stem + "_failures.csv")}
+    confusion = object_confusion(df)
+    if len(confusion):
+        paths["objects_csv"] = out.with_name(out.stem + "_objects.csv")
+        confusion.to_csv(paths["objects_csv"], index=False)
     if len(against):
         paths["controls_csv"] = out.with_name(out.stem + "_controls.csv")
         against.to_csv(paths["controls_csv"], index=False)
@@ -349,6 +398,11 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
         a = against[(against["suite"] == suite) & (against["task"] == task)]
         if len(a):
             parts.append("<h3>Against each of its controls</h3>" + _controls_table(a))
+        c = confusion[(confusion["suite"] == suite) & (confusion["task"] == task)] if len(confusion) else confusion
+        if len(c):
+            parts.append("<h3>Which object: named × placed</h3><p>k/n of the rollouts whose instruction named "
+                         "the row's object, with the Wilson 95 % CI; bold: the named object placed (success).</p>"
+                         + _confusion_table(c))
     # A plot only where it has something to show; plotly.js goes inline once, with the first one.
     figs = [_ratio_figure(s, base)] if has_ratio_curve(s) else []
     if s["mean_disp_mean"].notna().any() and base is not None and (s["condition"] != base).any():

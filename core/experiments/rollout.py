@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from core.models.hooks import RolloutStopped
-from core.sim.libero import CONTROL_HZ, MAX_STEPS
+from core.sim.libero import CONTROL_HZ, MAX_STEPS, object_word
 from core.steering.live import LiveSteers
 from core.steering.spec import as_steers
 
@@ -37,7 +37,7 @@ class SimParams:
 @dataclass
 class Rollout:
     rollout_id: str
-    metrics: dict  # mean_disp, max_height, success, steps, open_steps, closed_steps, open_ratio, wall_s
+    metrics: dict  # mean_disp, max_height, success, steps, open_steps, closed_steps, open_ratio, named, placed, wall_s
     steps: "pd.DataFrame"  # one row per control step (DESIGN.md per-step schema)  # noqa: F821
     poses: "pd.DataFrame | None"  # rollout_id, step, body, px..pz, qw..qz; step -1 = initial state  # noqa: F821
     fired: dict[str, int]  # hook point -> times it fired during the rollout
@@ -48,6 +48,7 @@ class Rollout:
     provenance: dict = field(default_factory=dict)  # weights hashes, versions, threads, CPU (provenance.py)
     resolved: str = "none"  # the spec with random draws and concept look-ups replaced by their neurons
     spec_history: list = field(default_factory=list)  # (step, spec) at every change of a live spec; [(0, spec)]
+    note: str = ""  # what the user should know about the instruction (an object the scene lacks)
 
 
 def gripper_counts(gripper_cmd) -> tuple[int, int, float]:
@@ -96,7 +97,8 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
     string or parsed steers; or `live`: a LiveSteers whose spec is re-read at every chunk start (the
     dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
     after `steps` steps, on success, at the sim's max_steps, or within one step of `stop_event.set()`.
-    `on_step(record, poses)` is called after every step."""
+    `on_step(record, poses)` is called after every step. `instruction` (default: the task's own) says which
+    object is the goal: success means the object it names is in the receptacle (metrics `named`, `placed`)."""
     _check_args(steps, seed, on_step, stop_event)
     if live is None:
         live = LiveSteers(model, steers)
@@ -126,10 +128,12 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     import pandas as pd
     import torch
 
-    from core.steering.apply import steered_instruction
+    from core.steering.apply import steered_instruction, steered_observation
 
     t_start = time.perf_counter()
-    base = instruction if instruction is not None else sim.instruction
+    named = sim.instruct(instruction)  # None: the task's own instruction and goal
+    base = sim.instruction
+    note = instruction_note(sim, base)
     n = min(steps, sim.max_steps - sim.steps)
     if n < 1:
         raise ValueError(f"the sim's episode is over (max_steps={sim.max_steps}); reset it first")
@@ -159,7 +163,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
                 instr = steered_instruction(base, live.steers)
                 first_instr = first_instr or instr
             t0 = time.perf_counter()
-            obs = sim.observation(render=chunk)
+            obs = steered_observation(sim.observation(render=chunk), live.steers)
             obs["task"] = [instr]
             t1 = time.perf_counter()
             try:
@@ -212,6 +216,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
         poses_df = pd.DataFrame(pose_rows, columns=["step", "body", "px", "py", "pz", "qw", "qx", "qy", "qz"])
         poses_df.insert(0, "rollout_id", rollout_id)
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
+    metrics.update(named=named, placed=sim.placed())
     wall = time.perf_counter() - t_start
     metrics["wall_s"] = wall
     for c in live.controllers:
@@ -223,4 +228,14 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), first_instr, first_spec, stopped,
                    timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)),
                    provenance=provenance(model, used), resolved=live.resolved[0],
-                   spec_history=list(live.history))
+                   spec_history=list(live.history), note=note)
+
+
+def instruction_note(sim, text: str) -> str:
+    """One line when `text` names no object of the sim's scene (empty when it names one)."""
+    if sim.named is not None:
+        return ""
+    absent = sim.absent_word(text)
+    what = f"names {absent!r}, which this scene lacks" if absent else "names none of this scene's objects"
+    return (f"the instruction {what} (its objects: {', '.join(object_word(o) for o in sim.graspables)}); "
+            f"the rollout runs, and success stays False")

@@ -16,7 +16,7 @@ from core.experiments.provenance import FIELDS as PROVENANCE
 
 ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "resolved", "alpha",
                "condition", "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio",
-               "open_steps", "closed_steps", "wall_s", "target_speed", "tracking_error", "alpha_mean", "error",
+               "open_steps", "closed_steps", "named", "placed", "wall_s", "target_speed", "tracking_error", "alpha_mean", "error",
                "code_version", "fired", *PROVENANCE, "node"]
 
 
@@ -25,11 +25,13 @@ DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64",
           "success": "boolean", "mean_disp": "float64", "max_height": "float64", "open_ratio": "float64",
           "open_steps": "Int64", "closed_steps": "Int64", "wall_s": "float64",
           "target_speed": "float64", "tracking_error": "float64", "alpha_mean": "float64",
-          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "resolved", "condition",
+          **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "resolved", "condition", "named", "placed",
                                    "control", "error", "code_version", "fired", *PROVENANCE, "node")}}
 
 
 MEASURED = ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_steps", "closed_steps", "wall_s")
+# Which object the instruction named and which one ended in the receptacle (scene names; null: none).
+OBJECTS = ("named", "placed")
 # What a target: controller reports (core.steering.kinds.target); null for every other rollout.
 CONTROLLED = ("target_speed", "tracking_error", "alpha_mean")
 
@@ -47,7 +49,7 @@ def results_row(rollout_id: str, model: str, suite: str, task: int, init: int, s
                control=control, draw=draw, error=None, code_version=version or code_version(), fired="{}")
     if rollout is not None:
         m = rollout.metrics
-        row.update({k: m[k] for k in MEASURED}, **{k: m.get(k) for k in CONTROLLED}, instruction=rollout.instruction,
+        row.update({k: m[k] for k in MEASURED}, **{k: m.get(k) for k in CONTROLLED + OBJECTS}, instruction=rollout.instruction,
                    fired=json.dumps(rollout.fired, sort_keys=True), resolved=rollout.resolved or "",
                    **(rollout.provenance or {}))
     return row

@@ -6,6 +6,9 @@ Sweep file (every key checked; see assets/sweeps/*.yaml):
     horizon: 300               # control steps per rollout (stops early on success)
     seeds: [42]                # rollout seeds
     tasks: [{suite: libero_10, task: 0, inits: 10}]   # inits: a list or N (= 0..N-1)
+    # or, one episode set per object an instruction names (its {object}; default the plain pick-and-place one):
+    #   tasks: [{suite: libero_object, task: 0, inits: 10, objects: [milk, butter],
+    #            instruction: "pick up the {object} and place it in the basket"}]
     alphas: [2, 5, 10]         # default grid for conditions whose steers have an alpha
     record_poses: true
     conditions:
@@ -14,6 +17,7 @@ Sweep file (every key checked; see assets/sweeps/*.yaml):
       - {name: fast, spec: "clamp:L25:1187,L27:188,L24:108@5", alphas: [5]}
       - {name: random, spec: "random:L25-,L27-,L24-@5#0", draws: 20}   # random seeds 0..19
       - {name: random_paired, spec: "random:L25-,L27-,L24-@5#0", draws: 10, pair_draws: true}
+      - {name: told_milk, instruction: "pick up the milk and place it in the basket"}  # its own instruction
 
 Every (task, init, seed) episode runs once per condition × alpha × draw. With `pair_draws: true` a
 condition's draws are spread over the episodes instead: episode i (in task, init, seed order) runs
@@ -43,8 +47,11 @@ from core.experiments.store import ResultStore, code_version  # noqa: F401  (re-
 from core.experiments.workers import RolloutJob
 
 TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
-TASK_KEYS = {"suite", "task", "inits", "instruction"}
-COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control"}
+TASK_KEYS = {"suite", "task", "inits", "instruction", "objects"}
+COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control", "instruction"}
+PICK_AND_PLACE = "pick up the {object} and place it in the basket"
+
+
 class SweepError(ValueError):
     """A sweep file that names a bad key or value."""
 
@@ -81,14 +88,41 @@ def control_list(value, where: str) -> list[str]:
     return names
 
 
+def _instructions(t: dict, where: str) -> list[tuple[str | None, str | None]]:
+    """A task entry's (instruction, object word) pairs: one per `objects` word, its `instruction` template's
+    {object} filled (default PICK_AND_PLACE), else [(instruction or None, None)]."""
+    from core.sim.libero import GROCERIES, object_word
+
+    instr, objects = t.get("instruction"), t.get("objects")
+    if instr is not None and (not isinstance(instr, str) or not instr.strip()):
+        raise SweepError(f"{where}.instruction: {instr!r} is invalid: expected a non-empty string")
+    if objects is None:
+        if instr and "{object}" in instr:
+            raise SweepError(f"{where}.instruction: {instr!r} has {{object}} but the task lists no objects: add objects: [...] to fill it")
+        return [(instr, None)]
+    words = [object_word(g) for g in GROCERIES]
+    if not isinstance(objects, list) or not objects or len(set(map(str, objects))) < len(objects):
+        raise SweepError(f"{where}.objects: {objects!r} is invalid: expected a non-empty list of distinct names "
+                         f"from {', '.join(words)}")
+    for o in objects:
+        if not isinstance(o, str) or object_word(o.replace(" ", "_")) not in words:
+            raise SweepError(f"{where}.objects: {o!r} is invalid: expected one of {', '.join(words)}")
+    template = instr or PICK_AND_PLACE
+    if "{object}" not in template:
+        raise SweepError(f"{where}.instruction: {instr!r} is invalid with objects: expected an {{object}} to fill")
+    return [(template.replace("{object}", object_word(o.replace(" ", "_"))), object_word(o.replace(" ", "_")))
+            for o in objects]
+
+
 def rollout_id(**fields) -> str:
     """A stable id from what defines a rollout (key order and float formatting don't matter)."""
     blob = json.dumps(fields, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:16]
 
 
-def load_sweep(path: str | Path) -> list[RolloutJob]:
-    """Parse and validate a sweep file into its jobs (deterministic order). Raises SweepError."""
+def load_sweep(path: str | Path, model: str | None = None, device: str | None = None) -> list[RolloutJob]:
+    """Parse and validate a sweep file into its jobs (deterministic order); `model`, `device`: instead of
+    the file's. Raises SweepError."""
     import yaml
 
     from core.sim.libero import MAX_STEPS, SUITES
@@ -104,8 +138,8 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
     if not isinstance(cfg, dict):
         raise SweepError(f"{path}: expected a mapping at the top level")
     _unknown(cfg, TOP_KEYS, str(path))
-    model = str(cfg.get("model") or "embedded")
-    device = str(cfg.get("device") or "cpu")
+    model = str(model or cfg.get("model") or "embedded")
+    device = str(device or cfg.get("device") or "cpu")
     horizon = cfg.get("horizon", 300)
     if isinstance(horizon, bool) or not isinstance(horizon, int) or not 1 <= horizon <= MAX_STEPS:
         raise SweepError(f"horizon: {horizon!r} is invalid: expected an int in [1, {MAX_STEPS}]")
@@ -128,7 +162,7 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
             raise SweepError(f"{where}.suite: {t.get('suite')!r} is invalid: expected one of {', '.join(SUITES)}")
         task = _int_list(t.get("task", 0), f"{where}.task")[0]
         for init in _int_list(t.get("inits", [0]), f"{where}.inits"):
-            episodes += [(t["suite"], task, init, s, t.get("instruction")) for s in seeds]
+            episodes += [(t["suite"], task, init, s, instr, obj) for instr, obj in _instructions(t, where) for s in seeds]
 
     conds = cfg.get("conditions")
     if not isinstance(conds, list) or not conds:
@@ -148,6 +182,11 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
             if ctl not in names or ctl == name:
                 raise SweepError(f"{where}.control: {ctl!r} names no other condition")
         control = controls[0] if controls else None
+        instr = c.get("instruction")
+        if instr is not None and (not isinstance(instr, str) or not instr.strip()):
+            raise SweepError(f"{where}.instruction: {instr!r} is invalid: expected a non-empty string")
+        if instr and "{object}" in instr and any(e[5] is None for e in episodes):
+            raise SweepError(f"{where}.instruction: {instr!r} has {{object}}, but a task lists no objects: add objects: [...] to the tasks to fill it")
         try:
             steers = parse_spec(c.get("spec") or "none")
         except SpecError as e:
@@ -174,15 +213,19 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
             at = [s.with_alpha(alpha) for s in steers] if alpha is not None else steers
             for d in range(draws) if draws else [None]:
                 ds = [s.with_draw(d) if d is not None and s.drawable else s for s in at]
-                cells.append((name, format_spec(ds), alpha, d, control, draws if paired else None))
+                cells.append((name, format_spec(ds), alpha, d, control, draws if paired else None, instr))
 
-    jobs = []
-    for e, (suite, task, init, seed, instr) in enumerate(episodes):
-        for name, spec, alpha, draw, control, paired in cells:
+    jobs, own = [], set()
+    for e, (suite, task, init, seed, task_instr, obj) in enumerate(episodes):
+        for name, spec, alpha, draw, control, paired, cond_instr in cells:
             if paired is not None and draw != e % paired:
                 continue
+            instr = cond_instr.replace("{object}", obj or "") if cond_instr else task_instr
             rid = rollout_id(model=model, suite=suite, task=task, init=init, seed=seed, spec=spec,
                              condition=name, horizon=horizon, instruction=instr)
+            if cond_instr and rid in own:  # one instruction of its own over a task's objects: one rollout
+                continue
+            own.add(rid)
             jobs.append(RolloutJob(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
                             horizon, record_poses))
     seen = set()
@@ -195,14 +238,15 @@ def load_sweep(path: str | Path) -> list[RolloutJob]:
 
 
 def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: str | None = None,
-              retry_failed: bool = False, progress: bool = True) -> dict:
+              retry_failed: bool = False, progress: bool = True, model: str | None = None,
+              device: str | None = None) -> dict:
     """Run the sweep's missing rollouts; returns {total, skipped, done, failed, wall_s}. workers=0 runs
     in this process without Ray (debugging); otherwise one Ray actor per worker."""
     from tqdm import tqdm
 
     from core.experiments.workers import WORKER_THREADS, Worker, WorkersLost, run_ray
 
-    jobs = load_sweep(path)  # validate before touching the store
+    jobs = load_sweep(path, model, device)  # validate before touching the store
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise ValueError(f"workers={workers!r} is invalid: expected an int >= 0")
     store = ResultStore(out)

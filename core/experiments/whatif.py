@@ -64,7 +64,7 @@ def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int
     import time
 
     from core.models.hooks import chunk_noise
-    from core.steering.apply import apply_steers, steered_instruction
+    from core.steering.apply import apply_steers, steered_instruction, steered_observation
     from core.steering.spec import format_spec, matched_controls, parse_spec
 
     steers = parse_spec(spec)
@@ -81,7 +81,8 @@ def preview(model, obs: dict, eef_pos, spec: str, noise_seed: int = 0, step: int
 
     def chunk(st):
         with apply_steers(model, st):
-            return model.predict_chunk(dict(obs, task=[steered_instruction(task, st)]), step=step, noise=fresh())
+            seen = steered_observation(dict(obs), st)
+            return model.predict_chunk(dict(seen, task=[steered_instruction(task, st)]), step=step, noise=fresh())
 
     steered = chunk(steers)
     controls = [chunk(parse_spec(c)) for c in control_specs]

@@ -31,6 +31,25 @@ ROBOSUITE_HORIZON = 1000  # robosuite raises past this many steps (LeRobot's set
 SETTLE_STEPS = 10  # LeRobot's settle steps after setting the init state
 MAX_STEPS = ROBOSUITE_HORIZON - SETTLE_STEPS  # 990: the most control steps one episode can run
 CONTROL_HZ = 20  # LIBERO's control rate: a step is 1 / CONTROL_HZ s (a frame per step plays in real time)
+# The ten groceries of libero_object (BDDL categories): an instruction naming one that is not in the scene
+# is told apart from one that names nothing.
+GROCERIES = ("alphabet_soup", "bbq_sauce", "butter", "chocolate_pudding", "cream_cheese", "ketchup", "milk",
+             "orange_juice", "salad_dressing", "tomato_sauce")
+
+
+def object_word(name: str) -> str:
+    """What an instruction calls a scene object: 'alphabet_soup_1' -> 'alphabet soup'."""
+    base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
+    return base.replace("_", " ")
+
+
+def named_word(text: str, words) -> str | None:
+    """The longest of `words` that `text` names as whole words (case-insensitive), else None."""
+    import re
+
+    low = " ".join(re.findall(r"[a-z]+", text.lower()))
+    hits = [w for w in words if re.search(rf"\b{re.escape(w)}\b", low)]
+    return max(hits, key=len) if hits else None
 
 
 def _check_int(name: str, value, lo: int, hi: int) -> int:
@@ -130,6 +149,8 @@ class LiberoSim:
         # LeRobot's env processor for LIBERO (policy_cfg only matters for XVLA).
         self._env_pre, _ = make_env_pre_post_processors(LiberoEnvConfig(task=suite), policy_cfg=None)
         self.render_count = 0  # camera renders so far (each renders all cameras)
+        self._instruction = None  # None: the task's own (see instruct)
+        self.named = self.objects_of_interest[0]
         self.reset()
 
     # -- stepping ---------------------------------------------------------------------------------
@@ -171,7 +192,7 @@ class LiberoSim:
         # The ControlEnv's step, not LiberoEnv.step: that one auto-resets on success.
         self._raw, _, _, _ = self._env._env.step(a)
         self.steps += 1
-        self.success = self.success or bool(self._env._env.check_success())
+        self.success = self.success or self._achieved()
 
     @property
     def done(self) -> bool:
@@ -231,7 +252,54 @@ class LiberoSim:
 
     @property
     def instruction(self) -> str:
-        return self._env.task_description
+        """The instruction the episode is about: the task's own, or the one `instruct` set."""
+        return self._instruction or self._env.task_description
+
+    def instruct(self, text: str | None) -> str | None:
+        """Set the episode's instruction (None: the task's own). Success then means the object it names
+        (`named`, found among `graspables` by `object_word`) is in the receptacle; an instruction naming
+        no object of this scene leaves `named` None and success False (see `absent_word`). Returns `named`."""
+        self._instruction = text
+        own = text is None or text == self._env.task_description
+        words = {object_word(o): o for o in self.graspables}
+        self.named = self.objects_of_interest[0] if own else words.get(named_word(text, words))
+        return self.named
+
+    def absent_word(self, text: str) -> str | None:
+        """The libero_object grocery `text` names that this scene lacks ('ketchup'), else None."""
+        word = named_word(text, [object_word(g) for g in GROCERIES])
+        return None if word is None or word in {object_word(o) for o in self.graspables} else word
+
+    @property
+    def graspables(self) -> list[str]:
+        """The scene's movable objects but the receptacle, in the BDDL file's order: the objects an
+        instruction can name."""
+        receptacle = self.objects_of_interest[1:2]
+        return [n for n in self._rs.objects_dict if n not in receptacle]
+
+    def placed(self) -> str | None:
+        """The object in the receptacle now (LIBERO's own `In` predicate): the named one when it is there,
+        else the first other one, else None (also in suites whose receptacle has no contain region)."""
+        if self._region() is None:
+            return None
+        inside = [o for o in self.graspables if self._inside(o)]
+        return self.named if self.named in inside else (inside[0] if inside else None)
+
+    def _region(self):
+        receptacle = self.objects_of_interest[1:2]
+        return self._rs.object_states_dict.get(f"{receptacle[0]}_contain_region") if receptacle else None
+
+    def _inside(self, obj: str) -> bool:
+        from libero.libero.envs.predicates import eval_predicate_fn
+
+        return bool(eval_predicate_fn("in", self._rs.object_states_dict[obj], self._region()))
+
+    def _achieved(self) -> bool:
+        # The task's own goal by the task's own check, unless an instruction names another object of a
+        # pick-and-place scene (libero_object): then that object in the receptacle.
+        if self._instruction is None or self.suite != "libero_object":
+            return bool(self._env._env.check_success())
+        return self.named is not None and self._inside(self.named)
 
     @property
     def eef_pos(self) -> np.ndarray:
@@ -308,6 +376,28 @@ class LiberoSim:
         obj = self.object_poses()[self.objects_of_interest[0]][0]
         eef = self.eef_pos
         return np.concatenate([obj - eef, self.receptacle_point() - eef]).astype(np.float32)
+
+    def image_points(self, camera: str = "image") -> dict[str, np.ndarray]:
+        """Where the policy's `camera` image shows each scene object's body origin (every graspable, the
+        receptacle) and the gripper ('eef'): name -> (x, y) in [0, 1] of the image as the policy reads it
+        (x right, y down; outside [0, 1] when out of view or behind the camera). Labels for training a
+        vision tower. A pinhole projection with MuJoCo's camera pose and vertical field of view."""
+        import mujoco
+
+        m, d = self.mj_model, self.mj_data
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[camera].removesuffix("_image"))
+        points = {n: p for n, (p, _) in self.object_poses().items()}
+        points["eef"] = self.eef_pos
+        # Camera frame: x right, y up, looking along -z (MuJoCo's convention).
+        rel = (np.array(list(points.values())) - d.cam_xpos[cam]) @ d.cam_xmat[cam].reshape(3, 3)
+        depth = -rel[:, 2]
+        f = 0.5 / np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)  # focal length in image heights (square image)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = 0.5 - f * rel[:, 0] / depth, 0.5 - f * rel[:, 1] / depth
+        # The policy reads robosuite's upside-down render turned by 180 degrees (LeRobot's LIBERO
+        # processor): the camera's view mirrored left-right.
+        xy = np.where(depth[:, None] > 0, np.stack([x, y], axis=1), -1.0)
+        return dict(zip(points, xy))
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Privileged state: every movable object's world pose, name → (pos (3,), quat wxyz (4,))."""

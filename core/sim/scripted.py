@@ -1,7 +1,8 @@
 """A scripted pick-and-place expert for LIBERO, from privileged object poses.
 
-Supports the libero_object suite ("pick up the X and place it in the basket"): the first object of
-interest is picked, the second (the basket) receives it. Actions are LIBERO's own 7-D OSC deltas:
+Supports the libero_object suite ("pick up the X and place it in the basket"): the object the sim's
+instruction names (`LiberoSim.named`; the task's own object by default), or any other of its
+`graspables`, is picked and the second object of interest (the basket) receives it. Actions are LIBERO's own 7-D OSC deltas:
 [dx, dy, dz] scaled by the controller's 0.05 m, [drx, dry, drz] (world-frame axis-angle, 0.5 rad),
 gripper -1 open / +1 close (robosuite's PandaGripper).
 
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.sim.libero import LiberoSim
+from core.sim.libero import LiberoSim, object_word
 
 POS_SCALE = 0.05  # m per unit action (robosuite OSC_POSE output_max for position)
 ROT_SCALE = 0.5  # rad per unit action
@@ -47,15 +48,19 @@ def _mat_to_axisangle(r: np.ndarray) -> np.ndarray:
 
 
 class ScriptedExpert:
-    def __init__(self, sim: LiberoSim, speed: float = 1.0, lift_height: float = 0.15, retries: int = 2):
+    def __init__(self, sim: LiberoSim, speed: float = 1.0, lift_height: float = 0.15, retries: int = 2,
+                 obj: str | None = None):
         if sim.suite not in SUPPORTED_SUITES:
             raise ValueError(f"ScriptedExpert supports suites {SUPPORTED_SUITES}, not {sim.suite!r}")
         if not 0.5 <= speed <= 1.6:
             raise ValueError(f"speed={speed!r} is invalid: expected a float in [0.5, 1.6]")
         if not 0.15 <= lift_height <= 0.4:
             raise ValueError(f"lift_height={lift_height!r} is invalid: expected metres in [0.15, 0.4]")
+        obj = obj or sim.named or sim.objects_of_interest[0]
+        if obj not in sim.graspables:
+            raise ValueError(f"obj={obj!r} is invalid: expected one of this scene's {', '.join(sim.graspables)}")
         self.sim, self.speed, self.lift_height, self.retries = sim, float(speed), float(lift_height), retries
-        self.obj = sim.objects_of_interest[0]  # carried to sim.receptacle_point()
+        self.obj = obj  # carried to sim.receptacle_point()
         self.reset()
 
     def reset(self) -> None:
@@ -146,12 +151,14 @@ class ScriptedExpert:
         return self._hold
 
 
-def run_expert(sim: LiberoSim, init: int | None = None, **manner) -> dict:
-    """Reset `sim` (to `init` if given) and run a ScriptedExpert until success, max_steps, or the
-    expert gives up. Returns success, steps, mean eef displacement per step (m), max eef height
-    overall and after the grasp (m)."""
+def run_expert(sim: LiberoSim, init: int | None = None, obj: str | None = None, **manner) -> dict:
+    """Reset `sim` (to `init` if given) and run a ScriptedExpert (on `obj`, named to the sim: success
+    means that object in the basket) until success, max_steps, or the expert gives up. Returns success,
+    placed, steps, mean eef displacement per step (m), max eef height overall and after the grasp (m)."""
+    if obj is not None:
+        sim.instruct(f"pick up the {object_word(obj)} and place it in the basket")
     sim.reset(init=init)
-    expert = ScriptedExpert(sim, **manner)
+    expert = ScriptedExpert(sim, obj=obj, **manner)
     eef, grasped_from, idle = [sim.eef_pos], None, 0
     while not sim.done and idle < 20:
         sim.step(expert.act())
@@ -163,6 +170,7 @@ def run_expert(sim: LiberoSim, init: int | None = None, **manner) -> dict:
     after = eef[grasped_from:, 2] if grasped_from is not None else eef[:0, 2]
     return {
         "success": sim.success,
+        "placed": sim.placed(),
         "steps": sim.steps,
         "mean_disp": float(np.linalg.norm(np.diff(eef, axis=0), axis=1).mean()),
         "max_height": float(eef[:, 2].max()),

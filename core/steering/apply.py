@@ -34,3 +34,10 @@ def apply_steers(model, steers: list[Steer] | str | None):
 def steered_instruction(instruction: str, steers: list[Steer] | str | None) -> str:
     """Prompt steers prepend their text: prompt:"move fast, " + "put the bowl…"."""
     return "".join(s.instruction_prefix for s in as_steers(steers)) + instruction
+
+
+def steered_observation(obs: dict, steers: list[Steer] | str | None) -> dict:
+    """The observation as the steers' input edits leave it (blank: greys a camera)."""
+    for s in as_steers(steers):
+        obs = s.edit_observation(obs)
+    return obs

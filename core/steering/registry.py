@@ -85,6 +85,11 @@ class Steer(ABC):
         """Text prepended to the task instruction (prompt steers)."""
         return ""
 
+    def edit_observation(self, obs: dict) -> dict:
+        """The observation the policy reads instead of `obs` (input ablations such as blank:); the
+        simulator's own state is never touched. Default: unchanged."""
+        return obs
+
     def __str__(self) -> str:
         return self.format()
 

@@ -1,8 +1,9 @@
 """Scripted LIBERO demonstrations with manner words, recorded as a LeRobotDataset.
 
-The instruction wraps the task's own instruction with a speed word and a height phrase that change
-the demonstration, so a policy trained on it must read language: "quickly pick up the alphabet soup
-and place it in the basket, lifting it high".
+The instruction names the object to fetch (any graspable of the scene, not only the task's own) and wraps
+it with a speed word and a height phrase that change the demonstration, so a policy trained on it must read
+language: "quickly pick up the milk and place it in the basket, lifting it high". Every frame also carries
+where the policy's camera shows each object and the gripper (`label.points`): the vision tower's labels.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ class Manner:
 ALL_MANNERS = [Manner(s, h) for s in SPEEDS for h in HEIGHTS]
 
 
-def features(image_size: int, state_dim: int) -> dict:
+def features(image_size: int, state_dim: int, n_points: int) -> dict:
     return {
         "observation.images.image": {"dtype": "image", "shape": (image_size, image_size, 3),
                                      "names": ["height", "width", "channel"]},
@@ -46,14 +47,31 @@ def features(image_size: int, state_dim: int) -> dict:
         "action": {"dtype": "float32", "shape": (7,), "names": None},
         # No "image" in this name: LeRobot validates any feature whose key contains "image" as a picture.
         "observation.camera_fresh": {"dtype": "bool", "shape": (1,), "names": None},
+        # Not an input: where the image shows each point class (record()'s `classes`), x, y in [0, 1].
+        "label.points": {"dtype": "float32", "shape": (2 * n_points,), "names": None},
     }
+
+
+def point_classes(sim) -> tuple[list[str], list[str]]:
+    """(scene names, words) of what `label.points` locates: every graspable, the receptacle, the gripper."""
+    from core.sim.libero import object_word
+
+    names = [*sim.graspables, sim.objects_of_interest[1], "eef"]
+    return names, [*(object_word(n) for n in names[:-1]), "gripper"]
+
+
+def pick_and_place(word: str) -> str:
+    """libero_object's instruction for an object word."""
+    return f"pick up the {word} and place it in the basket"
 
 
 def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, image_stride: int = 8,
            image_size: int = 128, max_steps: int = 500, inits: range | None = None, noise: float = 0.0,
-           progress=None):
-    """Record `episodes` successful scripted episodes (init states cycled through `inits`, default all;
-    manners and noise drawn with `seed`).
+           objects: list[str] | None = None, environment_state: bool = False, progress=None):
+    """Record `episodes` successful scripted episodes: attempt i fetches `objects[i % len(objects)]` (scene
+    names, e.g. 'milk_1'; ['all']: every graspable; default the task's own object) from init state `inits[i // len(objects)]` (cycled;
+    default all); manners and noise are drawn with `seed`. `observation.state` is LIBERO's 8-D robot state,
+    plus the privileged object and receptacle offsets when `environment_state` (the older recipe).
 
     Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
     between repeat the last image and carry observation.camera_fresh = False.
@@ -65,7 +83,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from core.sim.libero import LiberoSim
+    from core.sim.libero import LiberoSim, object_word
     from core.sim.scripted import ScriptedExpert
 
     if not 0.0 <= noise <= 0.5:
@@ -76,23 +94,32 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     if len(inits) == 0 or min(inits) < 0 or max(inits) >= sim.n_inits:
         sim.close()
         raise ValueError(f"inits={inits!r} is invalid: expected a non-empty range within [0, {sim.n_inits - 1}]")
+    objects = list(sim.graspables if objects == ["all"] else objects or sim.objects_of_interest[:1])
+    bad = [o for o in objects if o not in sim.graspables]
+    if bad:
+        sim.close()
+        raise ValueError(f"objects: {bad[0]!r} is invalid: expected names from {', '.join(sim.graspables)}")
+    names, words = point_classes(sim)
     root = Path(root)
     if root.exists():
         shutil.rmtree(root)
-    state_dim = 8 + len(sim.environment_state())
+    state_dim = 8 + (len(sim.environment_state()) if environment_state else 0)
     ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
-                               features=features(image_size, state_dim), use_videos=False)
+                               features=features(image_size, state_dim, len(names)), use_videos=False)
     rng = np.random.default_rng(seed)
-    stats = {"attempts": 0, "saved": 0, "noisy": 0}
+    stats = {"attempts": 0, "saved": 0, "noisy": 0, "saved_per_object": dict.fromkeys(objects, 0)}
     while stats["saved"] < episodes:
         if stats["attempts"] > 2 * episodes + 10:
             raise RuntimeError(f"scripted expert failed too often: {stats['saved']} of {stats['attempts']} episodes")
         manner = ALL_MANNERS[rng.integers(len(ALL_MANNERS))]
-        sim.reset(init=inits[stats["attempts"] % len(inits)])
+        i = stats["attempts"]
+        obj = objects[i % len(objects)]
+        text = manner.instruction(pick_and_place(object_word(obj)))
+        sim.instruct(text)
+        sim.reset(init=inits[(i // len(objects)) % len(inits)])
         sigma = noise if rng.random() < 0.5 else 0.0
         drift = np.zeros(3)
-        expert = ScriptedExpert(sim, **manner.params)
-        text = manner.instruction(sim.instruction)
+        expert = ScriptedExpert(sim, obj=obj, **manner.params)
         stats["attempts"] += 1
         step, idle = 0, 0
         # After the release the object still has to settle in the receptacle: keep recording a
@@ -102,10 +129,15 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             fresh = step % image_stride == 0
             obs = sim.observation(render=fresh)
             img = obs["observation.images.image"][0].permute(1, 2, 0).numpy()
-            state = torch.cat([obs["observation.state"][0], obs["observation.environment_state"][0]]).numpy()
+            state = obs["observation.state"][0]
+            if environment_state:
+                state = torch.cat([state, obs["observation.environment_state"][0]])
+            if fresh:  # the points of the image the frame shows (stale frames repeat the last render)
+                at = sim.image_points("image")
+                points = np.concatenate([at[n] for n in names]).astype(np.float32)
             action = expert.act().astype(np.float32)
-            ds.add_frame({"observation.images.image": img, "observation.state": state, "action": action,
-                          "observation.camera_fresh": np.array([fresh]), "task": text})
+            ds.add_frame({"observation.images.image": img, "observation.state": state.numpy(), "action": action,
+                          "observation.camera_fresh": np.array([fresh]), "label.points": points, "task": text})
             drift = 0.9 * drift + np.sqrt(1 - 0.9**2) * sigma * rng.standard_normal(3)
             executed = action.copy()
             if not expert.done:  # let the object settle in peace
@@ -116,6 +148,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             ds.save_episode()
             stats["saved"] += 1
             stats["noisy"] += sigma > 0
+            stats["saved_per_object"][obj] += 1
             if progress:
                 progress(stats)
         else:
@@ -126,6 +159,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     (root / "vlalens_record.json").write_text(json.dumps(
         {"suite": suite, "task": task, "episodes": episodes, "seed": seed, "image_stride": image_stride,
          "image_size": image_size, "inits": f"{inits.start}:{inits.stop}",
-         "noise": noise, "environment_state": list(LiberoSim.ENVIRONMENT_STATE), **stats}, indent=1))
+         "noise": noise, "objects": objects, "points": names, "point_words": words,
+         "environment_state": list(LiberoSim.ENVIRONMENT_STATE) if environment_state else [], **stats}, indent=1))
     # Reopen from disk: the writer object's in-memory table is empty after finalize().
     return LeRobotDataset(ds.repo_id, root=root), stats

@@ -210,11 +210,64 @@ def export(policy, stats: dict, meta: dict, out_dir: Path) -> Path:
     return out_dir / "expert.safetensors"
 
 
+def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+    """The freshly rendered frames of recorded datasets with their `label.points`: images [N, 3, H, W] in
+    [0, 1], points [N, C, 2], and a global episode index [N] (for splitting by episode)."""
+    images, points, episode, offset = [], [], [], 0
+    for ds in datasets:
+        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
+        pts = np.asarray(ds.hf_dataset["label.points"], dtype=np.float32)
+        eps = np.asarray(ds.hf_dataset["episode_index"])
+        for i in np.flatnonzero(fresh):
+            images.append(ds[int(i)]["observation.images.image"])
+        points.append(pts[fresh].reshape(int(fresh.sum()), -1, 2))
+        episode.append(eps[fresh] + offset)
+        offset += int(eps.max()) + 1
+    return torch.stack(images), np.concatenate(points), np.concatenate(episode)
+
+
+def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
+    """Train the vision tower on the datasets' fresh frames (core.training.vision), or load what an earlier
+    run of the same recipe saved in `work` (the phase is resumable). Returns its report."""
+    from dataclasses import asdict
+
+    from safetensors.torch import load_file, save_file
+    from transformers import AutoTokenizer
+
+    from core.training.vision import tower_parameters, train_vision
+
+    weights, report_path = work / "vision.safetensors", work / "vision.json"
+    names = [n for n, _ in policy.named_parameters() if ".vision_model." in n or ".connector." in n]
+    if weights.exists() and report_path.exists():
+        report = json.loads(report_path.read_text())
+        if report["recipe"] == asdict(recipe):
+            policy.load_state_dict(load_file(str(weights)), strict=False)
+            return {**report, "resumed": True}
+    recorded = [json.loads(f.read_text()) if (f := Path(ds.root) / "vlalens_record.json").exists() else {}
+                for ds in datasets]
+    words = {tuple(r.get("point_words", ())) for r in recorded}
+    if len(words) != 1 or not next(iter(words)) or any("label.points" not in ds.features for ds in datasets):
+        raise ValueError("the vision phase needs datasets recorded with label.points of one scene (vlalens "
+                         "record-demos of this version, one suite and task); or pass --vision-steps 0")
+    words = list(next(iter(words)))
+    images, points, episode = vision_frames(datasets)
+    tok = AutoTokenizer.from_pretrained(policy.config.vlm_model_name)
+    report = train_vision(policy, tok, images, points, episode, words, recipe, log=log)
+    params = dict(policy.named_parameters())
+    assert len(names) == len(tower_parameters(policy))
+    work.mkdir(parents=True, exist_ok=True)
+    save_file({n: params[n].detach().contiguous() for n in names}, str(weights))
+    report_path.write_text(json.dumps(report, indent=1))
+    return report
+
+
 def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
                    seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
-                   datasets: list[Path] | None = None, fused: bool = True) -> dict:
-    """The whole recipe: scripted demos -> LeRobotDataset(s) -> cached prefixes -> expert -> assets.
-    `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here."""
+                   datasets: list[Path] | None = None, fused: bool = True, vision=None) -> dict:
+    """The whole recipe: scripted demos -> LeRobotDataset(s) -> [vision tower] -> cached prefixes -> expert
+    -> assets. `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here.
+    `vision`: a core.training.vision.VisionRecipe to train the tower first (needs datasets with
+    `label.points`); None keeps it random and frozen (the older recipe)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
@@ -238,9 +291,18 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
                         for d in datasets]}
     t_record = time.time() - t0
     state_dim = dss[0].meta.features["observation.state"]["shape"][0]
+    privileged = state_dim > 8  # LIBERO's 8-D robot state, then the older recipe's object offsets
     policy_overrides = {"train_state_proj": False}
     policy = build_policy(state_dim=state_dim, seed=seed, **policy_overrides)
     stats = dataset_stats(dss)
+    vision_report = None
+    if vision is not None:
+        bar = tqdm(total=vision.steps, desc="training vision tower")
+        vision_report = vision_phase(policy, dss, work, vision,
+                                     log=lambda step, out: bar.update(1) or (step % 20 == 0 and bar.set_postfix(
+                                         loss=f"{out['loss']:.3f}")))
+        bar.close()
+    t_vision = time.time() - t0 - t_record
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     chunk, a_stats = policy.config.chunk_size, stats["action"]
     cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
@@ -260,7 +322,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
         pads.append(p[frames])
         n_frames += len(ds)
     targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
-    t_cache = time.time() - t0 - t_record
+    t_cache = time.time() - t0 - t_record - t_vision
     bar = tqdm(total=steps, desc="training expert")
     log_path = work / "loss.csv"
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -275,15 +337,16 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
 
         losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=seed, log=log, fused=fused)
     bar.close()
-    t_train = time.time() - t0 - t_record - t_cache
+    t_train = time.time() - t0 - t_record - t_vision - t_cache
     meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,
-            "state_keys": ["observation.state", "observation.environment_state"],
-            "environment_state": list(LiberoSim.ENVIRONMENT_STATE),
+            "state_keys": ["observation.state", "observation.environment_state"] if privileged else ["observation.state"],
+            "environment_state": list(LiberoSim.ENVIRONMENT_STATE) if privileged else [],
+            "vision": vision_report or "random, frozen",
             "recipe": {"episodes": sum(d.meta.total_episodes for d in dss), "steps": steps, "batch": batch,
                        "seed": seed, "image_stride": image_stride, "frame_stride": frame_stride,
                        "attention": "fused" if fused else "eager",
                        "train_frames": len(targets), "dataset_frames": n_frames},
             "record": rec, "loss_first50": float(np.mean(losses[:50])), "loss_last50": float(np.mean(losses[-50:])),
-            "minutes": {"record": t_record / 60, "cache": t_cache / 60, "train": t_train / 60}}
+            "minutes": {"record": t_record / 60, "vision": t_vision / 60, "cache": t_cache / 60, "train": t_train / 60}}
     export(policy, stats, meta, Path(out_dir))
     return meta

@@ -59,6 +59,19 @@ def test_records_and_metrics(sim, base):
     expect = rollout_metrics(eef, s["gripper_cmd"].to_numpy(), bool(s["success_so_far"].iloc[-1]))
     assert {k: base.metrics[k] for k in expect} == expect
     assert base.metrics["mean_disp"] > 0 and base.metrics["wall_s"] > 0
+    assert base.metrics["named"] == "alphabet_soup_1" and base.metrics["placed"] is None and base.note == ""
+
+
+def test_the_instruction_names_the_goal_and_an_absent_object_is_said(embedded_model, sim):
+    r = run_rollout(embedded_model, sim, None, steps=2, seed=0, init=0, record_poses=False,
+                    instruction="pick up the milk and place it in the basket")
+    assert r.metrics["named"] == "milk_1" and r.note == "" and r.instruction.startswith("pick up the milk")
+    r = run_rollout(embedded_model, sim, None, steps=2, seed=0, init=0, record_poses=False,
+                    instruction="pick up the ketchup and place it in the basket")
+    assert r.metrics["named"] is None and not r.metrics["success"]
+    assert r.note.startswith("the instruction names 'ketchup', which this scene lacks (its objects: alphabet soup, ")
+    r = run_rollout(embedded_model, sim, None, steps=2, seed=0, init=0, record_poses=False)  # back to its own
+    assert r.metrics["named"] == "alphabet_soup_1" and sim.instruction.startswith("pick up the alphabet soup")
 
 
 def test_stop_event_and_on_step(embedded_model, sim):

@@ -188,3 +188,31 @@ def test_report_shows_a_condition_against_each_of_its_controls(tmp_path):
     html = open(paths["html"]).read()
     assert "Against each of its controls" in html
     assert "<td>dir α=5</td><td>iso</td>" in html and "<td>dir α=5</td><td>resid</td>" in html
+
+
+def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
+    """Which object each rollout's instruction named against which one ended in the basket, through the real
+    results store: counts per cell, Wilson CIs, 'nothing' for an empty basket, the HTML table."""
+    import pandas as pd
+
+    from core.experiments.report import build_report
+    from core.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    outcomes = {"milk_1": ["milk_1"] * 7 + ["butter_1"] * 2 + [None], "butter_1": ["butter_1"] * 4 + [None]}
+    i = 0
+    for named, placed in outcomes.items():
+        for p in placed:
+            store.write(dict(rollout_id=f"r{i}", model="embedded", suite="libero_object", task=0, init=i, seed=0,
+                             spec="none", condition="baseline", success=p == named, named=named, placed=p,
+                             mean_disp=0.01, max_height=0.3, open_steps=1, closed_steps=1, steps=10, wall_s=1.0))
+            i += 1
+    paths = build_report(tmp_path, n_boot=50)
+    c = pd.read_csv(paths["objects_csv"]).set_index(["named", "placed"])
+    assert (c.loc[("milk_1", "milk_1"), "k"], c.loc[("milk_1", "milk_1"), "n"]) == (7, 10)
+    assert (c.loc[("milk_1", "nothing"), "k"], c.loc[("butter_1", "milk_1"), "k"]) == (1, 0)
+    lo, hi = wilson(7, 10)
+    assert (c.loc[("milk_1", "milk_1"), "lo"], c.loc[("milk_1", "milk_1"), "hi"]) == pytest.approx((lo, hi))
+    assert c.groupby("named")["k"].sum().to_dict() == {"butter_1": 5, "milk_1": 10}
+    html = open(paths["html"]).read()
+    assert "named × placed" in html and f"<b>7/10</b> [{lo:.2f}, {hi:.2f}]" in html

@@ -181,3 +181,62 @@ def test_scripted_expert_success_rate_and_manner(sim):
     low, high = (run_expert(sim, init=3, lift_height=h) for h in (0.15, 0.25))
     assert low["success"] and high["success"]
     assert high["max_height_carry"] > low["max_height_carry"] + 0.08
+
+
+def test_object_words_and_named_word():
+    from core.sim.libero import GROCERIES, named_word, object_word
+
+    assert object_word("alphabet_soup_1") == "alphabet soup" and object_word("basket_1") == "basket"
+    assert object_word("milk") == "milk"
+    words = [object_word(g) for g in GROCERIES]
+    assert named_word("Quickly pick up the Milk, and place it", words) == "milk"
+    assert named_word("pick up the tomato sauce", words) == "tomato sauce"
+    assert named_word("pick up the milkshake", words) is None  # whole words only
+    assert named_word("move it", words) is None
+
+
+def test_instruct_names_the_goal_object(sim):
+    assert sim.graspables == ["alphabet_soup_1", "salad_dressing_1", "cream_cheese_1", "milk_1", "tomato_sauce_1",
+                              "butter_1"]
+    try:
+        assert sim.instruct("slowly pick up the milk and place it in the basket") == "milk_1"
+        assert sim.instruction == "slowly pick up the milk and place it in the basket"
+        sim.reset(init=0)
+        assert sim.named == "milk_1" and sim.placed() is None and not sim.success
+        assert sim.instruct("pick up the ketchup and place it in the basket") is None
+        assert sim.absent_word(sim.instruction) == "ketchup"
+        assert sim.absent_word("pick up the milk") is None
+    finally:
+        assert sim.instruct(None) == "alphabet_soup_1"
+    assert sim.instruction == "pick up the alphabet soup and place it in the basket"
+
+
+def test_image_points_follow_the_gripper_in_the_policy_image(sim):
+    """Labels for the vision tower: every object of the scene is in view at the start, and when the
+    gripper rises the point moves up the image as the policy reads it (a wrong flip would move it down)."""
+    sim.reset(init=0)
+    start = sim.image_points("image")
+    assert set(start) == {*sim.graspables, "basket_1", "eef"}
+    assert all(0 <= v <= 1 for p in start.values() for v in p)
+    for _ in range(15):
+        sim.step(np.array([0, 0, 1.0, 0, 0, 0, -1.0]))
+    up = sim.image_points("image")["eef"]
+    assert up[1] < start["eef"][1] - 0.02
+    assert abs(up[0] - start["eef"][0]) < 0.05
+    others = {n: p for n, p in sim.image_points("image").items() if n != "eef"}
+    assert all(np.allclose(others[n], start[n], atol=0.01) for n in others)  # nothing else moved
+
+
+def test_expert_refuses_an_object_the_scene_lacks(sim):
+    with pytest.raises(ValueError, match=r"obj='ketchup_1' is invalid: expected one of this scene's alphabet_soup_1"):
+        ScriptedExpert(sim, obj="ketchup_1")
+
+
+@pytest.mark.slow  # one scripted episode per object (~1 min): make test-all
+def test_expert_places_the_object_the_instruction_names(sim):
+    try:
+        for obj in ("milk_1", "butter_1"):
+            r = run_expert(sim, init=0, obj=obj)
+            assert r["success"] and r["placed"] == obj == sim.named, r
+    finally:
+        sim.instruct(None)

@@ -19,11 +19,11 @@ from core.steering.spec import SpecError, format_spec, parse_spec
 
 def test_built_in_kinds_are_registered():
     assert set(steer_kinds()) == {"neuron", "random", "prompt", "sae", "concept", "random_vector",
-                                  "direction", "random_direction", "target"}
+                                  "direction", "random_direction", "target", "blank"}
 
 
 def test_unknown_kind_lists_the_kinds():
-    with pytest.raises(SpecError, match=r"steer kind 'scale'.*expected one of clamp, add, concept, dir, prompt, random, random-dir, sae"):
+    with pytest.raises(SpecError, match=r"steer kind 'scale'.*expected one of blank, clamp, add, concept, dir, prompt, random, random-dir, sae"):
         parse_spec("scale:L1@2")
 
 
@@ -109,3 +109,23 @@ def test_a_registered_toy_kind_works_end_to_end(scale_kind, tiny_model, tmp_path
 def test_kind_gone_after_unregister():
     with pytest.raises(SpecError, match="steer kind 'scale'"):
         parse_spec("scale:L1@2")
+
+
+def test_blank_greys_the_named_camera_for_the_policy_only(tiny_model):
+    import torch
+
+    from core.steering.apply import steered_observation
+
+    (steer,) = parse_spec("blank:image")
+    assert steer.format() == "blank:image" and steer.alpha is None and steer.hooks(tiny_model) == []
+    steer.validate(tiny_model)
+    with pytest.raises(SpecError, match=r"camera 'image9' is invalid: expected one of image, all"):
+        parse_spec("blank:image9")[0].validate(tiny_model)
+    obs = tiny_model.example_observation()
+    obs["observation.images.image2"] = obs["observation.images.image"].clone()  # a second camera stays as it was
+    seen = steered_observation(obs, "blank:image")
+    assert torch.all(seen["observation.images.image"] == 0.5)
+    assert torch.equal(seen["observation.images.image2"], obs["observation.images.image2"])
+    assert not torch.all(obs["observation.images.image"] == 0.5)  # the caller's observation is untouched
+    assert torch.equal(seen["observation.state"], obs["observation.state"]) and seen["task"] == obs["task"]
+    assert all(torch.all(v == 0.5) for k, v in steered_observation(obs, "blank:all").items() if "images" in k)

@@ -118,3 +118,34 @@ def test_a_list_of_controls_keeps_the_matched_one_in_the_rows(tmp_path):
         with pytest.raises(SweepError, match=message.replace("[", r"\[").replace("]", r"\]")) as e:
             load_sweep(p)
         assert "\n" not in str(e.value)
+
+
+def test_objects_fill_the_instruction_template(tmp_path):
+    f = tmp_path / "objects.yaml"
+    f.write_text("tasks: [{suite: libero_object, task: 0, inits: 2, objects: [milk, tomato_sauce],\n"
+                 "         instruction: 'quickly pick up the {object} and place it in the basket'}]\n"
+                 "conditions:\n  - {name: baseline}\n"
+                 "  - {name: told_butter, instruction: 'pick up the butter and place it in the basket'}\n")
+    jobs = load_sweep(f)
+    base = Counter(j.instruction for j in jobs if j.condition == "baseline")
+    assert base == {"quickly pick up the milk and place it in the basket": 2,
+                    "quickly pick up the tomato sauce and place it in the basket": 2}
+    assert {j.instruction for j in jobs if j.condition == "told_butter"} == {"pick up the butter and place it in the basket"}
+    assert len({j.rollout_id for j in jobs}) == len(jobs) == 6  # told_butter: once per init, not per object
+    f.write_text("tasks: [{suite: libero_object, task: 0, inits: 1, objects: [butter]}]\nconditions:\n  - {name: b}\n")
+    assert [j.instruction for j in load_sweep(f)] == ["pick up the butter and place it in the basket"]
+
+
+@pytest.mark.parametrize("task, cond, match", [
+    ("objects: [marmalade]", "", r"objects: 'marmalade' is invalid: expected one of alphabet soup, bbq sauce"),
+    ("objects: [milk, milk]", "", r"objects: \['milk', 'milk'\] is invalid: expected a non-empty list of distinct"),
+    ("objects: [milk], instruction: 'pick up the milk'", "", r"instruction: 'pick up the milk' is invalid with objects"),
+    ("instruction: 'pick up the {object}'", "", r"has \{object\} but the task lists no objects"),
+    ("inits: 1", ", instruction: 'take the {object}'", r"conditions\[0\].instruction: .* has \{object\}, but a task"),
+    ("inits: 1", ", instruction: ''", r"conditions\[0\].instruction: '' is invalid: expected a non-empty string"),
+])
+def test_bad_objects_and_instructions_fail_with_one_line(tmp_path, task, cond, match):
+    f = tmp_path / "bad.yaml"
+    f.write_text(f"tasks: [{{suite: libero_object, task: 0, {task}}}]\nconditions:\n  - {{name: c{cond}}}\n")
+    with pytest.raises(SweepError, match=match):
+        load_sweep(f)
