@@ -95,10 +95,10 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
         sim.close()
         raise ValueError(f"inits={inits!r} is invalid: expected a non-empty range within [0, {sim.n_inits - 1}]")
     objects = list(sim.graspables if objects == ["all"] else objects or sim.objects_of_interest[:1])
-    bad = [o for o in objects if o not in sim.graspables]
+    bad, scene = [o for o in objects if o not in sim.graspables], sim.graspables
     if bad:
         sim.close()
-        raise ValueError(f"objects: {bad[0]!r} is invalid: expected names from {', '.join(sim.graspables)}")
+        raise ValueError(f"objects: {bad[0]!r} is invalid: expected names from {', '.join(scene)}")
     names, words = point_classes(sim)
     root = Path(root)
     if root.exists():

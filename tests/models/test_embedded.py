@@ -18,7 +18,9 @@ def demo(tmp_path_factory):
     from core.training.demos import record
 
     root = tmp_path_factory.mktemp("demo") / "dataset"
-    ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8, inits=range(3, 4), noise=0.2)
+    # The shipped checkpoint's 14-D state (privileged offsets), so its frames also feed embedded_model below.
+    ds, stats = record(root, "libero_object", 0, episodes=1, seed=0, image_stride=8, inits=range(3, 4), noise=0.2,
+                       objects=["milk_1"], environment_state=True)
     return root, ds, stats
 
 
@@ -33,6 +35,8 @@ def test_record_rejects_bad_noise_and_inits(tmp_path):
         record(keep, "libero_object", 0, episodes=1, noise=0.9)
     with pytest.raises(ValueError, match=r"inits=range\(45, 60\) .*\[0, 49\]"):
         record(keep, "libero_object", 0, episodes=1, inits=range(45, 60))
+    with pytest.raises(ValueError, match=r"objects: 'ketchup_1' is invalid: expected names from alphabet_soup_1, "):
+        record(keep, "libero_object", 0, episodes=1, objects=["ketchup_1"])
     assert (keep / "marker").exists()  # a bad call leaves an existing dataset alone
     assert parse_inits("0:40") == range(0, 40) and parse_inits(None) is None
     for bad in ("5", "a:b", "7:3"):
@@ -53,7 +57,12 @@ def test_dataset_round_trips_through_lerobot(demo):
     item = back[0]
     assert item["observation.images.image"].shape == (3, 128, 128)
     assert item["observation.state"].shape == (14,) and item["action"].shape == (7,)
-    assert "alphabet soup" in item["task"]
+    assert "milk" in item["task"] and rec["objects"] == ["milk_1"] and rec["saved_per_object"] == {"milk_1": 1}
+    assert rec["point_words"] == ["alphabet soup", "salad dressing", "cream cheese", "milk", "tomato sauce", "butter",
+                                  "basket", "gripper"]
+    points = torch.as_tensor(np.asarray(back.hf_dataset["label.points"]))
+    assert points.shape == (len(back), 16) and points[0].min() >= 0 and points[0].max() <= 1
+    assert torch.equal(points[1], points[0]) and not torch.equal(points[8], points[0])  # stale frames repeat
     fresh = np.asarray(back.hf_dataset["observation.camera_fresh"]).reshape(-1)
     assert fresh[0] and fresh[8] and not fresh[1]
     acts = torch.stack([back[i]["action"] for i in range(len(back))])
