@@ -107,7 +107,8 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
                                features=features(image_size, state_dim, len(names)), use_videos=False)
     rng = np.random.default_rng(seed)
-    stats = {"attempts": 0, "saved": 0, "noisy": 0, "saved_per_object": dict.fromkeys(objects, 0)}
+    stats = {"attempts": 0, "saved": 0, "noisy": 0, "saved_per_object": dict.fromkeys(objects, 0),
+             "attempts_per_object": dict.fromkeys(objects, 0)}
     while stats["saved"] < episodes:
         if stats["attempts"] > 2 * episodes + 10:
             raise RuntimeError(f"scripted expert failed too often: {stats['saved']} of {stats['attempts']} episodes")
@@ -121,6 +122,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
         drift = np.zeros(3)
         expert = ScriptedExpert(sim, obj=obj, **manner.params)
         stats["attempts"] += 1
+        stats["attempts_per_object"][obj] += 1
         step, idle = 0, 0
         # After the release the object still has to settle in the receptacle: keep recording a
         # few "stay put, open" steps (what the policy should do then, too).

@@ -298,9 +298,13 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     vision_report = None
     if vision is not None:
         bar = tqdm(total=vision.steps, desc="training vision tower")
-        vision_report = vision_phase(policy, dss, work, vision,
-                                     log=lambda step, out: bar.update(1) or (step % 20 == 0 and bar.set_postfix(
-                                         loss=f"{out['loss']:.3f}")))
+
+        def log_vision(step, out):
+            bar.update(1)
+            if step % 20 == 0:
+                bar.set_postfix(loss=f"{out['loss']:.3f}", bce=f"{out['bce']:.3f}")
+
+        vision_report = vision_phase(policy, dss, work, vision, log=log_vision)
         bar.close()
     t_vision = time.time() - t0 - t_record
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
