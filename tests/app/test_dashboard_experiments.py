@@ -129,3 +129,26 @@ def test_the_effect_tabs_scan_runs_ten_random_directions(app, tiny_model, tmp_pa
     assert df.attrs["n_random"] >= 10 and df.attrs["positions"] == "text"
     assert f"against {df.attrs['n_random']} random directions" in app.effect.scan_out.content
     assert "rank p = " in app.effect.scan_out.content
+
+
+def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
+    """The task panel's fetch buttons: the scene's objects once loaded; one sets the instruction, the next
+    rollout runs with it (named in its metrics, said in the status line); the task's own clears it."""
+    c = app.controls
+    assert c.fetch.options == ("task's own", "alphabet soup", "salad dressing", "cream cheese", "milk",
+                               "tomato sauce", "butter")
+    c.name_object("milk")
+    try:
+        assert c.instruction.value == "pick up the milk and place it in the basket"
+        _finish(app, app.run)
+        ro = app.last[0]
+        assert ro.metrics["named"] == "milk_1" and ro.instruction.startswith("pick up the milk")
+        assert "placed: nothing" in c.status.content
+        c.instruction.value = "pick up the ketchup and place it in the basket"
+        _finish(app, app.run)
+        assert app.last[0].metrics["named"] is None and "which this scene lacks" in c.status.content
+    finally:
+        c.name_object("task's own")
+    assert c.instruction.value == ""
+    _finish(app, app.run)
+    assert app.last[0].metrics["named"] == "alphabet_soup_1"
