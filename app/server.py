@@ -119,7 +119,7 @@ class Dashboard(Experiments):
         c.compare.on_click(lambda _: self.compare())
         c.sweep.on_click(lambda _: self.sweep())
         c.export.on_click(lambda _: self.export())
-        c.instruction.on_update(lambda _: self.preview())  # the what-if paths follow the named object at once
+        c.instruction.on_update(lambda _: self._instruction_changed())
         c.replay.on_update(lambda _: self._replay.show(c.replay.value) if self._replay and not self.worker.busy.is_set() else None)
         if load:
             self.reset()
@@ -142,6 +142,13 @@ class Dashboard(Experiments):
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
         self._previewed = None
         self.worker.side("warm", _warm)  # seconds of first-use work, done while idle (see _warm)
+        self.preview()
+
+    def _instruction_changed(self) -> None:
+        """A typed or fetched instruction: the camera panel says it and the what-if paths follow it at once."""
+        sim = self.worker.sim if self.worker is not None else None
+        typed = self.controls.instruction.value.strip()
+        self.camera.show(instruction=typed or (sim.task_instruction if sim is not None else ""))
         self.preview()
 
     def _on_sim(self, sim) -> None:

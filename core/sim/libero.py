@@ -255,6 +255,11 @@ class LiberoSim:
         """The instruction the episode is about: the task's own, or the one `instruct` set."""
         return self._instruction or self._env.task_description
 
+    @property
+    def task_instruction(self) -> str:
+        """The task's own instruction (whatever `instruct` set)."""
+        return self._env.task_description
+
     def instruct(self, text: str | None) -> str | None:
         """Set the episode's instruction (None: the task's own). Success then means the object it names
         (`named`, found among `graspables` by `object_word`) is in the receptacle; an instruction naming

@@ -140,6 +140,7 @@ def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
     c.name_object("milk")
     try:
         assert c.instruction.value == "pick up the milk and place it in the basket"
+        assert "pick up the milk and place it in the basket" in app.camera.text.content  # said at once
         _finish(app, app.run)
         ro = app.last[0]
         assert ro.metrics["named"] == "milk_1" and ro.instruction.startswith("pick up the milk")
@@ -149,6 +150,6 @@ def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
         assert app.last[0].metrics["named"] is None and "which this scene lacks" in c.status.content
     finally:
         c.name_object("task's own")
-    assert c.instruction.value == ""
+    assert c.instruction.value == "" and "pick up the alphabet soup" in app.camera.text.content
     _finish(app, app.run)
     assert app.last[0].metrics["named"] == "alphabet_soup_1"
