@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-$HOME/.cache/vlalens/retrained}
 W=${2:-$HOME/.cache/vlalens/train-seeing}
-STEPS=${3:-3000}
+STEPS=${3:-2500}
 V=.venv/bin/vlalens
 export OMP_NUM_THREADS=1
 mkdir -p "$W"

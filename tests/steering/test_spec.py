@@ -92,7 +92,7 @@ def test_concept_and_ranges_parse():
     ("concept:fast/3@5[op=mul]", "op='mul'"),
     ("sae:L1:G3@1", "feature 'G3'"),
     ("sae:L1:v=x@1[mode=set]", "mode=set applies to features"),
-    ("foo:bar", "steer kind 'foo'.*expected one of clamp, add, concept, dir, prompt, random, random-dir, sae, random-vector, target, none"),
+    ("foo:bar", "steer kind 'foo'.*expected one of blank, clamp, add, concept, dir, prompt, random, random-dir, sae, random-vector, target, none"),
     ("clamp:L1:1@1[pos=mid]", "pos='mid'"),
     ("clamp:L1:1@1[steps=5-4]", "steps '5-4'.*a <= b"),
     ("clamp:L1:1@1[color=red]", "option 'color=red'"),
