@@ -253,11 +253,11 @@ class LiberoSim:
     @property
     def instruction(self) -> str:
         """The instruction the episode is about: the task's own, or the one `instruct` set."""
-        return self._instruction or self._env.task_description
+        return self._instruction or self.task_instruction
 
     @property
     def task_instruction(self) -> str:
-        """The task's own instruction (whatever `instruct` set)."""
+        """The task's own instruction, whatever `instruct` set."""
         return self._env.task_description
 
     def instruct(self, text: str | None) -> str | None:
@@ -265,7 +265,7 @@ class LiberoSim:
         (`named`, found among `graspables` by `object_word`) is in the receptacle; an instruction naming
         no object of this scene leaves `named` None and success False (see `absent_word`). Returns `named`."""
         self._instruction = text
-        own = text is None or text == self._env.task_description
+        own = text is None or text == self.task_instruction
         words = {object_word(o): o for o in self.graspables}
         self.named = self.objects_of_interest[0] if own else words.get(named_word(text, words))
         return self.named

@@ -237,7 +237,8 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     from core.training.vision import tower_parameters, train_vision
 
     weights, report_path = work / "vision.safetensors", work / "vision.json"
-    names = [n for n, _ in policy.named_parameters() if ".vision_model." in n or ".connector." in n]
+    tower = {id(p) for p in tower_parameters(policy)}
+    names = [n for n, p in policy.named_parameters() if id(p) in tower]  # what the phase trains, by name
     if weights.exists() and report_path.exists():
         report = json.loads(report_path.read_text())
         if report["recipe"] == asdict(recipe):
@@ -254,7 +255,6 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     tok = AutoTokenizer.from_pretrained(policy.config.vlm_model_name)
     report = train_vision(policy, tok, images, points, episode, words, recipe, log=log)
     params = dict(policy.named_parameters())
-    assert len(names) == len(tower_parameters(policy))
     work.mkdir(parents=True, exist_ok=True)
     save_file({n: params[n].detach().contiguous() for n in names}, str(weights))
     report_path.write_text(json.dumps(report, indent=1))
