@@ -82,13 +82,6 @@ def _target_line(page) -> tuple[float, float] | None:
     return (float(m.group(1)), float(m.group(2))) if m else None
 
 
-def _target_alpha(page) -> float:
-    """The controller line's α; a failure naming what the page shows when the line is not there."""
-    line = _target_line(page)
-    assert line is not None, f"no controller line under the live metrics (got {_text(page, '#vlalens-target')!r})"
-    return line[1]
-
-
 def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
     """The Direction tab's target-speed slider, moved mid-rollout: the steering's target: steer re-aims (URL and
     spec box), and the controller, shown under the live metrics, keeps its α and turns it toward the new goal."""
@@ -109,9 +102,13 @@ def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
         _wait(lambda: _url_spec(page) == new, 60, "the steering re-aimed", got=lambda: _url_spec(page))
         _wait(lambda: (_target_line(page) or (0, 0))[0] == 0.3, 60, "the new target under the live metrics",
               got=lambda: _text(page, "#vlalens-target"))
-        carried = _target_alpha(page)
-        assert carried > 0, "the controller restarted at its start α instead of keeping the one it reached"
-        _wait(lambda: (_target_line(page) or (0, carried))[1] < carried, 120, "α turning toward the slower target",
+        # The line already shows a chunk of the new error (α + gain·err, err ∈ [−1, 0)): a carried α of 10 may
+        # read 0 here. A restarted controller's history starts at α 0 and only falls; a carried one holds α ≥ 10.
+        live = dashboard.metrics.controller
+        assert live is not None and live.ratio == 0.3
+        reached = max(c["alpha"] for c in live.state.chunks)
+        assert reached >= 10, f"the controller restarted at its start α instead of keeping the one it reached ({live.state.chunks})"
+        _wait(lambda: (_target_line(page) or (0, reached))[1] < reached, 120, "α turning toward the slower target",
               got=lambda: _text(page, "#vlalens-target"))
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "dashboard_target.png"))
