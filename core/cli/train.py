@@ -29,6 +29,9 @@ def register(sub) -> None:
                    help="train the vision tower first for N steps on the datasets' fresh frames and their object "
                         "positions (needs datasets recorded with label.points); 0 keeps it random and frozen")
     p.add_argument("--vision-batch", type=int, default=64)
+    p.add_argument("--init", default=None, metavar="DIR",
+                   help="continue from this checkpoint's expert (a `train-embedded --out` dir of the same recipe: "
+                        "datasets, seed, vision tower); meta.json records it")
     p.set_defaults(func=run)
     p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
     p.add_argument("--suite", default="libero_object")
@@ -97,6 +100,7 @@ def run(args) -> int:
     meta = train_embedded(work, Path(args.out) if args.out else ASSET_DIR, args.suite, args.task, args.episodes,
                           args.steps, batch=args.batch, seed=args.seed, frame_stride=args.frame_stride,
                           datasets=[Path(d) for d in args.dataset] if args.dataset else None,
-                          fused=args.attention == "fused", vision=vision)
+                          fused=args.attention == "fused", vision=vision,
+                          init=Path(args.init) if args.init else None)
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

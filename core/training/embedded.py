@@ -9,6 +9,7 @@ target u_t = noise − actions, t ~ Beta(1.5, 1).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -243,7 +244,7 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
         report = json.loads(report_path.read_text())
         if report["recipe"] == asdict(recipe):
             policy.load_state_dict(load_file(str(weights)), strict=False)
-            return {**report, "resumed": True}
+            return {**report, "weights_sha256": _sha256(weights), "resumed": True}
     recorded = [json.loads(f.read_text()) if (f := Path(ds.root) / "vlalens_record.json").exists() else {}
                 for ds in datasets]
     words = {tuple(r.get("point_words", ())) for r in recorded}
@@ -258,16 +259,93 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     save_file({n: params[n].detach().contiguous() for n in names}, str(weights))
     report_path.write_text(json.dumps(report, indent=1))
-    return report
+    return {**report, "weights_sha256": _sha256(weights)}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def prefix_phase(policy, pre, dss, frame_stride: int, work: Path, key: dict):
+    """The training frames' cached prefixes, targets and pads (see pad_cache), or what an earlier run with the
+    same `key` (datasets, frame stride, seed, vision weights) saved in `work`: the phase is resumable, and a
+    second expert training on the same data skips it. Returns (cache, targets, pad, dataset frames)."""
+    from safetensors.torch import load_file, save_file
+    from tqdm import tqdm
+
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    path = work / f"prefixes-{digest}.safetensors"
+    if path.exists():
+        t = load_file(str(path))
+        return ({k: t[k] for k in ("keys", "values", "masks")}, t["targets"], t["pad"], int(t["dataset_frames"]))
+    chunk, a_stats = policy.config.chunk_size, dataset_stats(dss)["action"]
+    cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
+    for ds in dss:
+        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
+        # Frames whose image was rendered then (as at inference, where a chunk starts on a fresh
+        # render), and every `frame_stride`-th frame in between with the last image.
+        frames = [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
+        bar = tqdm(total=len(frames), desc="caching VLM prefixes")
+        part = cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n))
+        bar.close()
+        for name in cache:
+            cache[name] += part[name]
+        del part  # pad_cache frees the frames it copies only if nothing else holds them
+        t, p = chunk_targets(ds, chunk)
+        targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
+        pads.append(p[frames])
+        n_frames += len(ds)
+    targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
+    work.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    save_file({**cache, "targets": targets.contiguous(), "pad": pad.contiguous(),
+               "dataset_frames": torch.tensor(n_frames)}, str(tmp))
+    tmp.replace(path)  # whole or absent: an interrupted save is never read back
+    return cache, targets, pad, n_frames
+
+
+def warm_start(policy, init: Path, expect: dict) -> dict:
+    """Load the trainable expert of checkpoint `init` (the parts train_expert trains) into `policy`. `expect`:
+    the meta.json entries (seed, state_dim, vision recipe) the two runs must share, or the expert would continue
+    on other inputs than it was trained on."""
+    from safetensors.torch import load_file
+
+    weights = init / "expert.safetensors"
+    if not weights.exists():
+        raise ValueError(f"--init {init} has no expert.safetensors: expected a `vlalens train-embedded --out` dir")
+    meta = json.loads((init / "meta.json").read_text()) if (init / "meta.json").exists() else {}
+    have = {"seed": meta.get("recipe", {}).get("seed"), "state_dim": meta.get("state_dim"),
+            "vision": (meta.get("vision") or {}).get("recipe") if isinstance(meta.get("vision"), dict) else None}
+    for k, v in expect.items():
+        if have[k] != v:
+            raise ValueError(f"--init {init} was trained with {k} {have[k]!r}, this run has {v!r}: expected the same")
+    shipped = load_file(str(weights))
+    train = {id(p) for p in trainable_parameters(policy)}
+    names = [n for n, p in policy.named_parameters() if id(p) in train]
+    lacking = [n for n in names if n not in shipped]
+    if lacking:
+        raise ValueError(f"--init {init} does not fit this recipe's expert: it lacks {lacking[:3]}")
+    params = dict(policy.named_parameters())
+    with torch.no_grad():
+        for n in names:
+            if shipped[n].shape != params[n].shape:
+                raise ValueError(f"--init {init} does not fit this recipe's expert: {n} is "
+                                 f"{tuple(shipped[n].shape)}, expected {tuple(params[n].shape)}")
+            params[n].copy_(shipped[n].float())
+    return {"from": str(init), "expert_sha256": _sha256(weights),
+            "steps_before": meta.get("recipe", {}).get("steps", 0) + ((meta.get("init") or {}).get("steps_before") or 0),
+            "loss_last50_before": meta.get("loss_last50")}
 
 
 def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
                    seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
-                   datasets: list[Path] | None = None, fused: bool = True, vision=None) -> dict:
+                   datasets: list[Path] | None = None, fused: bool = True, vision=None,
+                   init: Path | None = None) -> dict:
     """The whole recipe: scripted demos -> LeRobotDataset(s) -> [vision tower] -> cached prefixes -> expert
     -> assets. `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here.
     `vision`: a core.training.vision.VisionRecipe to train the tower first (needs datasets with
-    `label.points`); None keeps it random and frozen (the older recipe)."""
+    `label.points`); None keeps it random and frozen (the older recipe). `init`: a checkpoint dir of the same
+    recipe whose expert the training continues from (a warm start, recorded in meta.json as `init`)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
@@ -308,24 +386,13 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
         bar.close()
     t_vision = time.time() - t0 - t_record
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
-    chunk, a_stats = policy.config.chunk_size, stats["action"]
-    cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
-    for ds in dss:
-        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
-        # Frames whose image was rendered then (as at inference, where a chunk starts on a fresh
-        # render), and every `frame_stride`-th frame in between with the last image.
-        frames = [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
-        bar = tqdm(total=len(frames), desc="caching VLM prefixes")
-        part = cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n))
-        bar.close()
-        for key in cache:
-            cache[key] += part[key]
-        del part  # pad_cache frees the frames it copies only if nothing else holds them
-        t, p = chunk_targets(ds, chunk)
-        targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
-        pads.append(p[frames])
-        n_frames += len(ds)
-    targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
+    key = {"datasets": rec, "frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
+           "vision": vision_report["weights_sha256"] if vision_report else "random, frozen"}
+    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, frame_stride, work, key)
+    init_report = None
+    if init is not None:
+        init_report = warm_start(policy, Path(init), {
+            "seed": seed, "state_dim": state_dim, "vision": vision_report["recipe"] if vision_report else None})
     t_cache = time.time() - t0 - t_record - t_vision
     bar = tqdm(total=steps, desc="training expert")
     log_path = work / "loss.csv"
@@ -339,7 +406,9 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
             if step % 20 == 0:
                 bar.set_postfix(loss=f"{loss:.4f}")
 
-        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=seed, log=log, fused=fused)
+        # A warm start draws batches of its own: the first run's seed would replay its batch order.
+        data_seed = seed + (init_report["steps_before"] if init_report else 0)
+        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=data_seed, log=log, fused=fused)
     bar.close()
     t_train = time.time() - t0 - t_record - t_vision - t_cache
     meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,
@@ -347,10 +416,10 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
             "environment_state": list(LiberoSim.ENVIRONMENT_STATE) if privileged else [],
             "vision": vision_report or "random, frozen",
             "recipe": {"episodes": sum(d.meta.total_episodes for d in dss), "steps": steps, "batch": batch,
-                       "seed": seed, "image_stride": image_stride, "frame_stride": frame_stride,
+                       "seed": seed, "data_seed": data_seed, "image_stride": image_stride, "frame_stride": frame_stride,
                        "attention": "fused" if fused else "eager",
                        "train_frames": len(targets), "dataset_frames": n_frames},
-            "record": rec, "loss_first50": float(np.mean(losses[:50])), "loss_last50": float(np.mean(losses[-50:])),
+            "record": rec, "init": init_report, "loss_first50": float(np.mean(losses[:50])), "loss_last50": float(np.mean(losses[-50:])),
             "minutes": {"record": t_record / 60, "vision": t_vision / 60, "cache": t_cache / 60, "train": t_train / 60}}
     export(policy, stats, meta, Path(out_dir))
     return meta

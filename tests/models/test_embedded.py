@@ -110,6 +110,27 @@ def test_a_few_training_steps_reduce_the_loss(demo):
 
 
 @pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
+def test_prefix_phase_saves_and_resumes(demo, tmp_path):
+    """The cached prefixes are saved under a key of what they depend on and read back whole by a second run."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from core.models.embedded.build import build_policy
+    from core.training import embedded as T
+
+    _, ds, _ = demo
+    policy = build_policy(state_dim=14, train_state_proj=False)
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
+    key = {"datasets": "demo", "frame_stride": 16, "seed": 0, "state_dim": 14, "vision": "random, frozen"}
+    first = T.prefix_phase(policy, pre, [ds], 16, tmp_path, key)
+    assert len(list(tmp_path.glob("prefixes-*.safetensors"))) == 1
+    again = T.prefix_phase(policy, pre, [ds], 16, tmp_path, key)
+    assert all(torch.equal(first[0][k], again[0][k]) for k in ("keys", "values", "masks"))
+    assert torch.equal(first[1], again[1]) and torch.equal(first[2], again[2]) and first[3] == again[3] == ds.num_frames
+    T.prefix_phase(policy, pre, [ds], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
+    assert len(list(tmp_path.glob("prefixes-*.safetensors"))) == 2
+
+
+@pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_chunk_targets_pad_at_episode_end(demo):
     from core.training.embedded import chunk_targets
 
@@ -135,6 +156,30 @@ def test_shipped_checkpoint_hash_and_load(embedded_model):
     for k in list(shipped_sd)[:50]:
         torch.testing.assert_close(sd[k], shipped_sd[k].float())
     assert embedded_model.info.state_dim == meta["state_dim"]
+
+
+@shipped
+def test_warm_start_loads_the_expert_and_refuses_another_recipe(tmp_path):
+    """`train-embedded --init DIR` continues DIR's expert: the trainable expert is DIR's after warm_start, and a
+    checkpoint of another seed, state or vision recipe (other inputs to the expert) is refused in one line."""
+    from safetensors.torch import load_file
+
+    from core.models.embedded.build import build_policy
+    from core.training.embedded import trainable_parameters, warm_start
+
+    meta = json.loads((ASSET_DIR / "meta.json").read_text())
+    policy = build_policy(state_dim=meta["state_dim"], seed=meta["recipe"]["seed"], **meta.get("policy", {}))
+    expect = {"seed": meta["recipe"]["seed"], "state_dim": meta["state_dim"], "vision": None}
+    report = warm_start(policy, ASSET_DIR, expect)
+    assert report["steps_before"] == meta["recipe"]["steps"] + ((meta.get("init") or {}).get("steps_before") or 0)
+    shipped_sd = load_file(str(ASSET_DIR / "expert.safetensors"))
+    train = {id(p) for p in trainable_parameters(policy)}
+    loaded = {n: p for n, p in policy.named_parameters() if id(p) in train}
+    assert loaded and all(torch.equal(p, shipped_sd[n].float()) for n, p in loaded.items())
+    with pytest.raises(ValueError, match=r"trained with seed 0, this run has 7"):
+        warm_start(policy, ASSET_DIR, {**expect, "seed": 7})
+    with pytest.raises(ValueError, match=r"has no expert.safetensors"):
+        warm_start(policy, tmp_path, expect)
 
 
 @shipped
