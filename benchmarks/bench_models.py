@@ -1,6 +1,9 @@
 """Embedded SmolVLA-135 latency and hook overhead, measured side by side in one run.
 
-    .venv/bin/python benchmarks/bench_models.py [--repeats N] [--threads T]
+    .venv/bin/python benchmarks/bench_models.py [--repeats N] [--threads T] [--model DIR] [--versus DIR ...]
+
+`--versus`: other checkpoints (e.g. an older embedded one by path) timed in the same rounds, interleaved
+with the first, and their new-chunk time given as a ratio to it.
 """
 
 from __future__ import annotations
@@ -28,10 +31,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest on this shared 2-core box)")
+    ap.add_argument("--model", default=None, help="the model to time (default: the embedded one)")
+    ap.add_argument("--versus", nargs="*", default=[], metavar="DIR", help="models timed beside it, as ratios")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    model = load_model(None, "cpu")
+    model = load_model(args.model, "cpu")
     obs = model.example_observation("pick up the alphabet soup and place it in the basket")
+    if args.versus:
+        versus(model, obs, args.versus, args.repeats)
     time_chunks(model, obs, 2)  # warm-up
     noop = [(n, lambda a, c: None) for n in model.hook_names() if ".mlp.act" in n]
     # Interleave plain and hooked runs so load changes hit both alike.
@@ -50,6 +57,24 @@ def main() -> None:
     print(f"new chunk ({model.info.chunk_size} actions, {model.policy.config.num_steps} denoising steps): {chunk:.3f} s")
     print(f"queued action: {queued * 1000:.1f} ms")
     print(f"no-op hooks on all {len(noop)} mlp.act points: {chunk_h:.3f} s per chunk; overhead ratio {chunk_h / chunk:.3f}")
+
+
+def versus(model, obs, others, repeats) -> None:
+    """New-chunk time of `model` and of each other checkpoint, rounds interleaved so load hits all alike."""
+    from core.hashes import policy_weights
+
+    models = [(model, obs)] + [(m, m.example_observation("pick up the alphabet soup and place it in the basket"))
+                               for m in (load_model(o, "cpu") for o in others)]
+    for m, o in models:
+        time_chunks(m, o, 2)
+    times = [[] for _ in models]
+    for _ in range(3):
+        for t, (m, o) in zip(times, models):
+            t.append(time_chunks(m, o, repeats))
+    base = min(times[0])
+    for (m, _), t, name in zip(models, times, ["--model"] + list(others)):
+        print(f"{name}: state_dim {m.info.state_dim}, weights {policy_weights(m).parent.name}: new chunk "
+              f"{min(t):.3f} s ({min(t) / base:.2f}x the first)")
 
 
 if __name__ == "__main__":
