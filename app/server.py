@@ -137,7 +137,9 @@ class Dashboard(Experiments):
             return
         sim.reset()
         self.view.push_data(sim.mj_data)
-        self.controls.set_objects([object_word(o) for o in sim.graspables])
+        words = [object_word(o) for o in sim.graspables]
+        self.controls.set_objects(words)
+        self.effect.set_objects(words)
         self.camera.show(instruction=sim.instruction)
         self._status(f"ready · {sim.suite} task {sim.task} init {sim.init}: *{sim.instruction}*")
         self._previewed = None

@@ -74,6 +74,13 @@ class EffectPanel:
         self.scan_button.on_click(lambda _: self.scan())
         self.add_best.on_click(lambda _: self.add_best_direction())
 
+    def set_objects(self, words: list[str]) -> None:
+        """The scene's objects as `toward:OBJ` metrics beside the manner metrics (the current one kept)."""
+        options = [*CONTRASTS, *(f"toward:{w.replace(' ', '_')}" for w in words)]
+        value = self.metric.value if self.metric.value in options else "speed"
+        self.metric.options = options
+        self.metric.value = value
+
     def compute(self) -> None:
         metric = self.metric.value
         self.button.disabled = True

@@ -59,16 +59,54 @@ METRICS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "gripper": lambda chunk: chunk[..., -1].mean(),  # LIBERO: −1 open, +1 close
 }
 RANKS = ("attribution", "grad", "actdiff")
+TOWARD = "toward:"  # toward:OBJ, a metric of the frame's scene (Toward)
 
 
-# ----- inputs ----------------------------------------------------------------------------------
+class Toward:
+    """`toward:OBJ`: the chunk's mean translation step towards scene object OBJ (action units, + = towards),
+    i.e. its end-point displacement towards OBJ over its length. The direction is OBJ's offset from the end
+    effector at the frame, read from the simulator (core.sim.libero.OFFSETS_KEY: evaluation only, never a
+    policy input), so the metric exists per frame: `at_frame(fn, obs)` gives the chunk metric of one frame.
+    LIBERO's OSC translation is in the robot base frame, whose axes are the world's."""
+
+    def __init__(self, word: str):
+        from core.sim.libero import object_word
+
+        self.word = object_word(word.strip()) if word.strip() else ""
+        if not self.word:
+            raise ValueError(f"metric {TOWARD}{word!r}: expected a scene object, e.g. toward:milk")
+        self.__name__ = f"{TOWARD}{self.word.replace(' ', '_')}"
+
+    def at(self, obs: dict) -> Callable[[torch.Tensor], torch.Tensor]:
+        from core.sim.libero import OFFSETS_KEY, object_word
+
+        offsets = obs.get(OFFSETS_KEY)
+        if not offsets:
+            raise ValueError(f"metric {self.__name__} needs frames from the simulator (rollout frames or the "
+                             "dashboard's); recorded dataset and synthetic frames hold no object positions")
+        match = [o for name, o in offsets.items() if object_word(name) == self.word]
+        if not match:
+            words = ", ".join(sorted(object_word(n).replace(" ", "_") for n in offsets))
+            raise ValueError(f"metric {self.__name__}: no {self.word!r} in this scene; its objects are {words}")
+        u = torch.as_tensor(np.asarray(match[0], dtype=np.float32))
+        u = u / u.norm().clamp_min(1e-6)
+        return lambda chunk: (chunk[..., :3] @ u.to(chunk.dtype)).mean()
+
 
 def metric_fn(metric: str | Callable) -> Callable:
+    """A metric by name (METRICS, or toward:OBJ), or a callable as it is; frame metrics need `at_frame`."""
     if callable(metric):
         return metric
+    if isinstance(metric, str) and metric.startswith(TOWARD):
+        return Toward(metric[len(TOWARD):].replace("_", " "))
     if metric not in METRICS:
-        raise ValueError(f"metric {metric!r}: expected one of {', '.join(sorted(METRICS))}")
+        raise ValueError(f"metric {metric!r}: expected one of {', '.join(sorted(METRICS))} or toward:OBJ")
     return METRICS[metric]
+
+
+def at_frame(fn: Callable, obs: dict) -> Callable:
+    """The chunk metric of frame `obs`: `fn` itself, or a frame metric (Toward) bound to the frame's scene."""
+    return fn.at(obs) if hasattr(fn, "at") else fn
 
 
 def parse_layers(layers, model) -> list[int]:
@@ -162,9 +200,16 @@ def prefix_acts(model, obs, names) -> tuple[dict, torch.Tensor | None]:
 
 
 def check_aligned(m_pos, m_neg, task):
-    if m_pos is not None and m_neg is not None and m_pos.shape != m_neg.shape:
-        raise ValueError(f"contrast prompts for {task!r} tokenise to {int(m_pos.sum())} vs {int(m_neg.sum())} "
-                         f"tokens: attribution patching pairs positions one to one; use words of equal length")
+    """Positions pair one to one: the same length and, for token masks, the same valid tokens (a padded
+    prefix has one length whatever the prompt, so the count of valid tokens tells unequal prompts apart)."""
+    if m_pos is None or m_neg is None:
+        return
+    masks = m_pos.dtype == torch.bool and m_neg.dtype == torch.bool
+    if m_pos.shape != m_neg.shape or (masks and not torch.equal(m_pos, m_neg)):
+        n_pos, n_neg = (int(m.sum()) if masks else len(m) for m in (m_pos, m_neg))
+        raise ValueError(f"contrast prompts for {task!r} tokenise to {n_pos} vs {n_neg} tokens: attribution "
+                         f"patching pairs positions one to one; use words of equal length (a direction's CAA "
+                         f"takes any pair: vlalens direction build --contrast POS NEG)")
 
 
 # ----- ranking ---------------------------------------------------------------------------------
@@ -244,9 +289,9 @@ def attribute(model, metric, frames, contrast=None, rank: str = "attribution", l
                 acc[n][2] += diff
                 acc[n][3] += (diff > 0).float()
             continue
-        noise = chunk_noise(model, noise_seed + i)
-        mn, neg = metric_pass(model, o_neg, fn, noise, all_names)
-        mp, pos = metric_pass(model, o_pos, fn, noise, all_names)
+        noise, f = chunk_noise(model, noise_seed + i), at_frame(fn, obs)
+        mn, neg = metric_pass(model, o_neg, f, noise, all_names)
+        mp, pos = metric_pass(model, o_pos, f, noise, all_names)
         m_neg.append(mn)
         m_pos.append(mp)
         for n in names:
@@ -301,4 +346,4 @@ def log_stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-__all__ = ["METRICS", "RANKS", "attribute", "metric_fn", "parse_layers"]
+__all__ = ["METRICS", "RANKS", "Toward", "at_frame", "attribute", "metric_fn", "parse_layers"]

@@ -12,6 +12,7 @@ equal-length words for a tokeniser that splits the first ones unevenly (a byte-l
 from __future__ import annotations
 
 import json
+import re
 
 from core.paths import ASSETS
 from core.sae.pairs import AXES
@@ -49,18 +50,39 @@ def base_instruction(task: str) -> str:
     return text
 
 
+def object_contrast(word: str) -> tuple[str, str]:
+    """The instruction naming scene object `word` (+) against the task's own (−): `toward:OBJ`'s contrast.
+    Names of unequal token length ("milk" vs "alphabet soup") do not pair positions one to one: CAA
+    directions (means over positions) take them, attribution patching refuses them (check_aligned)."""
+    return ("{t|" + word.replace("_", " ") + "}", "{t}")
+
+
+def _fill(template: str, base: str) -> str:
+    """One contrast template on the base instruction: {t}, {t|OBJ} (its object replaced by OBJ), or a prefix."""
+    m = re.fullmatch(r"(.*)\{t\|([^}]+)\}(.*)", template)
+    if m:
+        from core.sim.libero import swap_object
+
+        return m.group(1) + swap_object(base, m.group(2).strip().replace("_", " ")) + m.group(3)
+    return template.format(t=base) if "{t}" in template else template + base
+
+
 def contrast_prompts(task: str, contrast=None) -> tuple[str, str]:
-    """(+, −) instructions: templates with {t} (AXES style) or plain prefixes ("quickly ", "slowly ")."""
+    """(+, −) instructions: templates with {t} (AXES style) or {t|OBJ} (the task's object replaced by OBJ), or
+    plain prefixes ("quickly ", "slowly ")."""
     pos, neg = contrast or DEFAULT_CONTRAST
     base = base_instruction(task)
-    return tuple(t.format(t=base) if "{t}" in t else t + base for t in (pos, neg))
+    return _fill(pos, base), _fill(neg, base)
 
 
 def contrast_for(metric: str, model=None, task: str | None = None) -> tuple[str, str]:
     """The metric's contrast: its first candidate whose two prompts (on `task`, default the embedded
-    task's instruction) tokenise to the same length with `model`'s tokeniser (no model: the first)."""
+    task's instruction) tokenise to the same length with `model`'s tokeniser (no model: the first).
+    `toward:OBJ`: the instruction naming OBJ against the task's own (object_contrast)."""
+    if metric.startswith("toward:"):
+        return object_contrast(metric.split(":", 1)[1])
     if metric not in CONTRASTS:
-        raise ValueError(f"metric {metric!r}: expected one of {', '.join(sorted(CONTRASTS))}")
+        raise ValueError(f"metric {metric!r}: expected one of {', '.join(sorted(CONTRASTS))} or toward:OBJ")
     candidates = CONTRASTS[metric]
     if model is None:
         return candidates[0]

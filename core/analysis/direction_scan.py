@@ -67,7 +67,7 @@ def scan(model, d: Direction, frames, alphas=(-10, -5, 5, 10), n_random: int = 1
     best_p, its rank p among the random directions' best layers (rank_p), beside the settings."""
     import pandas as pd
 
-    from core.analysis.attribution import metric_fn, task_of, with_task
+    from core.analysis.attribution import at_frame, metric_fn, task_of, with_task
     from core.analysis.contrasts import base_instruction, contrast_prompts
 
     if isinstance(n_random, bool) or not isinstance(n_random, int) or n_random < 2:
@@ -88,18 +88,18 @@ def scan(model, d: Direction, frames, alphas=(-10, -5, 5, 10), n_random: int = 1
     base, pos, neg = [], [], []
     eff = {l: np.zeros((len(alphas), 1 + n_random)) for l in layers}
     for i, obs in enumerate(frames):
-        noise = chunk_noise(model, noise_seed + i)
+        noise, f = chunk_noise(model, noise_seed + i), at_frame(fn, obs)
         task = task_of(obs)
         plain_obs = with_task(obs, base_instruction(task))
-        m0 = chunk_metrics(model, plain_obs, fn, noise)[0]
+        m0 = chunk_metrics(model, plain_obs, f, noise)[0]
         p_text, n_text = contrast_prompts(task, d.contrast)
         base.append(m0)
-        pos.append(chunk_metrics(model, with_task(obs, p_text), fn, noise)[0])
-        neg.append(chunk_metrics(model, with_task(obs, n_text), fn, noise)[0])
+        pos.append(chunk_metrics(model, with_task(obs, p_text), f, noise)[0])
+        neg.append(chunk_metrics(model, with_task(obs, n_text), f, noise)[0])
         for l in layers:
             dirs = torch.stack([d.vector(l).float()] + [random_direction(d, l, j, cov) for j in range(n_random)])
             edits = torch.cat([a * dirs for a in alphas])  # alpha-major: row a*(1+n)+j
-            m = chunk_metrics(model, plain_obs, fn, noise, hook_name("vlm", l, d.hook), edits, positions)
+            m = chunk_metrics(model, plain_obs, f, noise, hook_name("vlm", l, d.hook), edits, positions)
             eff[l] += (m - m0).reshape(len(alphas), 1 + n_random)
         if log:
             log(f"[scan] frame {i + 1}/{len(frames)} ({time.perf_counter() - t0:.0f} s)")

@@ -251,7 +251,7 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
                     positions: str = "all", noise_seed: int = 0, n_pcs: int = N_PCS, frames_info: dict | None = None,
                     log=None) -> Direction:
     """One direction per layer of `layers` (default: the steerable VLM layers) from `frames` (see module doc)."""
-    from core.analysis.attribution import metric_fn, parse_layers, task_of, with_task
+    from core.analysis.attribution import at_frame, metric_fn, parse_layers, task_of, with_task
     from core.analysis.contrasts import base_instruction, contrast_prompts
 
     if method not in METHODS:
@@ -279,7 +279,7 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
             diff[n] += r_pos[n].mean(0) - r_neg[n].mean(0)
             rows[n].append(plain[n])
         if method == "grad":
-            _, g = _grads(model, with_task(obs, base_instruction(task)), fn, chunk_noise(model, noise_seed + i),
+            _, g = _grads(model, with_task(obs, base_instruction(task)), at_frame(fn, obs), chunk_noise(model, noise_seed + i),
                           names, positions)
             for n in names:
                 grad[n] += g[n]

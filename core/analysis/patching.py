@@ -12,7 +12,7 @@ import time
 import numpy as np
 import torch
 
-from core.analysis.attribution import Tap, check_aligned, metric_fn, metric_pass, task_of, with_task
+from core.analysis.attribution import Tap, at_frame, check_aligned, metric_fn, metric_pass, task_of, with_task
 from core.analysis.contrasts import contrast_for, contrast_prompts
 from core.models.hooks import chunk_noise, hook_name
 
@@ -73,18 +73,18 @@ def patching_check(model, metric, frames, rows, contrast=None, noise_seed: int =
     for f, obs in enumerate(frames):
         p_text, n_text = contrast_prompts(task_of(obs), contrast)
         o_pos, o_neg = with_task(obs, p_text), with_task(obs, n_text)
-        noise = chunk_noise(model, noise_seed + f)
-        _, neg = metric_pass(model, o_neg, fn, noise, names)
+        noise, m = chunk_noise(model, noise_seed + f), at_frame(fn, obs)
+        _, neg = metric_pass(model, o_neg, m, noise, names)
         pos = chunk_acts(model, o_pos, noise, names)
         with torch.no_grad():
-            base = float(fn(model.action_chunk(o_neg, noise)))
+            base = float(m(model.action_chunk(o_neg, noise)))
         for k, r in enumerate(rows):
             name, i = hook_name("vlm", int(r["layer"]), "mlp.act"), int(r["neuron"])
             act, grad, _ = neg[name]
             check_aligned(pos[name], act, task_of(obs))
             est[k, f] = float((grad[:, i] * (pos[name][:, i] - act[:, i])).sum())
             with torch.no_grad(), model.hooks([(name, _patch(i, pos[name][:, i]))]):
-                real[k, f] = float(fn(model.action_chunk(o_neg, noise))) - base
+                real[k, f] = float(m(model.action_chunk(o_neg, noise))) - base
         if log:
             log(f"[check] frame {f + 1}/{len(frames)}: {len(rows)} patches ({time.perf_counter() - t0:.0f} s)")
     e, r_ = est.mean(1), real.mean(1)

@@ -64,8 +64,8 @@ class Curves:
 
 
 def metric_of(name: str):
-    """An action metric by name: core.analysis.attribution's (speed, vertical, gripper) or "action:N", the
-    mean of action dimension N over the chunk."""
+    """An action metric by name: core.analysis.attribution's (speed, vertical, gripper, toward:OBJ) or
+    "action:N", the mean of action dimension N over the chunk."""
     from core.analysis.attribution import metric_fn
 
     if isinstance(name, str) and name.startswith("action:"):
@@ -174,7 +174,9 @@ def frame_saliency(model, obs: dict, metric, methods=METHODS, camera: str | None
 
     methods = check_methods(methods)
     camera = camera_of(model, camera)
-    fn = metric_of(metric)
+    from core.analysis.attribution import at_frame
+
+    fn = at_frame(metric_of(metric), obs)
     img = _image(obs, camera)
     obs = {**obs, camera: img}
     g = token_grid(model, obs, camera)
@@ -215,6 +217,8 @@ def faithfulness(model, frames: list[dict], maps: list[FrameSaliency], metric, k
     """test -> baseline -> Curves: deletion and insertion of every map in `maps` (one FrameSaliency per frame),
     with each baseline, against `draws` random cell sets per k and frame. Frame i's chunk noise is
     chunk_noise(noise_seed + i) for every metric the check computes, the unedited frame's included."""
+    from core.analysis.attribution import at_frame
+
     fn = metric_of(metric)
     methods = list(maps[0].maps)
     own = {s.baseline for s in maps}
@@ -232,7 +236,7 @@ def faithfulness(model, frames: list[dict], maps: list[FrameSaliency], metric, k
         g = next(iter(sal.maps.values())).shape[0]
         if max(ks) > g * g:
             raise ValueError(f"faithfulness k={max(ks)}: the grid has only {g * g} cells (k in 1..{g * g})")
-        f = _Metric(model, {**obs, sal.camera: img}, sal.camera, fn, chunk_noise(model, noise_seed + i))
+        f = _Metric(model, {**obs, sal.camera: img}, sal.camera, at_frame(fn, obs), chunk_noise(model, noise_seed + i))
         cells = [(r, c) for r in range(g) for c in range(g)]
         bases = {b: baseline_image(img, b) for b in BASELINES}
         m0 = f.value(img)

@@ -80,8 +80,8 @@ def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_se
     on the two prompts (their difference is what layer 0's total estimates), settings."""
     import pandas as pd
 
-    from core.analysis.attribution import check_aligned, metric_fn, metric_pass, parse_layers, prefix_acts, task_of, \
-        with_task
+    from core.analysis.attribution import at_frame, check_aligned, metric_fn, metric_pass, parse_layers, prefix_acts, \
+        task_of, with_task
     from core.analysis.contrasts import contrast_for, contrast_prompts
 
     fn = metric_fn(metric)
@@ -101,10 +101,10 @@ def attribute_tokens(model, metric, frames, contrast=None, layers=None, noise_se
         o_pos, o_neg = with_task(obs, p_text), with_task(obs, n_text)
         pos, mask_p = prefix_acts(model, o_pos, names)
         tokens_pos = model.text_tokens()
-        noise = chunk_noise(model, noise_seed + i)
+        noise, f = chunk_noise(model, noise_seed + i), at_frame(fn, obs)
         with torch.no_grad():
-            m_pos.append(float(fn(model.action_chunk(o_pos, None if noise is None else noise.clone()))))
-        mn, neg = metric_pass(model, o_neg, fn, noise, names)
+            m_pos.append(float(f(model.action_chunk(o_pos, None if noise is None else noise.clone()))))
+        mn, neg = metric_pass(model, o_neg, f, noise, names)
         m_neg.append(mn)
         mask = neg[names[0]][2]
         t = model.prefix_layout()["state"].stop

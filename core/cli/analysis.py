@@ -40,7 +40,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("attribute", help="rank neurons / SAE latents by their effect on an action metric "
                        "(attribution patching over a contrast pair)")
-    p.add_argument("--metric", default="speed", help="action metric of the predicted chunk: speed, vertical or gripper")
+    p.add_argument("--metric", default="speed", help="action metric of the predicted chunk: speed, vertical, gripper or toward:OBJ "
+                   "(the mean step towards scene object OBJ, e.g. toward:milk; needs rollout frames)")
     p.add_argument("--frames", type=int, default=64, help="frames to average over (default 64)")
     p.add_argument("--dataset", nargs="*", default=None,
                    help="LeRobot dataset dir(s) from `vlalens record-demos` (default: frames of the policy's own "

@@ -27,11 +27,13 @@ def register(sub) -> None:
 
     b = ds.add_parser("build", help="build a direction per layer and save it (safetensors + JSON)")
     b.add_argument("--name", required=True, help="a name (saved in the user dir) or a path ending in .safetensors")
-    b.add_argument("--metric", default="speed", help="speed, vertical or gripper (picks the contrast)")
+    b.add_argument("--metric", default="speed", help="speed, vertical, gripper or toward:OBJ (picks the contrast: for toward:OBJ "
+                   "the instruction naming OBJ against the task's own)")
     b.add_argument("--method", choices=["caa", "grad"], default="caa",
                    help="caa: mean difference over the contrast pair; grad: mean gradient of the metric")
     b.add_argument("--contrast", nargs=2, metavar=("POS", "NEG"), default=None,
-                   help="the pair (prefixes or {t} templates; default: the metric's row of the contrast table)")
+                   help="the pair (prefixes, {t} templates, or {t|OBJ}: the task's instruction naming OBJ; default: the "
+                        "metric's row of the contrast table)")
     b.add_argument("--layers", default=None, help="A-B or a,b,c (default: the steerable VLM layers)")
     b.add_argument("--positions", choices=["all", "text", "image", "state"], default="all")
     _common(b, frames=12)

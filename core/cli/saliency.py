@@ -9,7 +9,7 @@ import json
 def register(sub) -> None:
     p = sub.add_parser("saliency", help="image-region saliency maps (gradient, occlusion, attention) of an action "
                        "metric, each checked by deletion and insertion against random patches")
-    p.add_argument("--metric", default="speed", help="speed, vertical, gripper, or action:N (one action dimension)")
+    p.add_argument("--metric", default="speed", help="speed, vertical, gripper, toward:OBJ or action:N (one action dimension)")
     p.add_argument("--methods", default=",".join(_methods()), help="comma list of gradient, occlusion, attention")
     p.add_argument("--frames", type=int, default=32, help="frames to average over (default 32)")
     p.add_argument("--dataset", nargs="*", default=None, help="LeRobot dataset dir(s) (default: the policy's own "

@@ -43,6 +43,22 @@ def object_word(name: str) -> str:
     return base.replace("_", " ")
 
 
+# Evaluation-only observation key: every graspable's offset from the end effector, for metrics such as
+# `toward:OBJ`. Models never read it: they read `observation.*` and `task`, and LeRobot's pre-processor drops it.
+OFFSETS_KEY = "eval.object_offsets"
+
+
+def swap_object(text: str, word: str) -> str:
+    """`text` with the grocery it names replaced by `word` ("pick up the alphabet soup …" -> "… the milk …");
+    ValueError when it names none."""
+    old = named_word(text, [object_word(g) for g in GROCERIES])
+    if old is None:
+        raise ValueError(f"instruction {text!r} names no libero_object grocery to replace by {word!r}")
+    import re
+
+    return re.sub(rf"\b{re.escape(old)}\b", word, text, count=1, flags=re.IGNORECASE)
+
+
 def named_word(text: str, words) -> str | None:
     """The longest of `words` that `text` names as whole words (case-insensitive), else None."""
     import re
@@ -236,6 +252,7 @@ class LiberoSim:
         obs = self._env_pre(obs)
         # LeRobot's key for privileged environment state; read only by models that ask for it.
         obs["observation.environment_state"] = torch.from_numpy(self.environment_state())[None]
+        obs[OFFSETS_KEY] = self.object_offsets()
         return obs
 
     def frame(self, render: bool = True) -> dict:
@@ -381,6 +398,11 @@ class LiberoSim:
         obj = self.object_poses()[self.objects_of_interest[0]][0]
         eef = self.eef_pos
         return np.concatenate([obj - eef, self.receptacle_point() - eef]).astype(np.float32)
+
+    def object_offsets(self) -> dict[str, np.ndarray]:
+        """Every graspable's body origin minus the end effector (world frame, m), name -> (3,): evaluation only."""
+        eef, poses = self.eef_pos, self.object_poses()
+        return {n: (poses[n][0] - eef).astype(np.float32) for n in self.graspables}
 
     def image_points(self, camera: str = "image") -> dict[str, np.ndarray]:
         """Where the policy's `camera` image shows each scene object's body origin (every graspable, the

@@ -201,7 +201,9 @@ def test_cli_json_and_table(capsys, tmp_path, tiny_smolvla_dir):
 
 
 @pytest.mark.parametrize("argv,msg", [
-    (["--metric", "fast"], "metric 'fast': expected one of gripper, speed, vertical"),
+    (["--metric", "fast"], "metric 'fast': expected one of gripper, speed, vertical or toward:OBJ"),
+    (["--metric", "toward:milk"], "metric toward:milk needs frames from the simulator (rollout frames or the dashboard's); "
+                                  "recorded dataset and synthetic frames hold no object positions"),
     (["--layers", "3"], "layers [3]: out of range: steerable VLM layers are 0..2"),
     (["--layers", "0-x"], "layers '0-x': expected A-B or a comma list of ints"),
     (["--frames", "0"], "--frames 0: expected an int >= 1"),

@@ -18,8 +18,15 @@ def test_each_metric_reads_its_own_words():
     assert contrast_for("gripper") == ("open the gripper and {t}", "close the gripper and {t}")
     assert contrast_prompts("quickly " + TASK + ", keeping it low", contrast_for("vertical")) == \
         (TASK + ", lifting it high", TASK + ", keeping it low")
-    with pytest.raises(ValueError, match="metric 'fast': expected one of gripper, speed, vertical"):
+    with pytest.raises(ValueError, match="metric 'fast': expected one of gripper, speed, vertical or toward:OBJ"):
         contrast_for("fast")
+
+
+def test_object_contrast_swaps_the_named_object():
+    """toward:OBJ reads the instruction naming OBJ against the task's own; {t|OBJ} works in any template."""
+    assert contrast_for("toward:cream_cheese") == ("{t|cream cheese}", "{t}")
+    assert contrast_prompts("slowly " + TASK, contrast_for("toward:milk")) == (TASK.replace("alphabet soup", "milk"), TASK)
+    assert contrast_prompts(TASK, ("quickly {t|butter}", "{t}"))[0] == "quickly pick up the butter and place it in the basket"
 
 
 def test_the_first_pair_that_tokenises_evenly(tiny_model):

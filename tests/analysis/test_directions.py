@@ -207,3 +207,43 @@ def test_cli_build_scan_explain(tiny_smolvla_dir, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-2].startswith("vlalens direction: error: direction 'nosuch' not found")
     assert err[-1].startswith("vlalens direction: error: direction") and "has no layer 0" in err[-1]
+
+
+OFFSETS = {"alphabet_soup_1": np.array([0.0, -0.2, -0.1], np.float32), "milk_1": np.array([0.3, 0.0, 0.0], np.float32)}
+
+
+def test_toward_metric_reads_each_frames_scene():
+    """toward:OBJ: the chunk's mean step along OBJ's direction from the gripper at that frame (+ = towards)."""
+    from core.analysis.attribution import at_frame
+    from core.sim.libero import OFFSETS_KEY
+
+    chunk = torch.zeros(16, 7)
+    chunk[:, 0] = 0.5  # every step +x: towards the milk, across the soup's direction
+    frame = {OFFSETS_KEY: OFFSETS}
+    assert float(at_frame(metric_fn("toward:milk"), frame)(chunk)) == pytest.approx(0.5)
+    assert float(at_frame(metric_fn("toward:alphabet_soup"), frame)(chunk)) == pytest.approx(0.0)
+    chunk[:, 1] = -0.5  # and -y: half of it towards the soup
+    assert float(at_frame(metric_fn("toward:alphabet soup"), frame)(chunk)) == pytest.approx(0.5 * 0.2 / 0.05 ** 0.5)
+    with pytest.raises(ValueError, match="needs frames from the simulator"):
+        at_frame(metric_fn("toward:milk"), {"task": ["x"]})
+    with pytest.raises(ValueError, match="no 'ketchup' in this scene; its objects are alphabet_soup, milk"):
+        at_frame(metric_fn("toward:ketchup"), frame)
+    with pytest.raises(ValueError, match="toward:OBJ"):
+        metric_fn("towards")
+
+
+def test_object_direction_builds_and_scans_on_toward(tiny_model, frames):
+    """An object contrast ("… the milk …" vs the task's own object) builds a CAA direction, whatever the names'
+    token lengths; scanning it on toward:milk runs per frame; attribution patching refuses the unequal pair."""
+    from core.analysis.attribution import attribute
+    from core.sim.libero import OFFSETS_KEY
+
+    scene = [{**f, OFFSETS_KEY: OFFSETS} for f in frames]
+    d = D.build_direction(tiny_model, scene, metric="toward:milk", layers=[1], positions="text",
+                          frames_info=dict(source="synthetic"))
+    assert d.metric == "toward:milk" and tuple(d.contrast) == ("{t|milk}", "{t}") and d.norm(1) > 0
+    df = S.scan(tiny_model, d, scene, alphas=(-5, 5), n_random=2, layers=[1])
+    assert df.attrs["metric"] == "toward:milk" and len(df) and np.isfinite(df.attrs["metric_plain"])
+    assert df.attrs["metric_pos"] != df.attrs["metric_neg"]  # the name moves the chunk
+    with pytest.raises(ValueError, match="tokenise to .* tokens: attribution patching pairs positions"):
+        attribute(tiny_model, "toward:milk", scene[:1], layers=[1])

@@ -137,6 +137,9 @@ def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
     c = app.controls
     assert c.fetch.options == ("task's own", "alphabet soup", "salad dressing", "cream cheese", "milk",
                                "tomato sauce", "butter")
+    # The Effect tab offers the same objects as toward:OBJ metrics beside the manner ones.
+    assert app.effect.metric.options[-6:] == ("toward:alphabet_soup", "toward:salad_dressing", "toward:cream_cheese",
+                                              "toward:milk", "toward:tomato_sauce", "toward:butter")
     c.name_object("milk")
     try:
         assert c.instruction.value == "pick up the milk and place it in the basket"

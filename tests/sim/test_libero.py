@@ -211,6 +211,27 @@ def test_instruct_names_the_goal_object(sim):
     assert sim.instruction == "pick up the alphabet soup and place it in the basket"
 
 
+def test_observation_carries_object_offsets_for_evaluation_only(sim, tiny_model):
+    """Every graspable's offset from the gripper rides along under OFFSETS_KEY (for `toward:OBJ`); the policy's
+    pre-processor drops it, so what a model is fed is the same with or without it."""
+    from core.sim.libero import OFFSETS_KEY, swap_object
+
+    sim.reset(init=0)
+    obs = sim.observation(render=True)
+    offsets = obs[OFFSETS_KEY]
+    assert list(offsets) == sim.graspables
+    poses = sim.object_poses()
+    for name, off in offsets.items():
+        np.testing.assert_allclose(off, poses[name][0] - sim.eef_pos, atol=1e-6)
+    fed = tiny_model.prepare(obs)
+    assert not any(OFFSETS_KEY in str(k) for k in fed)
+    bare = tiny_model.prepare({k: v for k, v in obs.items() if k != OFFSETS_KEY})
+    assert fed.keys() == bare.keys()
+    assert swap_object("quickly pick up the Alphabet Soup and place it", "milk") == "quickly pick up the milk and place it"
+    with pytest.raises(ValueError, match="names no libero_object grocery"):
+        swap_object("open the drawer", "milk")
+
+
 def test_image_points_follow_the_gripper_in_the_policy_image(sim):
     """Labels for the vision tower: every object of the scene is in view at the start, and when the
     gripper rises the point moves up the image as the policy reads it (a wrong flip would move it down)."""
