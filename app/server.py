@@ -41,7 +41,7 @@ from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
-from core.sim.libero import object_word
+from core.sim.objects import object_word
 
 NOTHING_TO_STOP = " · *stop: nothing is running*"
 SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws

@@ -70,7 +70,7 @@ class Toward:
     LIBERO's OSC translation is in the robot base frame, whose axes are the world's."""
 
     def __init__(self, word: str):
-        from core.sim.libero import object_word
+        from core.sim.objects import object_word
 
         self.word = object_word(word.strip()) if word.strip() else ""
         if not self.word:
@@ -78,7 +78,7 @@ class Toward:
         self.__name__ = f"{TOWARD}{self.word.replace(' ', '_')}"
 
     def at(self, obs: dict) -> Callable[[torch.Tensor], torch.Tensor]:
-        from core.sim.libero import OFFSETS_KEY, object_word
+        from core.sim.objects import OFFSETS_KEY, object_word
 
         offsets = obs.get(OFFSETS_KEY)
         if not offsets:

@@ -61,7 +61,7 @@ def _fill(template: str, base: str) -> str:
     """One contrast template on the base instruction: {t}, {t|OBJ} (its object replaced by OBJ), or a prefix."""
     m = re.fullmatch(r"(.*)\{t\|([^}]+)\}(.*)", template)
     if m:
-        from core.sim.libero import swap_object
+        from core.sim.objects import swap_object
 
         return m.group(1) + swap_object(base, m.group(2).strip().replace("_", " ")) + m.group(3)
     return template.format(t=base) if "{t}" in template else template + base

@@ -21,7 +21,8 @@ from typing import Callable
 import numpy as np
 
 from core.models.hooks import RolloutStopped
-from core.sim.libero import CONTROL_HZ, MAX_STEPS, object_word
+from core.sim.libero import CONTROL_HZ, MAX_STEPS
+from core.sim.objects import object_word
 from core.steering.live import LiveSteers
 from core.steering.spec import as_steers
 

@@ -91,7 +91,7 @@ def control_list(value, where: str) -> list[str]:
 def _instructions(t: dict, where: str) -> list[tuple[str | None, str | None]]:
     """A task entry's (instruction, object word) pairs: one per `objects` word, its `instruction` template's
     {object} filled (default PICK_AND_PLACE), else [(instruction or None, None)]."""
-    from core.sim.libero import GROCERIES, object_word
+    from core.sim.objects import GROCERIES, object_word
 
     instr, objects = t.get("instruction"), t.get("objects")
     if instr is not None and (not isinstance(instr, str) or not instr.strip()):

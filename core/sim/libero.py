@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from core.sim.assets import prepare_libero
+from core.sim.objects import GROCERIES, OFFSETS_KEY, named_word, object_word
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 # LeRobot's camera names (keys `observation.images.<name>`) → robosuite observable names.
@@ -31,43 +32,6 @@ ROBOSUITE_HORIZON = 1000  # robosuite raises past this many steps (LeRobot's set
 SETTLE_STEPS = 10  # LeRobot's settle steps after setting the init state
 MAX_STEPS = ROBOSUITE_HORIZON - SETTLE_STEPS  # 990: the most control steps one episode can run
 CONTROL_HZ = 20  # LIBERO's control rate: a step is 1 / CONTROL_HZ s (a frame per step plays in real time)
-# The ten groceries of libero_object (BDDL categories): an instruction naming one that is not in the scene
-# is told apart from one that names nothing.
-GROCERIES = ("alphabet_soup", "bbq_sauce", "butter", "chocolate_pudding", "cream_cheese", "ketchup", "milk",
-             "orange_juice", "salad_dressing", "tomato_sauce")
-
-
-def object_word(name: str) -> str:
-    """What an instruction calls a scene object: 'alphabet_soup_1' -> 'alphabet soup'."""
-    base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
-    return base.replace("_", " ")
-
-
-# Evaluation-only observation key: every graspable's offset from the end effector, for metrics such as
-# `toward:OBJ`. Models never read it: they read `observation.*` and `task`, and LeRobot's pre-processor drops it.
-OFFSETS_KEY = "eval.object_offsets"
-
-
-def swap_object(text: str, word: str) -> str:
-    """`text` with the grocery it names replaced by `word` ("pick up the alphabet soup …" -> "… the milk …");
-    ValueError when it names none."""
-    old = named_word(text, [object_word(g) for g in GROCERIES])
-    if old is None:
-        raise ValueError(f"instruction {text!r} names no libero_object grocery to replace by {word!r}")
-    import re
-
-    return re.sub(rf"\b{re.escape(old)}\b", word, text, count=1, flags=re.IGNORECASE)
-
-
-def named_word(text: str, words) -> str | None:
-    """The longest of `words` that `text` names as whole words (case-insensitive), else None."""
-    import re
-
-    low = " ".join(re.findall(r"[a-z]+", text.lower()))
-    hits = [w for w in words if re.search(rf"\b{re.escape(w)}\b", low)]
-    return max(hits, key=len) if hits else None
-
-
 def _check_int(name: str, value, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
         raise ValueError(f"{name}={value!r} is invalid: expected an int in [{lo}, {hi}]")

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.sim.libero import LiberoSim, object_word
+from core.sim.libero import LiberoSim
+from core.sim.objects import object_word
 
 POS_SCALE = 0.05  # m per unit action (robosuite OSC_POSE output_max for position)
 ROT_SCALE = 0.5  # rad per unit action

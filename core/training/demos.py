@@ -54,7 +54,7 @@ def features(image_size: int, state_dim: int, n_points: int) -> dict:
 
 def point_classes(sim) -> tuple[list[str], list[str]]:
     """(scene names, words) of what `label.points` locates: every graspable, the receptacle, the gripper."""
-    from core.sim.libero import object_word
+    from core.sim.objects import object_word
 
     names = [*sim.graspables, sim.objects_of_interest[1], "eef"]
     return names, [*(object_word(n) for n in names[:-1]), "gripper"]
@@ -83,7 +83,8 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from core.sim.libero import LiberoSim, object_word
+    from core.sim.libero import LiberoSim
+    from core.sim.objects import object_word
     from core.sim.scripted import ScriptedExpert
 
     if not 0.0 <= noise <= 0.5:

@@ -215,7 +215,7 @@ OFFSETS = {"alphabet_soup_1": np.array([0.0, -0.2, -0.1], np.float32), "milk_1":
 def test_toward_metric_reads_each_frames_scene():
     """toward:OBJ: the chunk's mean step along OBJ's direction from the gripper at that frame (+ = towards)."""
     from core.analysis.attribution import at_frame
-    from core.sim.libero import OFFSETS_KEY
+    from core.sim.objects import OFFSETS_KEY
 
     chunk = torch.zeros(16, 7)
     chunk[:, 0] = 0.5  # every step +x: towards the milk, across the soup's direction
@@ -236,7 +236,7 @@ def test_object_direction_builds_and_scans_on_toward(tiny_model, frames):
     """An object contrast ("… the milk …" vs the task's own object) builds a CAA direction, whatever the names'
     token lengths; scanning it on toward:milk runs per frame; attribution patching refuses the unequal pair."""
     from core.analysis.attribution import attribute
-    from core.sim.libero import OFFSETS_KEY
+    from core.sim.objects import OFFSETS_KEY
 
     scene = [{**f, OFFSETS_KEY: OFFSETS} for f in frames]
     d = D.build_direction(tiny_model, scene, metric="toward:milk", layers=[1], positions="text",

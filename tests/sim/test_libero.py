@@ -184,7 +184,7 @@ def test_scripted_expert_success_rate_and_manner(sim):
 
 
 def test_object_words_and_named_word():
-    from core.sim.libero import GROCERIES, named_word, object_word
+    from core.sim.objects import GROCERIES, named_word, object_word
 
     assert object_word("alphabet_soup_1") == "alphabet soup" and object_word("basket_1") == "basket"
     assert object_word("milk") == "milk"
@@ -214,7 +214,7 @@ def test_instruct_names_the_goal_object(sim):
 def test_observation_carries_object_offsets_for_evaluation_only(sim, tiny_model):
     """Every graspable's offset from the gripper rides along under OFFSETS_KEY (for `toward:OBJ`); the policy's
     pre-processor drops it, so what a model is fed is the same with or without it."""
-    from core.sim.libero import OFFSETS_KEY, swap_object
+    from core.sim.objects import OFFSETS_KEY, swap_object
 
     sim.reset(init=0)
     obs = sim.observation(render=True)
