@@ -4,8 +4,11 @@ Runs assets/sweeps/embedded_eval.yaml (Ray, resumable) and prints per instructio
 with a Wilson 95 % interval, mean eef displacement per step and max eef height with bootstrap 95 %
 CIs, and the quickly/slowly speed ratio and high-low height difference.
 
-    .venv/bin/python benchmarks/eval_embedded.py [--out runs/embedded_eval] [--workers 2] [--model DIR]
+    .venv/bin/python benchmarks/eval_embedded.py [--out runs/embedded_eval] [--workers 2] [--model DIR] [--sweep FILE]
 
+`--sweep FILE`: another sweep of the same questions; one whose conditions carry the instructions (e.g.
+assets/sweeps/embedded_manner.yaml: conditions quickly/slowly/high/low over every named object) is grouped
+by condition instead of by instruction.
 `--model DIR` evaluates another checkpoint (e.g. a `vlalens train-embedded --out DIR`) on the same sweep;
 `--plain-only` runs only the 50 plain-instruction rollouts (the success criterion).
 """
@@ -46,8 +49,10 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--model", default=None, help="checkpoint dir to evaluate instead of the embedded default")
     ap.add_argument("--plain-only", action="store_true", help="only the 50 plain-instruction rollouts")
+    ap.add_argument("--sweep", default=str(SWEEP), help="the sweep file (default: assets/sweeps/embedded_eval.yaml)")
     args = ap.parse_args()
-    sweep = yaml.safe_load(SWEEP.read_text())
+    sweep = yaml.safe_load(Path(args.sweep).read_text())
+    by = "condition" if any("instruction" in c for c in sweep.get("conditions", [])) else "instruction"
     if args.model:
         sweep["model"] = str(Path(args.model).expanduser().resolve())
     if args.plain_only:
@@ -59,7 +64,7 @@ def main() -> None:
     df = ResultStore(args.out).rollouts()
     df = df[df["error"].isna()]
     groups = {}
-    for instr, g in df.groupby("instruction", sort=False):
+    for instr, g in df.groupby(by, sort=False):
         k, n = int(g["success"].sum()), len(g)
         lo, hi = wilson(k, n)
         disp, height = g["mean_disp"].to_numpy(float), g["max_height"].to_numpy(float)
@@ -83,7 +88,7 @@ def main() -> None:
     quick = next(v for k, v in groups.items() if k.startswith("quickly"))
     slow = next(v for k, v in groups.items() if k.startswith("slowly"))
     high = next(v for k, v in groups.items() if k.endswith("high"))
-    low = next(v for k, v in groups.items() if k.endswith("low"))
+    low = next(v for k, v in groups.items() if k.endswith("low"))  # condition names: quickly, slowly, high, low
     ratio = quick[0].mean() / slow[0].mean()
     r_lo, r_hi = bootstrap_ci(lambda a, b: a.mean() / b.mean(), [quick[0], slow[0]])
     print(f"speed ratio quickly/slowly: {ratio:.2f}x [{r_lo:.2f}, {r_hi:.2f}] (n={len(quick[0])}, {len(slow[0])})")
