@@ -2,7 +2,8 @@
 random directions of the same norm (its open-loop scan: core/analysis/direction_scan.py; what it is:
 core/analysis/direction_explain.py).
 
-    v_l (caa)  = mean over frames of  mean_t R_l⁺[t] − mean_t R_l⁻[t]     (contrastive activation addition)
+    v_l (caa)  = mean over frames of  mean_t R_l⁺[t] − mean_t R_l⁻[t]     (contrastive activation addition;
+                 prompts of unequal length: the mean over aligned rows, see aligned_difference)
     v_l (grad) = mean over frames of  Σ_t ∂m/∂R_l[t]  on the plain instruction, rescaled to ‖v_l (caa)‖
 
 R_l is the residual at `vlm.L{l}.resid_pre` and t runs over the valid prefix tokens of the chosen positions
@@ -222,6 +223,26 @@ def default_contrast(metric: str, model=None) -> tuple[str, str]:
 
 
 @torch.no_grad()
+def aligned_difference(r_pos, r_neg, e_pos, e_neg) -> torch.Tensor:
+    """CAA's mean_t R⁺[t] − mean_t R⁻[t] for prompts of equal length; for prompts of unequal length ("the milk"
+    vs "the alphabet soup") the mean over aligned rows: the common leading and trailing tokens (rows whose
+    embedded tokens e⁺, e⁻ are equal) pair one to one, and the differing span counts as one row (its mean).
+    A plain difference of means there would weight every shared token by 1/n⁺ − 1/n⁻, and a shared token of
+    huge norm (the attention-sink rows, norm ~1000 from the middle layers on) would swamp the direction."""
+    if len(r_pos) == len(r_neg):
+        return r_pos.mean(0) - r_neg.mean(0)
+    n = min(len(e_pos), len(e_neg))
+    same = [bool(torch.equal(e_pos[t], e_neg[t])) for t in range(n)]
+    a = same.index(False) if False in same else n
+    tail = [bool(torch.equal(e_pos[-1 - t], e_neg[-1 - t])) for t in range(n - a)]
+    b = tail.index(False) if False in tail else n - a
+    span_pos, span_neg = r_pos[a:len(r_pos) - b], r_neg[a:len(r_neg) - b]
+    rows = [r_pos[:a] - r_neg[:a], r_pos[len(r_pos) - b:] - r_neg[len(r_neg) - b:]]
+    if len(span_pos) and len(span_neg):  # (a word only inserted on one side has no row to pair with)
+        rows.append((span_pos.mean(0) - span_neg.mean(0))[None])
+    return torch.cat(rows).mean(0)
+
+
 def _resid(model, obs, names, positions):
     """{name: [n_valid, d]} the residual rows at `positions` of one prefix pass (row 0 of the batch)."""
     out = {}
@@ -264,6 +285,7 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
     if not frames:
         raise ValueError("no frames to build a direction from")
     names = [hook_name("vlm", l, "resid_pre") for l in layers]
+    key = hook_name("vlm", 0, "resid_pre")  # the embedded tokens: which rows of two prompts are the same token
     diff = {n: torch.zeros(model.info.d_model) for n in names}
     grad = {n: torch.zeros(model.info.d_model) for n in names}
     rows: dict[str, list] = {n: [] for n in names}
@@ -271,12 +293,13 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
     for i, obs in enumerate(frames):
         task = task_of(obs)
         p_text, n_text = contrast_prompts(task, contrast)
-        r_pos, r_neg = _resid(model, with_task(obs, p_text), names, positions), _resid(model, with_task(obs, n_text), names, positions)
+        reads = list(dict.fromkeys(names + [key]))
+        r_pos, r_neg = _resid(model, with_task(obs, p_text), reads, positions), _resid(model, with_task(obs, n_text), reads, positions)
         plain = _resid(model, with_task(obs, base_instruction(task)), names, positions)
         if not len(next(iter(plain.values()))):
             raise ValueError(f"positions={positions!r}: this model's prefix has no such tokens")
         for n in names:
-            diff[n] += r_pos[n].mean(0) - r_neg[n].mean(0)
+            diff[n] += aligned_difference(r_pos[n], r_neg[n], r_pos[key], r_neg[key])
             rows[n].append(plain[n])
         if method == "grad":
             _, g = _grads(model, with_task(obs, base_instruction(task)), at_frame(fn, obs), chunk_noise(model, noise_seed + i),

@@ -108,27 +108,38 @@ def test_scan_rows_and_random_draws(tiny_model, built, frames, tmp_path):
 
 
 def test_caa_is_the_mean_prompt_difference_by_hand():
-    """v_l = mean over frames of (mean over the positions of R_l under "quickly …") − (the same under "slowly …"),
-    read here with run_with_cache: "+" is the first prompt of the contrast, and the means are per prompt (the
-    two prompts differ in length by a byte on LlamaVLA's byte tokens)."""
+    """v_l = mean over frames of the aligned difference of R_l under "quickly …" and "slowly …", read here with
+    run_with_cache and aligned by the tokens' own strings: on LlamaVLA's byte tokens the two prompts differ in
+    length ("quick" 5 bytes, "slow" 4), so the shared leading and trailing tokens pair one to one and the
+    differing span counts as one row; "+" is the first prompt of the contrast."""
     from core.models.llama_vla.model import tiny_llama_vla
 
     m = tiny_llama_vla()
     frames = [m.example_observation("pick up the soup", seed=0), m.example_observation("open the drawer", seed=1)]
     layout = m.prefix_layout  # read after a prefix pass: the text slice is the prompt's
 
-    def mean_resid(obs, text, l, pos):
+    def rows_and_tokens(obs, text, l, pos):
         name = f"vlm.L{l}.resid_pre"
         with m.run_with_cache([name]) as cache:
             m.run_prefix({**obs, "task": text})
-        r = cache[name][0][0]  # one prompt, no padding: every row is valid
-        return (r if pos == "all" else r[layout()["text"]]).mean(0)
+        r, sl = cache[name][0][0], layout()["text"]  # one prompt, no padding: every row is valid
+        toks = m.text_tokens()
+        if pos == "text":
+            return r[sl], toks
+        return r, ["<image>"] * sl.start + toks + ["<after>"] * (len(r) - sl.stop)
+
+    def by_hand(rp, tp, rn, tn):
+        a = next(i for i, (x, y) in enumerate(zip(tp, tn)) if x != y)
+        b = next(i for i, (x, y) in enumerate(zip(tp[::-1][: len(tn) - a], tn[::-1][: len(tp) - a])) if x != y)
+        pairs = [rp[i] - rn[i] for i in range(a)] + [rp[-1 - i] - rn[-1 - i] for i in range(b)]
+        pairs.append(rp[a:len(rp) - b].mean(0) - rn[a:len(rn) - b].mean(0))
+        return torch.stack(pairs).mean(0)
 
     for pos in ("text", "all"):
         d = D.build_direction(m, frames, contrast=("quickly {t}", "slowly {t}"), layers=[1, 2], positions=pos)
         for l in (1, 2):
-            want = sum(mean_resid(o, f"quickly {o['task']}", l, pos) - mean_resid(o, f"slowly {o['task']}", l, pos)
-                       for o in frames) / len(frames)
+            want = sum(by_hand(*rows_and_tokens(o, f"quickly {o['task']}", l, pos),
+                               *rows_and_tokens(o, f"slowly {o['task']}", l, pos)) for o in frames) / len(frames)
             torch.testing.assert_close(d.vector(l), want, atol=1e-6, rtol=1e-5)
 
 
@@ -247,3 +258,19 @@ def test_object_direction_builds_and_scans_on_toward(tiny_model, frames):
     assert df.attrs["metric_pos"] != df.attrs["metric_neg"]  # the name moves the chunk
     with pytest.raises(ValueError, match="tokenise to .* tokens: attribution patching pairs positions"):
         attribute(tiny_model, "toward:milk", scene[:1], layers=[1])
+
+
+def test_caa_of_unequal_prompts_pairs_the_shared_tokens():
+    """"the milk" vs "the alphabet soup": shared tokens pair one to one, the names' spans count as one row each,
+    so a shared token of huge norm (an attention-sink row) cancels instead of swamping the direction."""
+    d = 4
+    sink, a, b = torch.full((d,), 1000.0), torch.ones(d), torch.zeros(d)
+    e_pos = torch.tensor([[0.0], [1.0], [5.0], [9.0]])  # tokens: sink, "the", "milk", "in"
+    e_neg = torch.tensor([[0.0], [1.0], [6.0], [7.0], [9.0]])  # sink, "the", "alphabet", "soup", "in"
+    r_pos = torch.stack([sink, b, a * 3, b])
+    r_neg = torch.stack([sink, b, a, a, b])
+    v = D.aligned_difference(r_pos, r_neg, e_pos, e_neg)
+    torch.testing.assert_close(v, (3 - 1) * a / 4)  # rows: sink 0, "the" 0, "in" 0, span 3 - 1; mean over 4
+    naive = r_pos.mean(0) - r_neg.mean(0)
+    assert naive.abs().max() > 40  # the plain difference of means: 1000 · (1/4 − 1/5) of sink
+    torch.testing.assert_close(D.aligned_difference(r_pos[:4], r_neg[:4], e_pos, e_neg[:4]), r_pos.mean(0) - r_neg[:4].mean(0))
