@@ -2,6 +2,11 @@
 
     .venv/bin/python benchmarks/bench_models.py [--repeats N] [--threads T] [--model DIR] [--versus DIR ...]
 
+`--floor`: where a chunk's time goes on this CPU: its FLOPs (torch's FlopCounterMode), the time of one
+square GEMM of the same FLOPs on the same thread in the same run (the floor) and chunk ÷ floor; the VLM
+prefix alone vs the expert's denoising (chunk − prefix); and from torch.profiler the share of the time in
+matrix products, in the other ops, and outside any op (Python and dispatch).
+
 `--versus`: other checkpoints (e.g. an older embedded one by path) timed in the same rounds, interleaved
 with the first, and their new-chunk time given as a ratio to it.
 """
@@ -33,12 +38,15 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest on this shared 2-core box)")
     ap.add_argument("--model", default=None, help="the model to time (default: the embedded one)")
     ap.add_argument("--versus", nargs="*", default=[], metavar="DIR", help="models timed beside it, as ratios")
+    ap.add_argument("--floor", action="store_true", help="the chunk against its FLOP floor, with the profile split")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     model = load_model(args.model, "cpu")
     obs = model.example_observation("pick up the alphabet soup and place it in the basket")
     if args.versus:
         versus(model, obs, args.versus, args.repeats)
+    if args.floor:
+        floor(model, obs, args.repeats)
     time_chunks(model, obs, 2)  # warm-up
     noop = [(n, lambda a, c: None) for n in model.hook_names() if ".mlp.act" in n]
     # Interleave plain and hooked runs so load changes hit both alike.
@@ -57,6 +65,45 @@ def main() -> None:
     print(f"new chunk ({model.info.chunk_size} actions, {model.policy.config.num_steps} denoising steps): {chunk:.3f} s")
     print(f"queued action: {queued * 1000:.1f} ms")
     print(f"no-op hooks on all {len(noop)} mlp.act points: {chunk_h:.3f} s per chunk; overhead ratio {chunk_h / chunk:.3f}")
+
+
+def _median(fn, repeats) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return sorted(times)[len(times) // 2]
+
+
+def floor(model, obs, repeats) -> None:
+    """A new chunk beside one GEMM of its FLOPs, and the profile split (see the module docstring)."""
+    from torch.profiler import ProfilerActivity, profile
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        model.predict_chunk(obs)
+    flops = counter.get_total_flops()
+    n = round((flops / 2) ** (1 / 3))
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)  # warm-up
+    gemm = _median(lambda: torch.mm(a, b), repeats) * flops / (2 * n ** 3)
+    chunk = _median(lambda: model.predict_chunk(obs), repeats)
+    prefix = _median(lambda: model.run_prefix(obs), repeats)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t = time.perf_counter()
+        model.predict_chunk(obs)
+        wall = time.perf_counter() - t
+    ops = prof.key_averages()
+    in_ops = sum(e.self_cpu_time_total for e in ops) / 1e6
+    mm = sum(e.self_cpu_time_total for e in ops if e.key in ("aten::mm", "aten::addmm", "aten::bmm")) / 1e6
+    calls = sum(e.count for e in ops)
+    print(f"chunk {chunk:.3f} s, {flops / 1e9:.2f} GFLOP; one {n}x{n} GEMM of the same FLOPs {gemm:.3f} s "
+          f"({flops / gemm / 1e9:.1f} GFLOP/s): chunk / floor {chunk / gemm:.2f}")
+    print(f"VLM prefix {prefix:.3f} s ({prefix / chunk:.0%}), expert denoising {chunk - prefix:.3f} s "
+          f"({1 - prefix / chunk:.0%})")
+    print(f"profiled chunk {wall:.3f} s: matrix products {mm / wall:.0%}, other ops {(in_ops - mm) / wall:.0%} "
+          f"({calls} op calls in all), outside ops (Python, dispatch) {max(0.0, 1 - in_ops / wall):.0%}")
 
 
 def versus(model, obs, others, repeats) -> None:
