@@ -18,6 +18,7 @@ from app.state import MODES, SteeringState, state_from_spec
 from core.sim.libero import MAX_STEPS, SUITES
 
 OWN_TASK = "task's own"
+NO_OBJECT = "–"  # the steer-towards buttons before a scene is loaded
 
 NO_VECTOR, DEFAULT_SAE = "–", "default for the layer"
 
@@ -83,6 +84,10 @@ class Controls:
             self.fetch = gui.add_button_group("fetch", options=(OWN_TASK,),
                                               hint="set the instruction to pick up this object of the scene")
             self.fetch.on_click(lambda _: self.name_object(self.fetch.value))
+            # Steer towards an object: the Effect tab's scan of its toward:OBJ direction, best layer added.
+            self.towards = gui.add_button_group("steer towards", options=(NO_OBJECT,),
+                                                hint="build the direction towards this object at this frame, scan "
+                                                     "its layers and add the best one (the Effect tab shows it)")
             self.reset = gui.add_button("reset")
         with gui.add_folder("Replay, sweep, export", expand_by_default=False):
             self.replay = gui.add_slider("replay step", min=0, max=1, step=1, initial_value=0, disabled=True)
@@ -267,8 +272,9 @@ class Controls:
                     seed=int(self.seed.value))
 
     def set_objects(self, words: list[str]) -> None:
-        """The scene's graspable objects (their instruction words) as the fetch buttons."""
+        """The scene's graspable objects (their instruction words) as the fetch and steer-towards buttons."""
         self.fetch.options = (OWN_TASK, *words)
+        self.towards.options = tuple(words) or (NO_OBJECT,)
 
     def name_object(self, word: str) -> None:
         """The instruction that fetches `word` (OWN_TASK: the task's own instruction)."""

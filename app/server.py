@@ -120,6 +120,7 @@ class Dashboard(Experiments):
         c.sweep.on_click(lambda _: self.sweep())
         c.export.on_click(lambda _: self.export())
         c.instruction.on_update(lambda _: self._instruction_changed())
+        c.towards.on_click(lambda _: self.effect.steer_towards(c.towards.value))
         c.replay.on_update(lambda _: self._replay.show(c.replay.value) if self._replay and not self.worker.busy.is_set() else None)
         if load:
             self.reset()
@@ -334,12 +335,19 @@ class Dashboard(Experiments):
 
         self._at_frame("tokens", lambda obs, seed: attribute_tokens(self.model, metric, [obs], noise_seed=seed), done)
 
-    def _scan(self, direction: str, done) -> None:
+    def _scan(self, direction: str | None, metric: str, done) -> None:
         def analyse(obs, seed):
             from core.analysis.direction_scan import scan
-            from core.analysis.directions import cached_direction
+            from core.analysis.directions import build_direction, cached_direction, save_direction
 
-            d = cached_direction(direction)
+            if direction is None:  # an object's direction, built at this frame (the Effect tab's toward: metric)
+                steerable = [l for l in self.model.info.steerable_vlm_layers if l <= SCAN_LAYERS]
+                d = build_direction(self.model, [obs], metric=metric, layers=steerable, positions="text",
+                                    noise_seed=seed, frames_info=dict(source="dashboard frame"))
+                d.name = metric.replace(":", "_")
+                save_direction(d, d.name)
+            else:
+                d = cached_direction(direction)
             layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)
             return scan(self.model, d, [obs], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=SCAN_RANDOM,
                         layers=layers, positions="text", noise_seed=seed)

@@ -51,7 +51,8 @@ class EffectPanel:
     def __init__(self, gui, compute=None, on_pick=None, top: int = 10, scan=None, on_add=None, tokens=None):
         """compute(metric, contrast, done) runs the attribution (in the worker) and calls done(df, error);
         contrast None: the metric's own (core.analysis.contrasts.contrast_for, as `vlalens attribute`).
-        scan(direction, done) runs the direction scan at this frame; on_add(spec) adds a steer; tokens(metric,
+        scan(direction, metric, done) runs the direction scan at this frame (direction None: build the one for
+        the toward: metric at this frame first); on_add(spec) adds a steer; tokens(metric,
         done) runs the token-type attribution at this frame (core.analysis.token_attribution)."""
         self.compute_fn, self.on_pick, self.top = compute, on_pick, top
         self.scan_fn, self.on_add, self.best, self.tokens_fn = scan, on_add, None, tokens
@@ -129,17 +130,26 @@ class EffectPanel:
                                    f"{a['wall_s']:g} s)</div>{stacked_html(rows, KIND_COLOURS, 'per layer')}</div>")
 
     # ----- the direction scan ------------------------------------------------------------------
-    def scan(self) -> None:
-        name = direction_for(self.metric.value)
-        if name is None:
-            self.scan_out.content = (f"<b>no saved direction for {html.escape(self.metric.value)}</b>: build one with "
-                                     f"<code>vlalens direction build --name NAME --metric {html.escape(self.metric.value)}</code>")
+    def scan(self, then_add: bool = False) -> None:
+        """Scan the saved direction for the metric at this frame; for toward:OBJ without one, build it here
+        first (CAA at this frame, saved as toward_OBJ). `then_add`: add the best layer's direction after."""
+        metric = self.metric.value
+        name = direction_for(metric)
+        if name is None and not metric.startswith("toward:"):
+            self.scan_out.content = (f"<b>no saved direction for {html.escape(metric)}</b>: build one with "
+                                     f"<code>vlalens direction build --name NAME --metric {html.escape(metric)}</code>")
             return
         self.scan_button.disabled, self.add_best.disabled, self.best = True, True, None
-        self.scan_out.content = f"<i>scanning {html.escape(name)}…</i>"
-        self.scan_fn(name, self.show_scan)
+        self.scan_out.content = (f"<i>scanning {html.escape(name)}…</i>" if name else
+                                 f"<i>building the direction for {html.escape(metric)} at this frame, then scanning…</i>")
+        self.scan_fn(name, metric, lambda df, error=None: self.show_scan(df, error, then_add))
 
-    def show_scan(self, df, error=None) -> None:
+    def steer_towards(self, word: str) -> None:
+        """The task panel's "steer towards": this object's toward: metric, scanned, its best layer added."""
+        self.metric.value = f"toward:{word.replace(' ', '_')}"
+        self.scan(then_add=True)
+
+    def show_scan(self, df, error=None, then_add: bool = False) -> None:
         from core.analysis.direction_scan import best_layer
 
         self.scan_button.disabled = False
@@ -157,6 +167,8 @@ class EffectPanel:
         self.scan_out.content = (f"<div id='vlalens-scan'><div style='font:11px sans-serif'>{head}</div>"
                                  f"{bars_html(scan_rows(df), '#17becf', 'layers')}</div>")
         self.add_best.disabled = False
+        if then_add:
+            self.add_best_direction()
 
     def best_spec(self) -> str | None:
         if self.best is None:

@@ -270,13 +270,12 @@ def prefix_phase(policy, pre, dss, frame_stride: int, work: Path, key: dict):
     """The training frames' cached prefixes, targets and pads (see pad_cache), or what an earlier run with the
     same `key` (datasets, frame stride, seed, vision weights) saved in `work`: the phase is resumable, and a
     second expert training on the same data skips it. Returns (cache, targets, pad, dataset frames)."""
-    from safetensors.torch import load_file, save_file
     from tqdm import tqdm
 
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
-    path = work / f"prefixes-{digest}.safetensors"
-    if path.exists():
-        t = load_file(str(path))
+    path = work / f"prefixes-{digest}.pt"
+    if path.exists():  # memory-mapped: the 6.8 GB of a full recipe are paged in as batches read them
+        t = torch.load(path, mmap=True, weights_only=True)
         return ({k: t[k] for k in ("keys", "values", "masks")}, t["targets"], t["pad"], int(t["dataset_frames"]))
     chunk, a_stats = policy.config.chunk_size, dataset_stats(dss)["action"]
     cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
@@ -298,8 +297,9 @@ def prefix_phase(policy, pre, dss, frame_stride: int, work: Path, key: dict):
     targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
     work.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    save_file({**cache, "targets": targets.contiguous(), "pad": pad.contiguous(),
-               "dataset_frames": torch.tensor(n_frames)}, str(tmp))
+    # torch.save writes tensor by tensor; safetensors' save_file builds the whole file in memory first, a
+    # second copy of the cache that pushed a 24 GB machine out of memory beside a test run.
+    torch.save({**cache, "targets": targets, "pad": pad, "dataset_frames": torch.tensor(n_frames)}, tmp)
     tmp.replace(path)  # whole or absent: an interrupted save is never read back
     return cache, targets, pad, n_frames
 

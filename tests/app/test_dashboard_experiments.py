@@ -122,13 +122,34 @@ def test_the_effect_tabs_scan_runs_ten_random_directions(app, tiny_model, tmp_pa
         app.effect.show_scan(df, error)
         ready.set()
 
-    app._scan(path, done)
+    app._scan(path, "speed", done)
     assert ready.wait(300), app.controls.status.content
     df, error = got[0]
     assert error is None, error
     assert df.attrs["n_random"] >= 10 and df.attrs["positions"] == "text"
     assert f"against {df.attrs['n_random']} random directions" in app.effect.scan_out.content
     assert "rank p = " in app.effect.scan_out.content
+
+
+def test_steer_towards_builds_the_objects_direction_here_and_adds_its_best_layer(app, monkeypatch, tmp_path):
+    """The task panel's "steer towards milk": the Effect tab's metric becomes toward:milk, the direction is built
+    at this frame (the instruction naming the milk against the task's own), saved, scanned, and its best layer
+    added to the steering at the text tokens."""
+    monkeypatch.setenv("VLALENS_CACHE", str(tmp_path))  # the direction is saved in a user dir of its own here
+    assert app.controls.towards.options == ("alphabet soup", "salad dressing", "cream cheese", "milk", "tomato sauce",
+                                            "butter")
+    app.controls.load_spec("none")
+    app.effect.steer_towards("milk")
+    t0 = time.time()
+    while "toward_milk" not in app.controls.current_spec():
+        assert time.time() - t0 < 300 and "failed" not in app.effect.scan_out.content, app.effect.scan_out.content
+        time.sleep(0.5)
+    assert app.effect.metric.value == "toward:milk"
+    spec = app.controls.current_spec()
+    assert spec.startswith("dir:L") and spec.endswith(":v=toward_milk@5[pos=text]"), spec
+    assert "toward_milk (toward:milk) against 10 random directions" in app.effect.scan_out.content
+    assert (tmp_path / "directions" / "toward_milk.json").exists()
+    app.controls.load_spec("none")
 
 
 def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
