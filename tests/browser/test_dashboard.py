@@ -79,20 +79,21 @@ def _whatif_for(page, spec: str) -> str:
     return text if spec in text.split() and "cm apart" in text else ""
 
 
-def _path_pixels(page) -> dict[str, int]:
+def _path_pixels(page, name: str = "dashboard_whatif.png") -> dict[str, int]:
     """Pixels of the what-if colours in the 3D view (between the two docked columns, below viser's toast)."""
     from PIL import Image
 
     from app.panels.whatif import OPEN, CLOSE, STEERED
 
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "dashboard_whatif.png"))
-    img = np.asarray(Image.open(ARTIFACTS / "dashboard_whatif.png").convert("RGB"), int)[160:, 340:950]
+    page.screenshot(path=str(ARTIFACTS / name))
+    img = np.asarray(Image.open(ARTIFACTS / name).convert("RGB"), int)[160:, 340:950]
     near = lambda c: int((np.abs(img - np.asarray(c)).max(-1) < 40).sum())  # noqa: E731
     return dict(steered=near(STEERED), gripper=near(OPEN) + near(CLOSE))
 
 
 def test_slider_change_draws_whatif_paths(page, dashboard):
+    dashboard.reset()  # from the init state, whatever ran before
     _apply(page, dashboard, "clamp:L25:1187-@5")
     _wait(lambda: _whatif_for(page, "clamp:L25:1187-@5"), 120, "first preview of the spec in the page",
           got=lambda: _text(page, "#vlalens-whatif"))
@@ -116,7 +117,10 @@ def test_slider_change_draws_whatif_paths(page, dashboard):
         toast.first.click()
     time.sleep(2)  # SwiftShader: a frame or two
     px = _path_pixels(page)
-    assert px["steered"] > 100 and px["gripper"] > 50, px
+    dashboard.whatif.clear()  # the same view without the paths: what the paths themselves add
+    time.sleep(2)
+    bare = _path_pixels(page, "dashboard_whatif_cleared.png")
+    assert px["steered"] - bare["steered"] > 50 and px["gripper"] - bare["gripper"] > 50, (px, bare)
     print(f"\nwhat-if: key press -> paths queued {wall:.2f} s; server {dashboard.whatif.last_latency_s:.2f} s; "
           f"one bare chunk {chunk:.2f} s")
     # Load-independent form of the 1 s target: the preview costs one chunk (the unsteered one is reused)
