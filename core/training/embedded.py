@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.hashes import sha256_file
 from core.models.embedded.build import ACTION_DIM
 
 
@@ -201,9 +202,7 @@ def export(policy, stats: dict, meta: dict, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().half().contiguous() for k, v in trainable_state(policy).items()}
     save_file(state, str(out_dir / "expert.safetensors"))
-    import hashlib
-
-    digest = hashlib.sha256((out_dir / "expert.safetensors").read_bytes()).hexdigest()
+    digest = sha256_file(out_dir / "expert.safetensors")
     (out_dir / "expert.safetensors.sha256").write_text(f"{digest}  expert.safetensors\n")
     meta = {**meta, "stats": {k: {s: v.tolist() for s, v in d.items()} for k, d in stats.items()},
             "created": time.strftime("%Y-%m-%d %H:%M:%S")}
@@ -244,7 +243,7 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
         report = json.loads(report_path.read_text())
         if report["recipe"] == asdict(recipe):
             policy.load_state_dict(load_file(str(weights)), strict=False)
-            return {**report, "weights_sha256": _sha256(weights), "resumed": True}
+            return {**report, "weights_sha256": sha256_file(weights), "resumed": True}
     recorded = [json.loads(f.read_text()) if (f := Path(ds.root) / "vlalens_record.json").exists() else {}
                 for ds in datasets]
     words = {tuple(r.get("point_words", ())) for r in recorded}
@@ -259,17 +258,14 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     save_file({n: params[n].detach().contiguous() for n in names}, str(weights))
     report_path.write_text(json.dumps(report, indent=1))
-    return {**report, "weights_sha256": _sha256(weights)}
+    return {**report, "weights_sha256": sha256_file(weights)}
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def prefix_phase(policy, pre, dss, frame_stride: int, work: Path, key: dict):
+def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path, key: dict):
     """The training frames' cached prefixes, targets and pads (see pad_cache), or what an earlier run with the
     same `key` (datasets, frame stride, seed, vision weights) saved in `work`: the phase is resumable, and a
-    second expert training on the same data skips it. Returns (cache, targets, pad, dataset frames)."""
+    second expert training on the same data skips it. `a_stats`: the action statistics the targets are
+normalised with. Returns (cache, targets, pad, dataset frames)."""
     from tqdm import tqdm
 
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
@@ -277,7 +273,7 @@ def prefix_phase(policy, pre, dss, frame_stride: int, work: Path, key: dict):
     if path.exists():  # memory-mapped: the 6.8 GB of a full recipe are paged in as batches read them
         t = torch.load(path, mmap=True, weights_only=True)
         return ({k: t[k] for k in ("keys", "values", "masks")}, t["targets"], t["pad"], int(t["dataset_frames"]))
-    chunk, a_stats = policy.config.chunk_size, dataset_stats(dss)["action"]
+    chunk = policy.config.chunk_size
     cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
     for ds in dss:
         fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
@@ -332,7 +328,7 @@ def warm_start(policy, init: Path, expect: dict) -> dict:
                 raise ValueError(f"--init {init} does not fit this recipe's expert: {n} is "
                                  f"{tuple(shipped[n].shape)}, expected {tuple(params[n].shape)}")
             params[n].copy_(shipped[n].float())
-    return {"from": str(init), "expert_sha256": _sha256(weights),
+    return {"from": str(init), "expert_sha256": sha256_file(weights),
             "steps_before": meta.get("recipe", {}).get("steps", 0) + ((meta.get("init") or {}).get("steps_before") or 0),
             "loss_last50_before": meta.get("loss_last50")}
 
@@ -388,7 +384,7 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     key = {"datasets": rec, "frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
            "vision": vision_report["weights_sha256"] if vision_report else "random, frozen"}
-    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, frame_stride, work, key)
+    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, stats["action"], frame_stride, work, key)
     init_report = None
     if init is not None:
         init_report = warm_start(policy, Path(init), {

@@ -119,14 +119,15 @@ def test_prefix_phase_saves_and_resumes(demo, tmp_path):
 
     _, ds, _ = demo
     policy = build_policy(state_dim=14, train_state_proj=False)
-    pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
+    stats = T.dataset_stats([ds])
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     key = {"datasets": "demo", "frame_stride": 16, "seed": 0, "state_dim": 14, "vision": "random, frozen"}
-    first = T.prefix_phase(policy, pre, [ds], 16, tmp_path, key)
+    first = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 1
-    again = T.prefix_phase(policy, pre, [ds], 16, tmp_path, key)
+    again = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
     assert all(torch.equal(first[0][k], again[0][k]) for k in ("keys", "values", "masks"))
     assert torch.equal(first[1], again[1]) and torch.equal(first[2], again[2]) and first[3] == again[3] == ds.num_frames
-    T.prefix_phase(policy, pre, [ds], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
+    T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 2
 
 
