@@ -11,7 +11,8 @@ def register(sub) -> None:
     p.add_argument("--suite", default="libero_object")
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--episodes", type=int, default=60, help="successful demonstrations to record")
-    p.add_argument("--steps", type=int, default=2500, help="optimizer steps")
+    p.add_argument("--steps", type=int, default=2500,
+                   help="optimizer steps; 0 stops after caching the prefixes (one process per dataset, in parallel)")
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--seed", type=int, default=0, help="data and training seed")
     p.add_argument("--threads", type=int, default=1,
@@ -31,7 +32,7 @@ def register(sub) -> None:
     p.add_argument("--vision-batch", type=int, default=64)
     p.add_argument("--init", default=None, metavar="DIR",
                    help="continue from this checkpoint's expert (a `train-embedded --out` dir of the same recipe: "
-                        "datasets, seed, vision tower); meta.json records it")
+                        "seed, state, vision tower) with its normalisation stats; meta.json records it")
     p.set_defaults(func=run)
     p = sub.add_parser("record-demos", help="record scripted LIBERO demonstrations as a LeRobotDataset")
     p.add_argument("--suite", default="libero_object")
@@ -89,7 +90,9 @@ def run(args) -> int:
 
     from core.training.vision import VisionRecipe
 
-    for name in ("episodes", "steps", "batch", "threads", "frame_stride", "vision_batch"):
+    if args.steps < 0:
+        raise ValueError(f"--steps {args.steps} is invalid: expected 0 (cache the prefixes only) or more")
+    for name in ("episodes", "batch", "threads", "frame_stride", "vision_batch"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} {getattr(args, name)} must be at least 1")
     if args.vision_steps < 0:

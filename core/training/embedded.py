@@ -93,11 +93,33 @@ def pad_cache(cache: dict) -> dict:
 
 
 def _collate(cache, rows):
-    """A batch of padded cached prefixes as LeRobot's past_key_values (pad tokens masked out)."""
-    idx = torch.as_tensor(rows)
-    k, v = cache["keys"][:, idx].float(), cache["values"][:, idx].float()
+    """A batch of cached prefixes as LeRobot's past_key_values (pad tokens masked out). `cache`: one
+    pad_cache dict, or a list of them (one per dataset, each padded to its own length): the batch then
+    gathers its rows part by part and pads them to the longest part."""
+    parts = [cache] if isinstance(cache, dict) else cache
+    rows = torch.as_tensor(rows)
+    if len(parts) == 1:
+        k, v, mask = parts[0]["keys"][:, rows].float(), parts[0]["values"][:, rows].float(), parts[0]["masks"][rows]
+    else:
+        starts = torch.tensor([0] + [len(p["masks"]) for p in parts]).cumsum(0)
+        part_of = torch.searchsorted(starts, rows, right=True) - 1
+        L, _, _, H, D = parts[0]["keys"].shape
+        T = max(p["masks"].shape[1] for p in parts)
+        k, v = torch.zeros(L, len(rows), T, H, D), torch.zeros(L, len(rows), T, H, D)
+        mask = torch.zeros(len(rows), T, dtype=torch.bool)
+        for i, p in enumerate(parts):
+            sel = torch.nonzero(part_of == i)[:, 0]
+            if len(sel):
+                local, t = rows[sel] - starts[i], p["masks"].shape[1]
+                k[:, sel, :t], v[:, sel, :t] = p["keys"][:, local].float(), p["values"][:, local].float()
+                mask[sel, :t] = p["masks"][local]
     kv = {l: {"key_states": k[l], "value_states": v[l]} for l in range(k.shape[0])}
-    return kv, cache["masks"][idx]
+    return kv, mask
+
+
+def cache_rows(cache) -> int:
+    """How many frames a cache (one pad_cache dict or a list of them) holds."""
+    return sum(len(p["masks"]) for p in ([cache] if isinstance(cache, dict) else cache))
 
 
 def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
@@ -149,7 +171,7 @@ def trainable_parameters(policy):
 def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: float = 3e-4, seed: int = 0,
                  log=None, fused: bool = True) -> list[float]:
     """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up.
-    `cache` as `pad_cache` returns it; `fused`: through `sdpa_attention` (bf16 autocast on top of it was
+    `cache` as `pad_cache` returns it, or a list of such parts; `fused`: through `sdpa_attention` (bf16 autocast on top of it was
     measured slower than fp32: benchmarks/bench_bf16.py --step)."""
     cfg = policy.config
     inner = policy.model
@@ -164,7 +186,7 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / warmup) * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, s / steps)))))
     g = torch.Generator().manual_seed(seed)
-    n = len(cache["masks"])
+    n = cache_rows(cache)
     losses = []
     inner.train()
     with fused_attention(policy) if fused else nullcontext():
@@ -261,43 +283,65 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     return {**report, "weights_sha256": sha256_file(weights)}
 
 
+def training_frames(ds, frame_stride: int) -> list[int]:
+    """Frames whose image was rendered then (as at inference, where a chunk starts on a fresh render), and
+    every `frame_stride`-th frame in between with the last image."""
+    fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
+    return [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
+
+
+def prefix_path(work: Path, key: dict, ds) -> Path:
+    """Where prefix_phase keeps dataset `ds`'s cached prefixes: named by `key` and the dataset's provenance
+    (its vlalens_record.json, else its path)."""
+    record_file = Path(ds.root) / "vlalens_record.json"
+    origin = json.loads(record_file.read_text()) if record_file.exists() else str(ds.root)
+    digest = hashlib.sha256(json.dumps({**key, "dataset": origin}, sort_keys=True, default=str).encode())
+    return Path(work) / f"prefixes-{digest.hexdigest()[:12]}.pt"
+
+
 def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path, key: dict):
-    """The training frames' cached prefixes, targets and pads (see pad_cache), or what an earlier run with the
-    same `key` (datasets, frame stride, seed, vision weights) saved in `work`: the phase is resumable, and a
-    second expert training on the same data skips it. `a_stats`: the action statistics the targets are
-normalised with. Returns (cache, targets, pad, dataset frames)."""
+    """The training frames' cached prefixes (one pad_cache part per dataset), targets and pads. Each part is
+    saved in `work` under a key of what it depends on (`key`: frame stride, seed, state, vision weights and
+    the state statistics the prefix's state token is normalised with; plus the dataset's own provenance),
+    so the phase is resumable, a second expert training on the same data skips it, and adding a dataset
+    caches only that one. `a_stats`: the action statistics the targets are normalised with.
+    Returns (parts, targets, pad, dataset frames)."""
     from tqdm import tqdm
 
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:12]
-    path = work / f"prefixes-{digest}.pt"
-    if path.exists():  # memory-mapped: the 6.8 GB of a full recipe are paged in as batches read them
-        t = torch.load(path, mmap=True, weights_only=True)
-        return ({k: t[k] for k in ("keys", "values", "masks")}, t["targets"], t["pad"], int(t["dataset_frames"]))
     chunk = policy.config.chunk_size
-    cache, targets, pads, n_frames = {"keys": [], "values": [], "masks": []}, [], [], 0
+    parts, targets, pads, n_frames = [], [], [], 0
     for ds in dss:
-        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
-        # Frames whose image was rendered then (as at inference, where a chunk starts on a fresh
-        # render), and every `frame_stride`-th frame in between with the last image.
-        frames = [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
-        bar = tqdm(total=len(frames), desc="caching VLM prefixes")
-        part = cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n))
-        bar.close()
-        for name in cache:
-            cache[name] += part[name]
-        del part  # pad_cache frees the frames it copies only if nothing else holds them
+        path = prefix_path(work, key, ds)
+        frames = training_frames(ds, frame_stride)
+        if path.exists():  # memory-mapped: the GBs of a full recipe are paged in as batches read them
+            part = torch.load(path, mmap=True, weights_only=True)
+        else:
+            bar = tqdm(total=len(frames), desc="caching VLM prefixes")
+            part = pad_cache(cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n)))
+            bar.close()
+            work.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            # torch.save writes tensor by tensor; safetensors' save_file builds the whole file in memory first,
+            # a second copy of the cache that pushed a 24 GB machine out of memory beside a test run.
+            torch.save(part, tmp)
+            tmp.replace(path)  # whole or absent: an interrupted save is never read back
+        if len(part["masks"]) != len(frames):
+            raise ValueError(f"{path} holds {len(part['masks'])} frames, expected {len(frames)}: delete it to recache")
+        parts.append({k: part[k] for k in ("keys", "values", "masks")})
         t, p = chunk_targets(ds, chunk)
         targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
         pads.append(p[frames])
         n_frames += len(ds)
-    targets, pad, cache = torch.cat(targets), torch.cat(pads), pad_cache(cache)
-    work.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    # torch.save writes tensor by tensor; safetensors' save_file builds the whole file in memory first, a
-    # second copy of the cache that pushed a 24 GB machine out of memory beside a test run.
-    torch.save({**cache, "targets": targets, "pad": pad, "dataset_frames": torch.tensor(n_frames)}, tmp)
-    tmp.replace(path)  # whole or absent: an interrupted save is never read back
-    return cache, targets, pad, n_frames
+    return parts, torch.cat(targets), torch.cat(pads), n_frames
+
+
+def init_stats(init: Path) -> dict:
+    """The normalisation statistics checkpoint `init` was trained with (its meta.json), as tensors."""
+    meta_file = init / "meta.json"
+    stats = json.loads(meta_file.read_text()).get("stats") if meta_file.exists() else None
+    if not stats:
+        raise ValueError(f"--init {init} has no normalisation stats in meta.json: expected a `vlalens train-embedded --out` dir")
+    return {k: {s: torch.tensor(v) for s, v in d.items()} for k, d in stats.items()}
 
 
 def warm_start(policy, init: Path, expect: dict) -> dict:
@@ -341,7 +385,8 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     -> assets. `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here.
     `vision`: a core.training.vision.VisionRecipe to train the tower first (needs datasets with
     `label.points`); None keeps it random and frozen (the older recipe). `init`: a checkpoint dir of the same
-    recipe whose expert the training continues from (a warm start, recorded in meta.json as `init`)."""
+    recipe whose expert the training continues from (a warm start, recorded in meta.json as `init`), with the
+    init's normalisation stats. `steps` 0 runs the phases up to the cached prefixes and returns."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
@@ -368,7 +413,9 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     privileged = state_dim > 8  # LIBERO's 8-D robot state, then the older recipe's object offsets
     policy_overrides = {"train_state_proj": False}
     policy = build_policy(state_dim=state_dim, seed=seed, **policy_overrides)
-    stats = dataset_stats(dss)
+    # A warm start keeps its init's normalisation: new datasets would otherwise shift the state token the
+    # expert has learnt to read and the action scale it has learnt to predict.
+    stats = init_stats(Path(init)) if init is not None else dataset_stats(dss)
     vision_report = None
     if vision is not None:
         bar = tqdm(total=vision.steps, desc="training vision tower")
@@ -381,14 +428,18 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
         vision_report = vision_phase(policy, dss, work, vision, log=log_vision)
         bar.close()
     t_vision = time.time() - t0 - t_record
-    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
-    key = {"datasets": rec, "frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
-           "vision": vision_report["weights_sha256"] if vision_report else "random, frozen"}
-    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, stats["action"], frame_stride, work, key)
     init_report = None
-    if init is not None:
-        init_report = warm_start(policy, Path(init), {
-            "seed": seed, "state_dim": state_dim, "vision": vision_report["recipe"] if vision_report else None})
+    if init is not None:  # checked before the cache phase: a refused init costs no caching
+        init_report = {**warm_start(policy, Path(init), {
+            "seed": seed, "state_dim": state_dim, "vision": vision_report["recipe"] if vision_report else None}),
+            "stats": "the init's"}
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
+    key = {"frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
+           "vision": vision_report["weights_sha256"] if vision_report else "random, frozen",
+           "state_stats": {s: v.tolist() for s, v in stats["observation.state"].items()}}
+    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, stats["action"], frame_stride, work, key)
+    if steps == 0:  # the phases up to the cache only (e.g. one process per dataset): nothing to export
+        return {"cached_frames": len(targets), "dataset_frames": n_frames, "work": str(work)}
     t_cache = time.time() - t0 - t_record - t_vision
     bar = tqdm(total=steps, desc="training expert")
     log_path = work / "loss.csv"

@@ -125,8 +125,11 @@ def test_prefix_phase_saves_and_resumes(demo, tmp_path):
     first = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 1
     again = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
-    assert all(torch.equal(first[0][k], again[0][k]) for k in ("keys", "values", "masks"))
+    assert all(torch.equal(first[0][0][k], again[0][0][k]) for k in ("keys", "values", "masks"))
     assert torch.equal(first[1], again[1]) and torch.equal(first[2], again[2]) and first[3] == again[3] == ds.num_frames
+    # A dataset already cached is read back, not cached again, whatever else the run trains on.
+    twice = T.prefix_phase(policy, pre, [ds, ds], stats["action"], 16, tmp_path, key)
+    assert len(twice[0]) == 2 and len(list(tmp_path.glob("prefixes-*.pt"))) == 1 and len(twice[1]) == 2 * len(first[1])
     T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 2
 
@@ -181,6 +184,37 @@ def test_warm_start_loads_the_expert_and_refuses_another_recipe(tmp_path):
         warm_start(policy, ASSET_DIR, {**expect, "seed": 7})
     with pytest.raises(ValueError, match=r"has no expert.safetensors"):
         warm_start(policy, tmp_path, expect)
+
+
+def test_a_batch_gathers_rows_across_cache_parts():
+    """Parts padded to their own lengths give the batch one padded cache of all their frames would give."""
+    from core.training.embedded import _collate, cache_rows, pad_cache
+
+    g = torch.Generator().manual_seed(0)
+    lengths = [5, 3, 7, 4, 6]
+    frames = {"keys": [torch.randn(2, t, 1, 4, generator=g).half() for t in lengths],
+              "masks": [torch.ones(t, dtype=torch.bool) for t in lengths]}
+    frames["values"] = [k + 1 for k in frames["keys"]]
+    whole = pad_cache({k: list(v) for k, v in frames.items()})
+    parts = [pad_cache({k: v[:2] for k, v in frames.items()}), pad_cache({k: v[2:] for k, v in frames.items()})]
+    assert parts[0]["masks"].shape[1] == 5 and parts[1]["masks"].shape[1] == 7 and cache_rows(parts) == 5
+    rows = [4, 0, 2, 2, 1]
+    kv_whole, mask_whole = _collate(whole, rows)
+    kv_parts, mask_parts = _collate(parts, rows)
+    assert torch.equal(mask_parts, mask_whole)
+    assert all(torch.equal(kv_parts[l][s], kv_whole[l][s]) for l in kv_whole for s in ("key_states", "value_states"))
+
+
+@shipped
+def test_a_warm_start_keeps_its_inits_normalisation():
+    """`--init DIR` trains with DIR's own state and action statistics, read back exactly as exported."""
+    from core.training.embedded import init_stats
+
+    meta = json.loads((ASSET_DIR / "meta.json").read_text())
+    stats = init_stats(ASSET_DIR)
+    assert set(stats) == {"observation.state", "action"}
+    assert stats["action"]["mean"].tolist() == meta["stats"]["action"]["mean"]
+    assert stats["observation.state"]["std"].shape == (meta["state_dim"],)
 
 
 @shipped
