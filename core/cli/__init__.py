@@ -9,7 +9,7 @@ import importlib
 import sys
 
 # Modules under core/cli/ that register commands, in help order.
-GROUPS = ["models", "analysis", "rollout", "experiments", "sae", "train", "dashboard", "reproduce", "figures", "direction", "saliency"]
+GROUPS = ["models", "analysis", "rollout", "experiments", "sae", "train", "dashboard", "reproduce", "figures", "direction", "saliency", "probe"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,6 +4,7 @@ compactions. A sweep killed at any point (SIGKILL included) leaves only whole ro
     parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
     parts/steps/<id>.parquet     its per-step table
     poses/<id>.parquet           body poses for replay (a side file, never compacted)
+    features/<id>.safetensors    residuals at chunk starts for probes (a side file, never compacted)
     rollouts.parquet, steps.parquet   compactions of the parts
 """
 
@@ -116,10 +117,18 @@ class ResultStore:
             return set()
         return set(df["rollout_id"] if include_failed else df.loc[df["error"].isna(), "rollout_id"])
 
-    def write(self, row: dict, steps_df=None, poses_df=None) -> None:
+    def write(self, row: dict, steps_df=None, poses_df=None, features=None) -> None:
         import pandas as pd
 
         rid = row["rollout_id"]
+        if features:
+            from safetensors.torch import save_file
+
+            path = self.root / "features" / f"{rid}.safetensors"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            save_file({k: v.contiguous() for k, v in features.items()}, str(tmp))
+            os.replace(tmp, path)
         if steps_df is not None:
             _write_atomic(steps_df, self.root / "parts" / "steps" / f"{rid}.parquet")
         if poses_df is not None:

@@ -28,6 +28,7 @@ each (e.g. isotropic and residual-covariance random directions: core.experiments
 Rollout ids hash what defines a rollout (not its controls), so a rerun after SIGKILL, or after cells were
 added to the file, skips finished rollouts. Store layout (all writes tmp + rename):
     parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
+    features/<id>.safetensors    with `features:`, its residuals at every chunk start (core.analysis.probes)
     parts/steps/<id>.parquet     its per-step table
     poses/<id>.parquet           body poses for replay (a side file, never compacted)
     rollouts.parquet, steps.parquet   compactions of the parts (at start and end of a sweep)
@@ -46,7 +47,7 @@ import numpy as np
 from core.experiments.store import ResultStore, code_version  # noqa: F401  (re-exported)
 from core.experiments.workers import RolloutJob
 
-TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions"}
+TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions", "features"}
 TASK_KEYS = {"suite", "task", "inits", "instruction", "objects"}
 COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control", "instruction"}
 PICK_AND_PLACE = "pick up the {object} and place it in the basket"
@@ -114,6 +115,19 @@ def _instructions(t: dict, where: str) -> list[tuple[str | None, str | None]]:
             for o in objects]
 
 
+def _features(value) -> tuple[int, ...]:
+    """`features: {layers: [...]}`: the VLM layers whose residuals every rollout records at its chunk starts
+    (core.analysis.probes); the layers are checked against the model when it loads."""
+    if value is None:
+        return ()
+    if not isinstance(value, dict) or set(value) != {"layers"}:
+        raise SweepError(f"features: {value!r} is invalid: expected {{layers: [0, 8, ...]}}")
+    layers = _int_list(value["layers"], "features.layers")
+    if not layers:
+        raise SweepError("features.layers: expected at least one layer")
+    return tuple(sorted(set(layers)))
+
+
 def rollout_id(**fields) -> str:
     """A stable id from what defines a rollout (key order and float formatting don't matter)."""
     blob = json.dumps(fields, sort_keys=True, default=str)
@@ -148,6 +162,8 @@ def load_sweep(path: str | Path, model: str | None = None, device: str | None = 
     record_poses = cfg.get("record_poses", True)
     if not isinstance(record_poses, bool):
         raise SweepError(f"record_poses: {record_poses!r} is invalid: expected true or false")
+
+    features = _features(cfg.get("features"))
 
     tasks = cfg.get("tasks")
     if not isinstance(tasks, list) or not tasks:
@@ -227,7 +243,7 @@ def load_sweep(path: str | Path, model: str | None = None, device: str | None = 
                 continue
             own.add(rid)
             jobs.append(RolloutJob(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
-                            horizon, record_poses))
+                            horizon, record_poses, features))
     seen = set()
     for j in jobs:
         if j.rollout_id in seen:
@@ -264,8 +280,8 @@ def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: 
     bar = tqdm(total=len(jobs), initial=stats["skipped"], desc="rollouts", unit="rollout", disable=not progress,
                dynamic_ncols=True, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]")
 
-    def finish(row, steps_df, poses_df):
-        store.write(row, steps_df, poses_df)
+    def finish(row, steps_df, poses_df, features=None):
+        store.write(row, steps_df, poses_df, features)
         stats["done"] += 1
         stats["failed"] += row.get("error") is not None
         rate = 60 * stats["done"] / max(time.perf_counter() - t0, 1e-9)

@@ -34,6 +34,7 @@ class RolloutJob:
     draw: int | None
     horizon: int
     record_poses: bool
+    features: tuple[int, ...] = ()  # VLM layers whose residuals the rollout records (core.analysis.probes)
 
 
 def job_row(job: RolloutJob, version: str, rollout=None) -> dict:
@@ -84,15 +85,18 @@ class Worker:
         self.node = worker_node()
 
     def run(self, job: RolloutJob, version: str):
-        row, steps, poses = self._pool.submit(self._run, job, version).result()
+        row, steps, poses, features = self._pool.submit(self._run, job, version).result()
         row["node"] = self.node
-        return row, steps, poses
+        return row, steps, poses, features
 
     def ready(self) -> str:
         """Returns once the model is loaded (Ray runs it after __init__): the sweep's start-up ping."""
         return self.node
 
     def _run(self, job: RolloutJob, version: str):
+        from contextlib import nullcontext
+
+        from core.analysis.probes import FeatureRecorder
         from core.experiments.rollout import run_rollout
         from core.sim.libero import policy_sim
 
@@ -108,16 +112,17 @@ class Worker:
                 self._sim = policy_sim(self.model.info, job.suite, job.task, job.init, seed=job.seed,
                                        max_steps=job.horizon)
                 self._sim_key = key
-            r = run_rollout(self.model, self._sim, job.spec, steps=job.horizon, instruction=job.instruction,
-                            seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id)
+            with FeatureRecorder(self.model, self._sim, job.features) if job.features else nullcontext() as rec:
+                r = run_rollout(self.model, self._sim, job.spec, steps=job.horizon, instruction=job.instruction,
+                                seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id)
         except Exception as e:  # recorded, not raised: one bad rollout must not end the sweep
             if not isinstance(e, (ValueError, IndexError, KeyError)):  # the sim may be broken: rebuild it
                 self._sim_key = None
             tb = traceback.format_exc(limit=-3)
             row.update(error=f"{type(e).__name__}: {e}\n{tb}", wall_s=time.perf_counter() - t0,
                        instruction=job.instruction or "", fired="{}", **provenance(self.model, job.spec))
-            return row, None, None
-        return job_row(job, version, r), r.steps, r.poses
+            return row, None, None, None
+        return job_row(job, version, r), r.steps, r.poses, rec.tensors() if rec is not None else None
 
 
 

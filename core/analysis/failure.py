@@ -1,0 +1,144 @@
+"""A failure meter: how likely the rollout is to fail, read from the policy's own features at every chunk,
+with an alarm threshold calibrated on successful rollouts (SAFE, Gu et al., in its simplest form).
+
+Score: a standardised logistic regression over the pooled residuals of the chosen layers (one row per chunk
+start of a `probe collect` table), trained to say "this rollout will fail". Every rollout is scored by a
+model that never saw its *init state* (outer folds by init), so the figures are for unseen init states.
+The running maximum of a rollout's scores is its meter; it alarms once it crosses a threshold τ.
+
+τ (split conformal over init-state folds): for the rollouts of fold k, τ_k is the ⌈(n+1)(1−ε)⌉-th smallest
+meter maximum among the n *successful* rollouts of the other folds (scored out of fold too). A successful
+rollout that alarms is a false alarm; for exchangeable rollouts the false-alarm rate is then ≤ ε.
+Lead time: steps from a failing rollout's first alarm to its end (the horizon, where the failure is final).
+
+Baseline that needs no failures to train on (`progress`): how far the rollout lags a steady schedule — the
+fraction of the horizon gone minus the task's progress (gripper to the named object, then the object to
+the receptacle), from the simulator's positions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def failure_features(table, layers=None, group: str = "pooled") -> np.ndarray:
+    """[chunks, len(layers) · d_model]: the group's residuals of the chosen layers side by side."""
+    layers = table.layers if layers is None else list(layers)
+    for l in layers:
+        if l not in table.layers:
+            raise ValueError(f"layer {l}: the features hold layers {table.layers}")
+    return np.concatenate([table.features[f"L{l}.{group}"] for l in layers], axis=1)
+
+
+def progress_score(labels, horizon: int) -> np.ndarray:
+    """The baseline's per-chunk failure score in [−1, 1]: t / horizon − progress / 2, progress in [0, 2]:
+    1 − d(gripper, object) / d₀ until the object is grasped, then 1 + 1 − d(object, receptacle) / d₀'."""
+    out = np.zeros(len(labels))
+    for rid, g in labels.groupby("rollout_id", sort=False):
+        eef = g[["eef_pos_x", "eef_pos_y", "eef_pos_z"]].to_numpy()
+        obj = g[["object_pos_x", "object_pos_y", "object_pos_z"]].to_numpy()
+        goal = g[["goal_pos_x", "goal_pos_y", "goal_pos_z"]].to_numpy()
+        reach = np.linalg.norm(eef - obj, axis=1)
+        carry = np.linalg.norm(obj - goal, axis=1)
+        held = np.maximum.accumulate(g["grasped"].to_numpy().astype(bool))
+        p = np.where(held, 2 - carry / max(carry[0], 1e-6), 1 - reach / max(reach[0], 1e-6)).clip(0, 2)
+        out[g.index.to_numpy()] = g["step"].to_numpy() / horizon - p / 2
+    return out
+
+
+def running_max(score: np.ndarray, rid: np.ndarray) -> np.ndarray:
+    out = np.empty_like(score, dtype=float)
+    for r in dict.fromkeys(rid):
+        m = rid == r
+        out[m] = np.maximum.accumulate(score[m])
+    return out
+
+
+def conformal_threshold(calibration_maxima, eps: float) -> float:
+    """The ⌈(n+1)(1−ε)⌉-th smallest maximum (inf when n is too small for ε: never alarm)."""
+    x = np.sort(np.asarray(calibration_maxima, dtype=float))
+    k = math.ceil((len(x) + 1) * (1 - eps))
+    return float(x[k - 1]) if 1 <= k <= len(x) else math.inf
+
+
+def out_of_fold_scores(X, failed, rid, init, folds: int = 5, seed: int = 0) -> np.ndarray:
+    """Per-chunk failure probability, each rollout scored by a model trained on other init states only."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.model_selection import GridSearchCV, GroupKFold
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    n_inits = len(set(init))
+    if n_inits < 3:
+        raise ValueError(f"the failure meter needs rollouts from at least 3 init states, got {n_inits}")
+    score = np.zeros(len(failed))
+    for train, test in GroupKFold(n_splits=min(folds, n_inits)).split(X, failed, init):
+        if len(set(failed[train])) < 2:  # no failure (or no success) to learn from in this fold
+            score[test] = float(failed[train][0])
+            continue
+        inner = list(GroupKFold(n_splits=min(3, len(set(init[train])))).split(X[train], failed[train], init[train]))
+        est = make_pipeline(StandardScaler(), LogisticRegression(max_iter=500))
+        search = GridSearchCV(est, {"logisticregression__C": [1e-4, 1e-3, 1e-2, 1e-1]}, cv=inner, scoring="roc_auc")
+        search.fit(X[train], failed[train])
+        score[test] = search.predict_proba(X[test])[:, 1]
+    return score
+
+
+def evaluate_meter(score, labels, eps: float, folds: int = 5) -> dict:
+    """ROC-AUC of the rollouts' meter maxima (failed vs not) with a rollout-bootstrap CI, and with the
+    conformal τ per init fold: the realised false-alarm rate, the detection rate and the median lead time."""
+    from sklearn.metrics import roc_auc_score
+    from sklearn.model_selection import GroupKFold
+
+    rid, init = labels["rollout_id"].to_numpy(), labels["init"].to_numpy()
+    meter = running_max(np.asarray(score, dtype=float), rid)
+    ends = labels.assign(meter=meter).groupby("rollout_id", sort=False).agg(
+        meter=("meter", "last"), failed=("success", lambda s: not bool(s.iloc[0])), init=("init", "first"),
+        steps=("steps", "first"))
+    y, m = ends["failed"].to_numpy(), ends["meter"].to_numpy()
+    if len(set(y)) < 2:
+        raise ValueError("the failure meter needs failed and successful rollouts: every rollout here "
+                         + ("failed" if y.all() else "succeeded"))
+    auc = float(roc_auc_score(y, m))
+    rng = np.random.default_rng(0)
+    reps = []
+    for _ in range(1000):
+        i = rng.integers(0, len(y), len(y))
+        if len(set(y[i])) == 2:
+            reps.append(roc_auc_score(y[i], m[i]))
+    false_alarms, detected, lead = [], [], []
+    ids = ends.index.to_numpy()
+    for cal, test in GroupKFold(n_splits=min(folds, len(set(ends["init"])))).split(m, y, ends["init"]):
+        tau = conformal_threshold(m[cal][~y[cal]], eps)
+        for j in test:
+            g = labels[rid == ids[j]]
+            crossed = np.flatnonzero(meter[rid == ids[j]] > tau)
+            if not y[j]:
+                false_alarms.append(len(crossed) > 0)
+            else:
+                detected.append(len(crossed) > 0)
+                if len(crossed):
+                    lead.append(int(ends["steps"].iloc[j]) - int(g["step"].iloc[crossed[0]]))
+    lo, hi = np.percentile(reps, [2.5, 97.5]) if reps else (math.nan, math.nan)
+    return dict(roc_auc=auc, roc_auc_ci=(float(lo), float(hi)), eps=eps,
+                false_alarm_rate=float(np.mean(false_alarms)) if false_alarms else math.nan,
+                n_successes=int((~y).sum()), detection_rate=float(np.mean(detected)) if detected else math.nan,
+                n_failures=int(y.sum()), median_lead_steps=float(np.median(lead)) if lead else math.nan,
+                n_init_states=int(len(set(init))))
+
+
+def fit_failure(table, layers=None, group: str = "pooled", eps: float = 0.1, folds: int = 5, horizon: int | None = None,
+                seed: int = 0) -> dict:
+    """The failure meter on a probe table, against the progress baseline: {"features": evaluate_meter(...),
+    "progress": ..., "scores": per-chunk scores}."""
+    labels = table.labels.reset_index(drop=True)
+    failed = ~labels["success"].to_numpy().astype(bool)
+    X = failure_features(table, layers, group)
+    score = out_of_fold_scores(X, failed, labels["rollout_id"].to_numpy(), labels["init"].to_numpy(), folds, seed)
+    horizon = horizon or int(labels["steps"].max())
+    base = progress_score(labels, horizon)
+    return {"features": evaluate_meter(score, labels, eps, folds), "progress": evaluate_meter(base, labels, eps, folds),
+            "scores": score, "baseline_scores": base, "layers": table.layers if layers is None else list(layers),
+            "group": group}
