@@ -18,7 +18,8 @@ rollout's own step table into one row per chunk with its labels:
 chosen by an inner cross-validation and the score measured by an outer one, both split by rollout, never
 by frame) and beside it the same probe on a control task (Hewitt & Liang): every rollout given another
 rollout's label sequence, so the labels keep their marginal and their structure in time but lose their
-tie to the activations. Selectivity = score − control score.
+tie to the activations; fitted at the regularisation its probe chose (the same probe complexity).
+Selectivity = score − control score.
 """
 
 from __future__ import annotations
@@ -205,24 +206,31 @@ def rollout_folds(groups, folds: int):
     return list(GroupKFold(n_splits=min(folds, n)).split(np.zeros(len(groups)), groups=groups))
 
 
-def cross_validated(X, y, groups, kind: str, folds: int = 5, seed: int = 0):
+def cross_validated(X, y, groups, kind: str, folds: int = 5, fixed: list | None = None):
     """Out-of-fold predictions of a probe: outer folds by rollout; the regularisation chosen inside each
-    training fold by folds of its own rollouts. Returns (predictions, chosen regularisation per fold)."""
+    training fold by folds of its own rollouts, or `fixed` (one value per outer fold: the control task is
+    fitted at the regularisation its probe chose, the same probe complexity). Returns (predictions, the
+    regularisation per fold)."""
+    from sklearn.base import clone
     from sklearn.model_selection import GridSearchCV
 
     est, grid = _estimator(kind)
+    (param, values), = grid.items()
     pred = np.empty(len(y), dtype=y.dtype if kind == "class" else float)
     chosen = []
-    for train, test in rollout_folds(groups, folds):
-        inner = rollout_folds(groups[train], 3)
+    for i, (train, test) in enumerate(rollout_folds(groups, folds)):
         if kind == "class" and len(set(y[train])) < 2:  # one class only in this fold: predict it
             pred[test] = y[train][0]
             chosen.append(None)
             continue
-        search = GridSearchCV(est, grid, cv=inner, scoring="accuracy" if kind == "class" else "r2")
-        search.fit(X[train], y[train])
-        pred[test] = search.predict(X[test])
-        chosen.append(next(iter(search.best_params_.values())))
+        if fixed is not None and fixed[i] is not None:
+            model = clone(est).set_params(**{param: fixed[i]}).fit(X[train], y[train])
+            chosen.append(fixed[i])
+        else:
+            model = GridSearchCV(est, {param: values}, cv=rollout_folds(groups[train], 3),
+                                 scoring="accuracy" if kind == "class" else "r2").fit(X[train], y[train])
+            chosen.append(model.best_params_[param])
+        pred[test] = model.predict(X[test])
     return pred, chosen
 
 
@@ -269,8 +277,8 @@ def fit_probes(table: ProbeTable, labels=None, layers=None, groups=GROUPS, folds
                 X = table.features[f"L{l}.{grp}"][keep]
                 if not np.any(X):
                     continue  # the model has no such tokens
-                pred, chosen = cross_validated(X, y, g, kind, folds, seed)
-                pred_c, _ = cross_validated(X, y_ctl, g, kind, folds, seed)
+                pred, chosen = cross_validated(X, y, g, kind, folds)
+                pred_c, _ = cross_validated(X, y_ctl, g, kind, folds, fixed=chosen)
                 score, ctl = _score(kind, y, pred), _score(kind, y_ctl, pred_c)
                 lo, hi = rollout_bootstrap(kind, y, pred, g, seed=seed)
                 clo, chi = rollout_bootstrap(kind, y_ctl, pred_c, g, seed=seed)
