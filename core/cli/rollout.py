@@ -52,6 +52,9 @@ def register(sub) -> None:
     episode_args(p, steps=300)
     p.add_argument("--out", default=None, help="write the per-step table to this parquet file (poses beside it)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument("--async", dest="execution", action="store_const", const="async", default="sync",
+                   help="compute the next chunk while the current one executes (LeRobot's asynchronous inference; "
+                        "not reproducible bit for bit, labelled in the metrics)")
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("sweep", help="run a sweep file on Ray into a results dir (resumable)")
@@ -92,7 +95,7 @@ def cmd_rollout(args) -> int:
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it pure JSON
         model = load_model(args.model, device=args.device)
         r = run_rollout(model, SimParams(suite, task, args.init, args.seed), steers, steps=args.steps,
-                        instruction=instruction, seed=args.seed, record_poses=bool(args.out))
+                        instruction=instruction, seed=args.seed, record_poses=bool(args.out), execution=args.execution)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

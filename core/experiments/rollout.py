@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import closing, nullcontext
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -92,15 +93,19 @@ def _poses_rows(poses: dict, step: int) -> list[tuple]:
 def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: str | None = None,
                 seed: int = 0, record_poses: bool = True, on_step: Callable | None = None,
                 stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None,
-                live: LiveSteers | None = None) -> Rollout:
+                live: LiveSteers | None = None, execution: str = "sync") -> Rollout:
     """Run `model` closed loop in a LiberoSim (or build one from SimParams/dict in this thread and close
     it after). A given sim is reset to `init` (default: its current init) with `seed`. `steers`: a spec
     string or parsed steers; or `live`: a LiveSteers whose spec is re-read at every chunk start (the
     dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
     after `steps` steps, on success, at the sim's max_steps, or within one step of `stop_event.set()`.
     `on_step(record, poses)` is called after every step. `instruction` (default: the task's own) says which
-    object is the goal: success means the object it names is in the receptacle (metrics `named`, `placed`)."""
+    object is the goal: success means the object it names is in the receptacle (metrics `named`, `placed`).
+    `execution`: "sync" (a chunk computed, then executed: every study's) or "async" (the next chunk computed
+    while the current one executes, core.experiments.async_chunks; labelled in metrics and provenance)."""
     _check_args(steps, seed, on_step, stop_event)
+    if execution not in ("sync", "async"):
+        raise ValueError(f"execution={execution!r} is invalid: expected 'sync' or 'async'")
     if live is None:
         live = LiveSteers(model, steers)
     elif as_steers(steers):
@@ -118,17 +123,20 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
         sim = sim_or_params
         sim.reset(init=init, seed=seed)
     try:
-        return _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id)
+        return _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
+                     execution)
     finally:
         live.close()
         if own_sim:
             sim.close()
 
 
-def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id) -> Rollout:
+def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
+          execution="sync") -> Rollout:
     import pandas as pd
     import torch
 
+    from core.experiments.async_chunks import AsyncChunks
     from core.steering.apply import steered_instruction, steered_observation
 
     t_start = time.perf_counter()
@@ -153,12 +161,14 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     stopped = False
     fired_total = 0
     instr = first_instr = None
-    with model.interruptible(stop_event):
+    runner = AsyncChunks(model, model.info.chunk_size) if execution == "async" else None
+    # closing: a chunk still being computed finishes before the steers' hooks go
+    with model.interruptible(stop_event), closing(runner) if runner else nullcontext():
         for k in range(n):
             if stop_event is not None and stop_event.is_set():
                 stopped = True
                 break
-            chunk = bool(model.needs_new_chunk())
+            chunk = runner.wants_observation(k) if runner else bool(model.needs_new_chunk())
             if chunk:
                 live.at_chunk(k, eef)  # the spec now (re-read live), its controllers' α from the speed so far
                 instr = steered_instruction(base, live.steers)
@@ -168,7 +178,12 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
             obs["task"] = [instr]
             t1 = time.perf_counter()
             try:
-                action = model.select_action(obs, step=k)
+                if runner is None:
+                    action = model.select_action(obs, step=k)
+                else:
+                    if chunk:
+                        runner.submit(obs, k)
+                    action = runner.action(k)
             except RolloutStopped:  # stop pressed while a chunk was being computed
                 stopped = True
                 break
@@ -217,7 +232,9 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
         poses_df = pd.DataFrame(pose_rows, columns=["step", "body", "px", "py", "pz", "qw", "qx", "qy", "qz"])
         poses_df.insert(0, "rollout_id", rollout_id)
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
-    metrics.update(named=named, placed=sim.placed())
+    metrics.update(named=named, placed=sim.placed(), execution=runner.label if runner else "sync")
+    if runner is not None:
+        metrics.update(async_chunks=runner.chunks, async_stalls=runner.stalls)
     wall = time.perf_counter() - t_start
     metrics["wall_s"] = wall
     for c in live.controllers:
@@ -228,7 +245,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     first_spec = live.history[0][1] if live.history else "none"
     return Rollout(rollout_id, metrics, steps_df, poses_df, model.fired(), first_instr, first_spec, stopped,
                    timing=dict(env_s=t_env, policy_s=t_policy, total_s=wall, steps=len(actions)),
-                   provenance=provenance(model, used), resolved=live.resolved[0],
+                   provenance={**provenance(model, used), "execution": metrics["execution"]}, resolved=live.resolved[0],
                    spec_history=list(live.history), note=note)
 
 

@@ -116,3 +116,43 @@ def test_a_saved_smolvla_checkpoint_runs_through_the_same_path(tiny_model, sim):
     with_hook = run_rollout(tiny_model, sim, "add:L1:3@0", steps=6, seed=0, init=0, record_poses=False)
     assert len(with_hook.steps) == 6 and np.isfinite(with_hook.metrics["mean_disp"])
     assert with_hook.fired == {"vlm.L1.mlp.act": 2}  # chunks of 4: new chunks at steps 0 and 4
+
+
+def test_async_execution_runs_steered_and_says_so(embedded_model, sim):
+    """The next chunk computed while the current one executes: every step gets an action, the steer's hook
+    runs in every chunk, the chunks overlap (more chunks than a synchronous loop's 8-step replans would not
+    need), and the result says it was not the synchronous policy execution. No hook survives the rollout."""
+    r = run_rollout(embedded_model, sim, "add:L25:1187@2", steps=STEPS, seed=5, init=1, execution="async")
+    assert len(r.steps) == STEPS and np.isfinite(r.steps[[f"action_{i}" for i in range(7)]].to_numpy()).all()
+    assert r.metrics["execution"].startswith("async") and r.provenance["execution"] == r.metrics["execution"]
+    assert r.fired == {"vlm.L25.mlp.act": r.metrics["async_chunks"]} and r.metrics["async_chunks"] >= STEPS // 16 + 1
+    assert r.steps["chunk_start"].sum() == r.metrics["async_chunks"] and r.steps["chunk_start"].iloc[0]
+    assert not embedded_model._hooks  # the pending chunk finished before the steer's hook was removed
+    sync = run_rollout(embedded_model, sim, None, steps=CHUNK, seed=5, init=1)
+    assert sync.metrics["execution"] == "sync" and "async_chunks" not in sync.metrics
+    with pytest.raises(ValueError, match="execution='later' is invalid"):
+        run_rollout(embedded_model, sim, None, steps=CHUNK, execution="later")
+
+
+def test_async_chunks_merge_by_step():
+    """A chunk computed from step k's observation holds steps k, k+1, ...: passed steps are dropped, queued ones
+    blended 0.3 old + 0.7 new (LeRobot's weighted_average), the rest appended."""
+    from core.experiments.async_chunks import AsyncChunks
+
+    class Chunks:  # the model's predict_chunk contract: a [chunk, 7] array per observation
+        def predict_chunk(self, obs, step=None):
+            return np.full((4, 7), float(obs["value"]))
+
+    runner = AsyncChunks(Chunks(), chunk_size=4, threshold=0.5)
+    assert runner.wants_observation(0)
+    runner.submit({"value": 1}, 0)
+    assert not runner.wants_observation(0)  # one chunk at a time
+    assert runner.action(0)[0] == 1 and runner.action(1)[0] == 1
+    assert runner.wants_observation(2)  # 2 of 4 left: at the threshold
+    runner.submit({"value": 2}, 1)  # computed from step 1's observation, arriving at step 2
+    runner.wait()
+    assert runner.action(2)[0] == pytest.approx(0.3 * 1 + 0.7 * 2)  # step 1 dropped, step 2 blended
+    assert runner.action(3)[0] == pytest.approx(1.7) and runner.action(4)[0] == 2  # step 4 appended
+    runner.close()
+    with pytest.raises(ValueError, match="threshold 1.5 is invalid"):
+        AsyncChunks(Chunks(), 4, threshold=1.5)
