@@ -52,6 +52,11 @@ class Controls:
             self.run = gui.add_button("run", color="green")
             self.stop = gui.add_button("stop", color="red")
             self.compare = gui.add_button("compare", hint="baseline then steered, same seed and init")
+            self.execution = gui.add_dropdown(
+                "execution", options=("sync", "async"), initial_value="sync",
+                hint="sync: compute a chunk, then execute it (every study's, reproducible); async: compute the next "
+                     "chunk while this one executes (LeRobot's asynchronous inference: a higher live rate, not "
+                     "reproducible bit for bit)")
             self.progress = gui.add_progress_bar(0.0)
             self.status = gui.add_markdown("loading…")
         with gui.add_folder("Steering"):

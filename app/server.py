@@ -173,7 +173,8 @@ class Dashboard(Experiments):
         self.metrics.reset()
         self._ghost_steps = poses_by_step(ghost_from.poses) if ghost_from is not None else {}
         self._step = 0
-        self._status(f"running {label}…")
+        execution = c.execution.value
+        self._status(f"running {label} ({execution})…")
         steps = int(c.steps.value)
 
         def done(result, error):
@@ -192,7 +193,10 @@ class Dashboard(Experiments):
                 c.replay.value = self._replay.max_step
                 why = "stopped" if ro.stopped else ("success" if ro.metrics["success"] else "done")
                 placed = ro.metrics.get("placed")
-                self._status(f"{label} {why}: {ro.metrics['steps']} steps in {extras['wall_s']:.1f} s · spec `{ro.spec}`"
+                rate = ro.metrics["steps"] / max(extras["wall_s"], 1e-9)
+                stalls = f", {ro.metrics['async_stalls']} stalls" if "async_stalls" in ro.metrics else ""
+                self._status(f"{label} {why}: {ro.metrics['steps']} steps in {extras['wall_s']:.1f} s "
+                             f"({rate:.1f} steps/s, {execution}{stalls}) · spec `{ro.spec}`"
                              f" · placed: {object_word(placed) if placed else 'nothing'}"
                              + (f" · **note:** {ro.note}" if ro.note else ""))
                 self._previewed = None
@@ -202,7 +206,8 @@ class Dashboard(Experiments):
                 then(result)
 
         self.worker.rollout(done=done, spec_fn=spec_fn or c.current_spec, steps=steps, seed=int(c.seed.value),
-                            instruction=c.instruction.value.strip() or None, on_step=self._on_step, rollout_id=rid)
+                            instruction=c.instruction.value.strip() or None, on_step=self._on_step, rollout_id=rid,
+                            execution=execution)
 
     def _on_step(self, rec, poses, frame, live) -> None:
         # Scene poses at most every scene_period_s (SceneView sends only the bodies that moved since the

@@ -181,7 +181,7 @@ class RolloutWorker:
 
     def run(self, spec_fn: Callable[[], str], steps: int = 100, seed: int = 0, init: int | None = None,
             instruction: str | None = None, on_step: Callable | None = None, rollout_id: str = "",
-            record_frames: bool = True):
+            record_frames: bool = True, execution: str = "sync"):
         """One rollout in this thread with live steering. `spec_fn()` is read at every chunk start;
         `on_step(rec, poses, frame_or_None, live)` after each step. Returns (Rollout, extras)."""
         from core.experiments.rollout import run_rollout
@@ -207,7 +207,8 @@ class RolloutWorker:
         self._live = live
         try:
             ro = run_rollout(self.model, self.sim, steps=steps, instruction=instruction, seed=seed, init=init,
-                             on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live)
+                             on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live,
+                             execution=execution)
         finally:
             self._live = None
         extras = dict(spec_history=ro.spec_history, frames=frames, latents=live.latents(),

@@ -14,6 +14,7 @@ for bit and are labelled `execution: async` in every result; studies keep the sy
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -23,10 +24,13 @@ OLD_WEIGHT = 0.3
 
 
 class AsyncChunks:
-    def __init__(self, model, chunk_size: int, threshold: float = THRESHOLD):
+    def __init__(self, model, chunk_size: int, threshold: float = THRESHOLD, lock=None):
+        """`lock`: held while a chunk is computed (the rollout's LiveSteers.busy: a side job or an analysis
+        pass of the dashboard waits for the background chunk instead of racing it)."""
         if not 0 <= threshold < 1:
             raise ValueError(f"async threshold {threshold!r} is invalid: expected a fraction in [0, 1)")
         self.model, self.chunk_size, self.threshold = model, chunk_size, threshold
+        self.lock = lock if lock is not None else threading.RLock()
         self.queue: dict[int, np.ndarray] = {}  # step -> action
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vlalens-chunk")
         self._pending: tuple[Future, int] | None = None
@@ -45,8 +49,12 @@ class AsyncChunks:
         return left <= self.threshold * self.chunk_size
 
     def submit(self, obs: dict, step: int) -> None:
-        self._pending = (self._pool.submit(self.model.predict_chunk, obs, step), step)
+        self._pending = (self._pool.submit(self._compute, obs, step), step)
         self.chunks += 1
+
+    def _compute(self, obs, step):
+        with self.lock:
+            return self.model.predict_chunk(obs, step)
 
     def action(self, step: int) -> np.ndarray:
         """The action for `step`: merges a finished chunk first; waits for the pending one if the queue is dry."""

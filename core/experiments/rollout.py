@@ -161,7 +161,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     stopped = False
     fired_total = 0
     instr = first_instr = None
-    runner = AsyncChunks(model, model.info.chunk_size) if execution == "async" else None
+    runner = AsyncChunks(model, model.info.chunk_size, lock=live.busy) if execution == "async" else None
     # closing: a chunk still being computed finishes before the steers' hooks go
     with model.interruptible(stop_event), closing(runner) if runner else nullcontext():
         for k in range(n):

@@ -10,6 +10,7 @@ Every change is kept as (step, spec) in `history`.
 
 from __future__ import annotations
 
+import threading
 from contextlib import ExitStack, contextmanager
 from typing import Callable
 
@@ -23,6 +24,10 @@ class LiveSteers:
         if spec_fn is not None and as_steers(steers):
             raise ValueError("give a fixed spec (steers) or a spec_fn read at every chunk start, not both")
         self.model, self.record = model, record
+        # Held by whatever runs the model while a rollout goes on: the background chunk of an async rollout,
+        # a side job (suspended) or an analysis pass (quiet); one model pass at a time, hooks never changed
+        # under a running one.
+        self.busy = threading.RLock()
         self._fixed = as_steers(steers) if spec_fn is None else None
         self.spec_fn = spec_fn or (lambda: format_spec(self._fixed))
         self.spec: str | None = None  # the spec whose hooks are on
@@ -75,13 +80,14 @@ class LiveSteers:
     @contextmanager
     def suspended(self):
         """The hooks off inside (a side job sees the bare model), the same ones back on after."""
-        on = self._on
-        self.close()
-        try:
-            yield
-        finally:
-            if on:
-                self._attach()
+        with self.busy:
+            on = self._on
+            self.close()
+            try:
+                yield
+            finally:
+                if on:
+                    self._attach()
 
     @contextmanager
     def quiet(self, step: int | None):
@@ -92,7 +98,7 @@ class LiveSteers:
         for e, _ in saved:
             e.record = False
         try:
-            with model.counts_kept():
+            with self.busy, model.counts_kept():
                 model.control_step = step
                 yield
         finally:

@@ -177,3 +177,18 @@ def test_fetch_names_an_object_of_the_scene_and_the_rollout_reports_it(app):
     assert c.instruction.value == "" and "pick up the alphabet soup" in app.camera.text.content
     _finish(app, app.run)
     assert app.last[0].metrics["named"] == "alphabet_soup_1"
+
+
+def test_an_async_run_says_its_execution_and_rate(app):
+    """The execution dropdown reaches the rollout loop: the done line names the mode and the live rate."""
+    app.controls.load_spec("none")
+    app.controls.execution.value = "async"
+    try:
+        _finish(app, app.run)
+    finally:
+        app.controls.execution.value = "sync"
+    ro, _ = app.last
+    assert ro.metrics["execution"].startswith("async") and ro.provenance["execution"] == ro.metrics["execution"]
+    assert "steps/s, async" in app.controls.status.content, app.controls.status.content
+    _finish(app, app.run)
+    assert "steps/s, sync)" in app.controls.status.content and app.last[0].metrics["execution"] == "sync"
