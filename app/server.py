@@ -34,6 +34,7 @@ from app.experiments import Experiments
 from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
+from app.panels.knows import KnowsPanel
 from app.panels.direction import DirectionPanel
 from app.panels.effect import SCAN_ALPHA, SCAN_LAYERS, SCAN_RANDOM, EffectPanel
 from app.panels.metrics import MetricsPanel
@@ -92,6 +93,8 @@ class Dashboard(Experiments):
                                       on_add=self._add_steer, tokens=self._tokens)
         with analyse.add_tab("Density"):
             self.density = DensityPanel(gui, model)
+        with analyse.add_tab("Knows"):
+            self.knows = KnowsPanel(gui)
         with analyse.add_tab("Direction"):
             self.direction = DirectionPanel(gui, model, on_add=self._add_steer, on_target=self._retarget)
             self.ids.name(self.direction.target, "vlalens-target-speed")
@@ -168,9 +171,14 @@ class Dashboard(Experiments):
             self.worker.load(done=lambda s, e: self._loaded(s, e) if e else None, **c.sim_params())
         self._counter += 1
         rid = f"dash-{int(time.time())}-{self._counter}"
+        try:
+            meter = self.knows.meter()
+        except (OSError, ValueError) as e:
+            self._status(f"**failure meter:** {e}")
+            return
         c.set_busy(True)
         self.done_event.clear()
-        self.metrics.reset()
+        self.metrics.reset(meter=meter is not None)
         self._ghost_steps = poses_by_step(ghost_from.poses) if ghost_from is not None else {}
         self._step = 0
         execution = c.execution.value
@@ -207,7 +215,7 @@ class Dashboard(Experiments):
 
         self.worker.rollout(done=done, spec_fn=spec_fn or c.current_spec, steps=steps, seed=int(c.seed.value),
                             instruction=c.instruction.value.strip() or None, on_step=self._on_step, rollout_id=rid,
-                            execution=execution)
+                            execution=execution, meter=meter)
 
     def _on_step(self, rec, poses, frame, live) -> None:
         # Scene poses at most every scene_period_s (SceneView sends only the bodies that moved since the

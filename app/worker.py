@@ -181,9 +181,15 @@ class RolloutWorker:
 
     def run(self, spec_fn: Callable[[], str], steps: int = 100, seed: int = 0, init: int | None = None,
             instruction: str | None = None, on_step: Callable | None = None, rollout_id: str = "",
-            record_frames: bool = True, execution: str = "sync"):
+            record_frames: bool = True, execution: str = "sync", meter: dict | None = None):
         """One rollout in this thread with live steering. `spec_fn()` is read at every chunk start;
-        `on_step(rec, poses, frame_or_None, live)` after each step. Returns (Rollout, extras)."""
+        `on_step(rec, poses, frame_or_None, live)` after each step. `meter`: a saved failure meter
+        (core.analysis.failure.load_meter) read at every chunk start: rec gains `failure_risk` and
+        `failure_alarm`. Returns (Rollout, extras)."""
+        from contextlib import nullcontext
+
+        from core.analysis.failure import LiveMeter
+
         from core.experiments.rollout import run_rollout
         from core.steering.live import LiveSteers
 
@@ -193,7 +199,12 @@ class RolloutWorker:
         frames: list[np.ndarray] = []
         t0 = time.perf_counter()
 
+        watch = LiveMeter(meter, self.model, self.sim) if meter is not None else None
+
         def step_cb(rec, poses):
+            if watch is not None:
+                now = watch.read(rec["step"], rec["chunk_start"])
+                rec.update(failure_risk=now["risk"], failure_alarm=now["alarm"], failure_tau=now["tau"])
             frame = None
             if rec["chunk_start"] and (record_frames or on_step):
                 frame = policy_frame(self.sim)
@@ -206,9 +217,10 @@ class RolloutWorker:
 
         self._live = live
         try:
-            ro = run_rollout(self.model, self.sim, steps=steps, instruction=instruction, seed=seed, init=init,
-                             on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live,
-                             execution=execution)
+            with watch if watch is not None else nullcontext():
+                ro = run_rollout(self.model, self.sim, steps=steps, instruction=instruction, seed=seed, init=init,
+                                 on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live,
+                                 execution=execution)
         finally:
             self._live = None
         extras = dict(spec_history=ro.spec_history, frames=frames, latents=live.latents(),

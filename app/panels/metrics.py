@@ -20,21 +20,44 @@ class MetricsPanel:
         self.summary = gui.add_html("<i>no rollout yet</i>")
         # Never empty: viser 1.1's uPlot keeps the x range relative to the data's, and an empty x series
         # (min inf, max -inf) turns that state into NaN for good — the chart then never draws.
-        empty = (np.zeros(1),) * 4
-        # x is the control step, not a time: uPlot's default x scale is UNIX time ("1/1/70 12:00am").
-        self.plot = gui.add_uplot(empty, (
-            {"label": "step"},
-            {"label": "speed ×100", "stroke": "#d62728", "width": 2},
-            {"label": "eef z", "stroke": "#1f77b4", "width": 2},
-            {"label": "gripper open", "stroke": "#2ca02c", "width": 2},
-        ), scales={"x": {"time": False}}, axes=({"label": "control step"}, {}), aspect=aspect)
+        self.gui, self.aspect, self.plot, self.meter = gui, aspect, None, False
+        self._make_plot()
         self.delta = gui.add_html("")
         self.reset()
 
-    def reset(self) -> None:
+    def _make_plot(self) -> None:
+        """The chart with or without the failure-meter series (uPlot's series are fixed per chart)."""
+        series = [{"label": "step"},
+                  {"label": "speed ×100", "stroke": "#d62728", "width": 2},
+                  {"label": "eef z", "stroke": "#1f77b4", "width": 2},
+                  {"label": "gripper open", "stroke": "#2ca02c", "width": 2}]
+        if self.meter:
+            series += [{"label": "failure risk", "stroke": "#9467bd", "width": 2},
+                       {"label": "alarm threshold", "stroke": "#9467bd", "width": 1, "dash": (6.0, 4.0)}]
+        order = None
+        if self.plot is not None:
+            order = self.plot.order
+            self.plot.remove()
+        # x is the control step, not a time: uPlot's default x scale is UNIX time ("1/1/70 12:00am").
+        self.plot = self.gui.add_uplot(self._empty(len(series)), tuple(series), scales={"x": {"time": False}},
+                                       axes=({"label": "control step"}, {}), aspect=self.aspect,
+                                       **({"order": order} if order is not None else {}))
+
+    @staticmethod
+    def _empty(n: int) -> tuple:
+        # Never empty: viser 1.1's uPlot keeps the x range relative to the data's, and an empty x series
+        # (min inf, max -inf) turns that state into NaN for good — the chart then never draws.
+        return (np.zeros(1),) * n
+
+    def reset(self, meter: bool = False) -> None:
+        """A new rollout; `meter`: a failure meter runs beside it (the chart gains its risk line)."""
         self.t, self.speed, self.z, self.grip, self.cmd = [], [], [], [], []
+        self.risk, self.tau, self.alarm_step = [], None, None
         self.success, self.prev, self.controller = False, None, None
-        self.plot.data = (np.zeros(1),) * 4
+        if meter != self.meter:
+            self.meter = meter
+            self._make_plot()
+        self.plot.data = self._empty(6 if meter else 4)
 
     def add(self, rec: dict, force: bool = False, controller=None) -> None:
         """One step; `controller` = the live target: steer, if one runs (its target and α are shown)."""
@@ -47,6 +70,11 @@ class MetricsPanel:
         self.grip.append(float(rec["gripper_open"]))
         self.cmd.append(float(rec["gripper_cmd"]))
         self.success = bool(rec["success_so_far"])
+        if "failure_risk" in rec:
+            self.risk.append(float(rec["failure_risk"]))
+            self.tau = rec.get("failure_tau", self.tau)
+            if rec.get("failure_alarm") and self.alarm_step is None:
+                self.alarm_step = rec["step"]
         now = time.perf_counter()
         if force or now - self._last_send >= self.period_s:
             self.flush()
@@ -59,12 +87,24 @@ class MetricsPanel:
 
     def flush(self) -> None:
         v = self.values()
-        self.plot.data = (np.array(self.t, float), np.array(self.speed) * 100, np.array(self.z), np.array(self.grip))
+        data = (np.array(self.t, float), np.array(self.speed) * 100, np.array(self.z), np.array(self.grip))
+        if self.meter:
+            risk = np.array(self.risk + [0.0] * (len(self.t) - len(self.risk)))
+            tau = self.tau if self.tau is not None and np.isfinite(self.tau) else 1.0
+            data += (risk, np.full(len(self.t), tau))
+        self.plot.data = data if self.t else self._empty(len(data))
         state = "open" if v["gripper"] > 0.5 else "closed"
         self.summary.content = (
             f"<div id='vlalens-metrics' style='font:11px monospace;overflow-wrap:anywhere'>steps {v['steps']} · speed {v['speed']:.4f} m/step · "
             f"eef z {v['eef_z']:.3f} m · gripper {state} ({v['gripper']:.2f}) · open/closed {v['open_ratio']:.2f} · "
-            f"success {'yes' if v['success'] else 'no'}{self._controller_text()}</div>")
+            f"success {'yes' if v['success'] else 'no'}{self._controller_text()}{self._meter_text()}</div>")
+
+    def _meter_text(self) -> str:
+        if not self.meter or not self.risk:
+            return ""
+        alarm = (f" · <b style='color:#9467bd'>ALARM at step {self.alarm_step}</b>" if self.alarm_step is not None
+                 else " · no alarm")
+        return f"<br><span id='vlalens-failure'>failure risk {self.risk[-1]:.2f} (threshold {self.tau:.2f}){alarm}</span>"
 
     def _controller_text(self) -> str:
         c = self.controller

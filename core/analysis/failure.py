@@ -142,3 +142,102 @@ def fit_failure(table, layers=None, group: str = "pooled", eps: float = 0.1, fol
     return {"features": evaluate_meter(score, labels, eps, folds), "progress": evaluate_meter(base, labels, eps, folds),
             "scores": score, "baseline_scores": base, "layers": table.layers if layers is None else list(layers),
             "group": group}
+
+
+# ----- a saved meter, read live ----------------------------------------------------------------
+
+def fit_meter(table, layers=None, group: str = "pooled", eps: float = 0.1, folds: int = 5, C: float = 1e-2) -> dict:
+    """The meter to run live: a logistic regression on every rollout of the table, and τ the conformal
+    threshold over the successful rollouts' out-of-fold meter maxima (what `evaluate_meter` calibrates on).
+    Returns {"mean", "scale", "coef": arrays, "intercept", "tau", "eps", "layers", "group", "report"}."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+
+    labels = table.labels.reset_index(drop=True)
+    failed = ~labels["success"].to_numpy().astype(bool)
+    layers = table.layers if layers is None else list(layers)
+    X = failure_features(table, layers, group)
+    rid = labels["rollout_id"].to_numpy()
+    oof = running_max(out_of_fold_scores(X, failed, rid, labels["init"].to_numpy(), folds), rid)
+    last = labels.assign(m=oof, failed=failed).groupby("rollout_id", sort=False).agg(m=("m", "last"), failed=("failed", "first"))
+    tau = conformal_threshold(last.loc[~last["failed"], "m"], eps)
+    scaler = StandardScaler().fit(X)
+    clf = LogisticRegression(C=C, max_iter=500).fit(scaler.transform(X), failed)
+    return {"mean": scaler.mean_, "scale": scaler.scale_, "coef": clf.coef_[0], "intercept": float(clf.intercept_[0]),
+            "tau": tau, "eps": eps, "layers": layers, "group": group,
+            "report": evaluate_meter(oof, labels, eps, folds)}
+
+
+def save_meter(meter: dict, path) -> None:
+    """PATH.safetensors (mean, scale, coef) + PATH.json (the rest), each written tmp + rename."""
+    import json
+    import os
+    from pathlib import Path
+
+    import torch
+    from safetensors.torch import save_file
+
+    p = Path(path).with_suffix(".safetensors")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.tmp")
+    save_file({k: torch.as_tensor(np.asarray(meter[k], dtype=np.float32)) for k in ("mean", "scale", "coef")}, str(tmp))
+    os.replace(tmp, p)
+    info = {k: meter[k] for k in ("intercept", "tau", "eps", "layers", "group", "report")}
+    js = p.with_suffix(".json")
+    tmp = js.with_name(f".{js.name}.tmp")
+    tmp.write_text(json.dumps(info, indent=1, default=float))
+    os.replace(tmp, js)
+
+
+def load_meter(path) -> dict:
+    import json
+    from pathlib import Path
+
+    from safetensors.torch import load_file
+
+    p = Path(path).with_suffix(".safetensors")
+    if not p.exists() or not p.with_suffix(".json").exists():
+        raise FileNotFoundError(f"failure meter {str(path)!r}: expected {p.name} and {p.with_suffix('.json').name} "
+                                f"(from `vlalens probe failure DIR --save PATH`)")
+    return {**{k: v.numpy() for k, v in load_file(str(p)).items()}, **json.loads(p.with_suffix(".json").read_text())}
+
+
+def meter_score(meter: dict, row: dict) -> float:
+    """The failure probability of one chunk start from a FeatureRecorder row ("L{l}.{group}" tensors)."""
+    x = np.concatenate([np.asarray(row[f"L{l}.{meter['group']}"], dtype=np.float64) for l in meter["layers"]])
+    z = float(((x - meter["mean"]) / meter["scale"]) @ meter["coef"] + meter["intercept"])
+    return 1 / (1 + math.exp(-z))
+
+
+class LiveMeter:
+    """A saved meter beside a running rollout: at each chunk start the policy's own prefix pass is recorded
+    (core.analysis.probes.FeatureRecorder) and scored. Only the first pass at a chunk-start step is the
+    policy's: a what-if or an overlay pass at the same step comes after it (in async mode they wait for it)."""
+
+    def __init__(self, meter: dict, model, sim):
+        from core.analysis.probes import FeatureRecorder
+
+        self.meter = meter
+        self.recorder = FeatureRecorder(model, sim, meter["layers"])
+        self.scores: dict[int, float] = {}
+        self._waiting: list[int] = []
+        self.peak = 0.0
+
+    def __enter__(self):
+        self.recorder.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.recorder.__exit__(*exc)
+
+    def read(self, step: int, chunk_start: bool) -> dict:
+        """After control step `step`: {"risk": the running maximum so far, "tau", "alarm": risk > tau}."""
+        if chunk_start:
+            self._waiting.append(step)
+        for k in list(self._waiting):
+            row = next((r for r in self.recorder.rows if r["step"] == k), None)
+            if row is not None and all(f"L{l}.{self.meter['group']}" in row for l in self.meter["layers"]):
+                self.scores[k] = meter_score(self.meter, row)
+                self.peak = max(self.peak, self.scores[k])
+                self._waiting.remove(k)
+        return {"risk": self.peak, "tau": self.meter["tau"], "alarm": self.peak > self.meter["tau"]}

@@ -325,3 +325,28 @@ def probe_direction(table: ProbeTable, label: str, group: str, layers=None, posi
     return Direction(vectors, {}, "resid_pre", "probe", f"probe:{label}={positive}", (positive, "rest"),
                      "all" if group == "pooled" else group, {"n": len(y), "source": "probe table"},
                      {"rollouts": int(table.labels["rollout_id"].nunique()), "constant_layers": flat})
+
+
+def probe_figure(results, label: str):
+    """Plotly: one label's probe score per layer, a line per position group, its control task dashed and the
+    selectivity (score − control) shaded between them."""
+    import plotly.graph_objects as go
+
+    rows = results[results["label"] == label]
+    if rows.empty:
+        raise ValueError(f"label {label!r}: the results hold {', '.join(sorted(set(results['label'])))}")
+    colours = {"text": "#1f77b4", "image": "#ff7f0e", "state": "#2ca02c", "pooled": "#7f7f7f"}
+    fig = go.Figure()
+    for group, g in rows.groupby("group", sort=False):
+        g = g.sort_values("layer")
+        c = colours.get(group, "#333")
+        fig.add_scatter(x=g["layer"], y=g["control"], mode="lines", line=dict(color=c, dash="dash", width=1),
+                        name=f"{group} control", legendgroup=group, showlegend=False)
+        fig.add_scatter(x=g["layer"], y=g["score"], mode="lines+markers", line=dict(color=c, width=2),
+                        fill="tonexty", name=group, legendgroup=group,
+                        error_y=dict(type="data", symmetric=False, array=g["ci_high"] - g["score"],
+                                     arrayminus=g["score"] - g["ci_low"], thickness=1))
+    metric = rows["metric"].iloc[0]
+    fig.update_layout(height=280, margin=dict(t=30, b=30, l=40, r=10), template="plotly_white", xaxis_title="layer",
+                      yaxis_title=metric, title=f"{label}: probe (solid) vs control task (dashed); shaded = selectivity")
+    return fig

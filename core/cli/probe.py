@@ -38,6 +38,9 @@ def register(sub) -> None:
     m.add_argument("--eps", type=float, default=0.1, help="the false-alarm rate the threshold is calibrated for")
     m.add_argument("--folds", type=int, default=5, help="folds over init states")
     m.add_argument("--json", action="store_true")
+    m.add_argument("--save", default=None, metavar="PATH",
+                   help="also fit the meter on every rollout and save it (PATH.safetensors + PATH.json) for the "
+                        "dashboard's live failure-risk line")
     m.set_defaults(func=cmd_failure)
 
     d = ps.add_parser("direction", help="save a binary probe's axis as a direction (steer it with dir:)")
@@ -99,8 +102,16 @@ def cmd_failure(args) -> int:
         raise ValueError(f"--eps {args.eps} is invalid: expected a rate in (0, 1)")
     if args.folds < 2:
         raise ValueError(f"--folds {args.folds} is invalid: expected 2 or more")
-    res = fit_failure(probe_table(args.dir), args.layers, args.group, eps=args.eps, folds=args.folds)
+    table = probe_table(args.dir)
+    res = fit_failure(table, args.layers, args.group, eps=args.eps, folds=args.folds)
     out = {k: res[k] for k in ("features", "progress", "layers", "group")}
+    if args.save:
+        from core.analysis.failure import fit_meter, save_meter
+
+        meter = fit_meter(table, args.layers, args.group, eps=args.eps, folds=args.folds)
+        save_meter(meter, args.save)
+        out["saved"] = {"path": args.save, "tau": meter["tau"]}
+        print(f"saved the meter (tau {meter['tau']:.3f}) to {args.save}.safetensors/.json", file=sys.stderr)
     if args.json:
         print(json.dumps(out, indent=1))
         return 0

@@ -192,3 +192,46 @@ def test_an_async_run_says_its_execution_and_rate(app):
     assert "steps/s, async" in app.controls.status.content, app.controls.status.content
     _finish(app, app.run)
     assert "steps/s, sync)" in app.controls.status.content and app.last[0].metrics["execution"] == "sync"
+
+
+def test_a_failure_meter_draws_its_risk_line(app, tmp_path):
+    """Knows → failure meter: the next rollout scores every chunk start with the saved meter (a meter file of
+    the format `vlalens probe failure --save` writes) and the metrics chart gains its risk and threshold."""
+    import numpy as np
+
+    from core.analysis.failure import save_meter
+
+    d = app.model.info.d_model
+    rng = np.random.default_rng(0)
+    save_meter({"mean": np.zeros(d), "scale": np.ones(d), "coef": rng.normal(size=d), "intercept": 0.0, "tau": 0.5,
+                "eps": 0.1, "layers": [0], "group": "pooled", "report": {}}, tmp_path / "meter")
+    app.knows.meter_path.value = str(tmp_path / "meter")
+    try:
+        _finish(app, app.run)
+        assert len(app.metrics.plot.data) == 6 and len(app.metrics.risk) == STEPS
+        assert 0 < app.metrics.risk[-1] < 1 and "failure risk" in app.metrics.summary.content
+        app.knows.meter_path.value = str(tmp_path / "missing")
+        app.run()
+        assert "failure meter" in app.controls.status.content and "missing" in app.controls.status.content
+    finally:
+        app.knows.meter_path.value = ""
+    _finish(app, app.run)
+    assert len(app.metrics.plot.data) == 4  # no meter: the chart as before
+
+
+def test_the_knows_tab_shows_probes_beside_their_controls(app, tmp_path):
+    import numpy as np
+    import pandas as pd
+
+    from core.analysis.probes import ProbeTable, fit_probes
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(120, 8)).astype(np.float32)
+    labels = pd.DataFrame({"rollout_id": np.repeat([f"r{i}" for i in range(12)], 10), "step": 0, "grasped": X[:, 0] > 0})
+    table = ProbeTable(labels, {"L2.text": X, "L5.text": rng.normal(size=X.shape).astype(np.float32)})
+    fit_probes(table, ["grasped"], groups=("text",), folds=3).to_csv(tmp_path / "probes.csv", index=False)
+    app.knows.load_results(str(tmp_path))
+    assert app.knows.label.value == "grasped" and app.knows.plot is not None
+    assert "best selectivity: L2 text" in app.knows.note.content and "1 of 2 probes are no better" in app.knows.note.content
+    app.knows.load_results(str(tmp_path / "nothing"))
+    assert "does not exist" in app.knows.note.content
