@@ -29,6 +29,8 @@ def register(sub) -> None:
     f.add_argument("--folds", type=int, default=5, help="outer folds, split by rollout")
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--out", default=None, help="write the table as CSV here (default: DIR/probes.csv)")
+    f.add_argument("--plot", default=None, metavar="HTML",
+                   help="also write the per-layer figure of each label (probe vs control) to this .html file")
     f.set_defaults(func=cmd_fit)
 
     m = ps.add_parser("failure", help="a failure meter from the features, on unseen init states, beside a progress baseline")
@@ -75,6 +77,12 @@ def cmd_fit(args) -> int:
                      log=lambda m: print(m, file=sys.stderr))
     out = Path(args.out or Path(args.dir) / "probes.csv")
     res.to_csv(out, index=False)
+    if args.plot:
+        from core.analysis.probes import probe_figure
+
+        html = "".join(probe_figure(res, label).to_html(full_html=False, include_plotlyjs="cdn" if i == 0 else False)
+                       for i, label in enumerate(dict.fromkeys(res["label"])))
+        Path(args.plot).write_text(f"<html><body>{html}</body></html>")
     cols = ["label", "layer", "group", "score", "ci_low", "ci_high", "control", "selectivity", "majority"]
     print(res[cols].to_string(index=False, float_format=lambda x: f"{x:.3f}"))
     print(f"{len(res)} probes, {table.labels['rollout_id'].nunique()} rollouts, {len(table.labels)} chunks -> {out}",
