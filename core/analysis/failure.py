@@ -206,7 +206,7 @@ def meter_score(meter: dict, row: dict) -> float:
     """The failure probability of one chunk start from a FeatureRecorder row ("L{l}.{group}" tensors)."""
     x = np.concatenate([np.asarray(row[f"L{l}.{meter['group']}"], dtype=np.float64) for l in meter["layers"]])
     z = float(((x - meter["mean"]) / meter["scale"]) @ meter["coef"] + meter["intercept"])
-    return 1 / (1 + math.exp(-z))
+    return 0.5 * (1 + math.tanh(z / 2))  # the logistic, without exp's overflow
 
 
 class LiveMeter:
