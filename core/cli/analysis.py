@@ -26,7 +26,10 @@ def register(sub) -> None:
     p.set_defaults(func=vocab)
 
     p = sub.add_parser("neurons", help="neurons whose top tokens match a concept's keywords")
-    p.add_argument("--concept", required=True, help="a key of assets/keywords.yaml, e.g. fast")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--concept", help="a key of assets/keywords.yaml, e.g. fast")
+    what.add_argument("--words", nargs="+", metavar="WORD",
+                      help="a keyword set of your own instead, e.g. --words milk dairy (an object's name)")
     p.add_argument("--layers", default=None, help="inclusive layer range A-B (default: all)")
     p.add_argument("--top", type=int, default=10)
     _model_args(p)
@@ -114,13 +117,19 @@ def neurons(args) -> int:
     from core.analysis.concepts import concept_words, search
     from core.analysis.vocab import project_all
 
-    concept_words(args.concept)  # unknown concept: fail before loading anything
+    from core.analysis.concepts import normalize
+
+    if args.words:  # one concept of the user's own words, spelt as the keyword file spells them
+        concept, keywords = "words", {"words": [normalize(w) for w in args.words]}
+    else:
+        concept, keywords = args.concept, None
+    concept_words(concept, keywords)  # unknown concept: fail before loading anything
     proj = project_all(language_weights(args), final_norm=args.final_norm)
-    hits = search(proj, args.concept, layers=args.layers, top=args.top)
+    hits = search(proj, concept, layers=args.layers, top=args.top, keywords=keywords)
     if args.json:
         print(json.dumps([h.to_json() for h in hits]))
         return 0
-    print(f"concept {args.concept!r}: score = sum over distinct keyword words in the top-30 of 1/(1+rank/10)")
+    print(f"concept {args.concept or ' '.join(args.words)!r}: score = sum over distinct keyword words in the top-30 of 1/(1+rank/10)")
     for h in hits:
         print(f"{str(h.neuron):<14} {h.score:6.3f}  [{', '.join(h.words)}]  {' '.join(repr(t) for t in h.tokens[:10])}")
     return 0

@@ -55,6 +55,17 @@ def test_neurons_json(capsys, real_proj):
     assert code == 0 and all(line.split()[0].startswith("L") for line in out.splitlines()[1:])  # L25:1187- spelling
 
 
+def test_neurons_of_your_own_words(capsys, real_proj):
+    """--words: an object's name as the concept (seed B's search for 'milk'), every hit's tokens hold it."""
+    code, out, _ = run(capsys, "neurons", "--words", "Milk", "dairy", "--top", "3", "--json", "--model", "smollm2")
+    rows = json.loads(out)
+    assert code == 0 and len(rows) == 3
+    assert all({"milk", "dairy"} & {t.strip().lower() for t in r["tokens"]} for r in rows)
+    with pytest.raises(SystemExit):  # argparse's own refusal of both
+        run(capsys, "neurons", "--words", "milk", "--concept", "fast", "--model", "smollm2")
+    assert "not allowed with argument" in capsys.readouterr().err
+
+
 def test_neurons_errors(capsys, real_proj):
     code, _, err = run(capsys, "neurons", "--concept", "zoom", "--model", "smollm2")
     assert code == 2 and "unknown concept 'zoom'" in err and "fast" in err and "risk" in err
