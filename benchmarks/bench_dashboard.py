@@ -2,8 +2,9 @@
 against the headless runner (`run_rollout`): same model, task, seed and steps, all in one run, so the
 ratios hold on a loaded box even when the absolute numbers do not.
 
-Conditions (each `--rounds` times, interleaved): headless runner | dashboard, no browser | dashboard +
-Chromium | dashboard + Chromium with every step pushed to the scene (no throttle, the old behaviour).
+Conditions (each `--rounds` times, interleaved): headless runner, sync and async | dashboard, no browser |
+dashboard + Chromium, sync and async | dashboard + Chromium with every step pushed to the scene (no throttle,
+the old behaviour).
 Then the what-if preview: an α change reaching the server -> both paths queued to the browser, next to
 one bare chunk at the same observation (the preview's floor: it reuses the unsteered chunk).
 
@@ -31,13 +32,14 @@ torch.set_num_threads(1)  # a 2-thread chunk is 8-20x slower on a shared 2-core 
 SPEC = "clamp:L25:1187-@5"
 
 
-def headless(model, steps: int) -> float:
+def headless(model, steps: int, execution: str = "sync") -> float:
     from core.experiments.rollout import run_rollout
 
     out = {}
 
     def job():  # its own thread, like the dashboard's worker (GL context affinity)
-        ro = run_rollout(model, {"suite": "libero_object", "task": 0, "init": 0}, SPEC, steps=steps, seed=0)
+        ro = run_rollout(model, {"suite": "libero_object", "task": 0, "init": 0}, SPEC, steps=steps, seed=0,
+                         execution=execution)
         out["rate"] = ro.timing["steps"] / ro.timing["total_s"]
 
     t = threading.Thread(target=job)
@@ -54,8 +56,9 @@ def settle(app) -> None:
     assert done.wait(300)
 
 
-def dashboard_rate(app, period: float) -> float:
+def dashboard_rate(app, period: float, execution: str = "sync") -> float:
     app.scene_period_s = period
+    app.controls.execution.value = execution
     app.run()
     assert app.done_event.wait(900), "rollout did not finish"
     ro = app.last[0]
@@ -105,17 +108,20 @@ def main() -> int:
         time.sleep(0.5)
     app.controls.load_spec(SPEC)
     settle(app)
-    rates: dict[str, list[float]] = {k: [] for k in ("headless", "dash", "dash+browser", "dash+browser unthrottled")}
+    rates: dict[str, list[float]] = {k: [] for k in ("headless", "headless async", "dash", "dash+browser",
+                                                     "dash+browser async", "dash+browser unthrottled")}
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(args.rounds):
             rates["headless"].append(headless(model, args.steps))
+            rates["headless async"].append(headless(model, args.steps, "async"))
             rates["dash"].append(dashboard_rate(app, SCENE_PERIOD_S))
             page = b.new_page(viewport={"width": 1400, "height": 900})
             page.goto(f"http://127.0.0.1:{port}")
             page.locator("canvas").first.wait_for(timeout=120_000)
             time.sleep(5)  # the first SwiftShader frames
             rates["dash+browser"].append(dashboard_rate(app, SCENE_PERIOD_S))
+            rates["dash+browser async"].append(dashboard_rate(app, SCENE_PERIOD_S, "async"))
             rates["dash+browser unthrottled"].append(dashboard_rate(app, 0.0))
             if _ == args.rounds - 1:
                 lat, chunk = whatif_latency(app)
@@ -129,7 +135,9 @@ def main() -> int:
         print(f"  {k:26s} {med[k]:6.2f} steps/s  ({', '.join(f'{x:.2f}' for x in v)})")
     print(f"  ratio dash+browser / headless {med['dash+browser'] / med['headless']:.3f}; "
           f"dash+browser / dash {med['dash+browser'] / med['dash']:.3f}; "
-          f"throttled / unthrottled {med['dash+browser'] / med['dash+browser unthrottled']:.3f}")
+          f"throttled / unthrottled {med['dash+browser'] / med['dash+browser unthrottled']:.3f}; "
+          f"async / sync: headless {med['headless async'] / med['headless']:.3f}, "
+          f"dash+browser {med['dash+browser async'] / med['dash+browser']:.3f}")
     print(f"  what-if latency (α change -> paths sent) median {statistics.median(lat):.3f} s "
           f"({', '.join(f'{x:.2f}' for x in lat)}); bare chunk median {statistics.median(chunk):.3f} s; "
           f"ratio {statistics.median(lat) / statistics.median(chunk):.2f}")
