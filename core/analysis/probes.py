@@ -125,8 +125,9 @@ class ProbeTable:
         return sorted({int(k.split(".")[0][1:]) for k in self.features})
 
 
-def probe_table(store_root) -> ProbeTable:
-    """The probe dataset of a sweep run with `features:` (core.experiments.store layout)."""
+def probe_table(store_root, conditions=None) -> ProbeTable:
+    """The probe dataset of a sweep run with `features:` (core.experiments.store layout); `conditions`: only
+    the rollouts of these sweep conditions (default: all)."""
     import pandas as pd
     from safetensors.torch import load_file
 
@@ -137,6 +138,11 @@ def probe_table(store_root) -> ProbeTable:
     files = sorted((store.root / "features").glob("*.safetensors"))
     if rollouts is None or not files:
         raise ValueError(f"{store_root}: no rollouts with features (run a sweep whose file has features: {{layers: [...]}})")
+    if conditions:
+        unknown = set(conditions) - set(rollouts["condition"])
+        if unknown:
+            raise ValueError(f"conditions {sorted(unknown)}: the store holds {', '.join(sorted(set(rollouts['condition'])))}")
+        rollouts = rollouts[rollouts["condition"].isin(conditions)]
     rows, feats = [], {}
     by_id = rollouts.set_index("rollout_id")
     for f in files:

@@ -27,6 +27,7 @@ def register(sub) -> None:
     f.add_argument("--layers", type=int, nargs="+", default=None, help="default: every recorded layer")
     f.add_argument("--groups", nargs="+", default=None, choices=["text", "image", "state", "pooled"])
     f.add_argument("--folds", type=int, default=5, help="outer folds, split by rollout")
+    f.add_argument("--conditions", nargs="+", default=None, help="only these sweep conditions' rollouts (default: all)")
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--out", default=None, help="write the table as CSV here (default: DIR/probes.csv)")
     f.add_argument("--plot", default=None, metavar="HTML",
@@ -39,6 +40,8 @@ def register(sub) -> None:
     m.add_argument("--group", default="pooled", choices=["text", "image", "state", "pooled"])
     m.add_argument("--eps", type=float, default=0.1, help="the false-alarm rate the threshold is calibrated for")
     m.add_argument("--folds", type=int, default=5, help="folds over init states")
+    m.add_argument("--conditions", nargs="+", default=None,
+                   help="only these sweep conditions' rollouts (e.g. leave out a blanked camera, which any meter sees)")
     m.add_argument("--json", action="store_true")
     m.add_argument("--save", default=None, metavar="PATH",
                    help="also fit the meter on every rollout and save it (PATH.safetensors + PATH.json) for the "
@@ -72,7 +75,7 @@ def cmd_fit(args) -> int:
 
     if args.folds < 2:
         raise ValueError(f"--folds {args.folds} is invalid: expected 2 or more")
-    table = probe_table(args.dir)
+    table = probe_table(args.dir, args.conditions)
     res = fit_probes(table, args.labels, args.layers, tuple(args.groups or GROUPS), folds=args.folds, seed=args.seed,
                      log=lambda m: print(m, file=sys.stderr))
     out = Path(args.out or Path(args.dir) / "probes.csv")
@@ -110,7 +113,7 @@ def cmd_failure(args) -> int:
         raise ValueError(f"--eps {args.eps} is invalid: expected a rate in (0, 1)")
     if args.folds < 2:
         raise ValueError(f"--folds {args.folds} is invalid: expected 2 or more")
-    table = probe_table(args.dir)
+    table = probe_table(args.dir, args.conditions)
     res = fit_failure(table, args.layers, args.group, eps=args.eps, folds=args.folds)
     out = {k: res[k] for k in ("features", "progress", "layers", "group")}
     if args.save:
