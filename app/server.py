@@ -351,14 +351,11 @@ class Dashboard(Experiments):
     def _scan(self, direction: str | None, metric: str, done) -> None:
         def analyse(obs, seed):
             from core.analysis.direction_scan import scan
-            from core.analysis.directions import build_direction, cached_direction, save_direction
+            from core.analysis.directions import cached_direction, object_direction
 
             if direction is None:  # an object's direction, built at this frame (the Effect tab's toward: metric)
                 steerable = [l for l in self.model.info.steerable_vlm_layers if l <= SCAN_LAYERS]
-                d = build_direction(self.model, [obs], metric=metric, layers=steerable, positions="text",
-                                    noise_seed=seed, frames_info=dict(source="dashboard frame"))
-                d.name = metric.replace(":", "_")
-                save_direction(d, d.name)
+                d = object_direction(self.model, [obs], metric.split(":", 1)[1], steerable, seed, "dashboard frame")
             else:
                 d = cached_direction(direction)
             layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)

@@ -331,6 +331,18 @@ def build_direction(model, frames, metric: str = "speed", method: str = "caa", c
                      positions, info, meta)
 
 
+def object_direction(model, frames, obj: str, layers=None, noise_seed: int = 0, source: str = "") -> Direction:
+    """The `toward:OBJ` direction: CAA at the instruction's tokens between the instruction naming OBJ and the
+    task's own (the contrast table's row for toward:), saved in the user dir as `toward_OBJ` (spaces as
+    underscores) so `dir:L{l}:v=toward_OBJ` steers along it. What the dashboard's "steer towards" builds."""
+    metric = f"toward:{obj}"
+    d = build_direction(model, frames, metric=metric, layers=layers, positions="text", noise_seed=noise_seed,
+                        frames_info=dict(source=source or "frames"))
+    d.name = metric.replace(":", "_").replace(" ", "_")
+    save_direction(d, d.name)
+    return d
+
+
 # ----- random directions of the same norm ------------------------------------------------------
 
 def random_direction(d: Direction, layer: int, draw: int, cov: str = "iso") -> torch.Tensor:
