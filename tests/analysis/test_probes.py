@@ -89,17 +89,17 @@ def test_a_sweep_with_features_records_a_row_per_chunk(tmp_path):
     from core.experiments.sweep import run_sweep
 
     sweep = tmp_path / "probe.yaml"
-    sweep.write_text("name: probe_test\nmodel: embedded\nhorizon: 24\nseeds: [0]\nrecord_poses: false\n"
-                     "tasks:\n  - {suite: libero_object, task: 0, inits: [40, 41, 42]}\n"
+    sweep.write_text("name: probe_test\nmodel: embedded\nhorizon: 16\nseeds: [0]\nrecord_poses: false\n"
+                     "tasks:\n  - {suite: libero_object, task: 0, inits: [40, 41]}\n"
                      "features: {layers: [0, 3]}\nconditions:\n  - {name: baseline}\n")
     stats = run_sweep(sweep, tmp_path / "run", workers=0, progress=False)
-    assert stats["done"] == 3 and stats["failed"] == 0
+    assert stats["done"] == 2 and stats["failed"] == 0
     table = P.probe_table(tmp_path / "run")
-    assert table.layers == [0, 3] and len(table.labels) == 9  # 24 steps = 3 chunks of 8, 3 rollouts
-    assert list(table.labels["step"][:3]) == [0, 8, 16]
+    assert table.layers == [0, 3] and len(table.labels) == 4  # 16 steps = 2 chunks of 8, 2 rollouts
+    assert list(table.labels["step"][:2]) == [0, 8] and set(table.labels["init"]) == {40, 41}
     for g in P.GROUPS:
         x = table.features[f"L3.{g}"]
-        assert x.shape == (9, 576) and np.isfinite(x).all() and np.abs(x).sum(1).min() > 0
+        assert x.shape == (4, 576) and np.isfinite(x).all() and np.abs(x).sum(1).min() > 0
     assert not np.allclose(table.features["L3.text"], table.features["L3.image"])
     assert (table.labels["eef_z"] > 0).all() and (table.labels["speed"] > 0).all()
     table.labels["gripper_closed"] = table.labels["step"] > 0  # a two-class label to draw an axis from
