@@ -1,6 +1,7 @@
-# The objects sweep's quick half (embedded_objects_quick.yaml: init states 40-44, every graspable of task 0's
-# scene named, plain and blind) with the residuals of eight VLM layers recorded at every chunk start, for
-# `vlalens probe fit|failure`. Its rollouts have the objects sweep's ids: `vlalens report` reads the same dir.
+# The baseline cells of the objects sweep's quick half (embedded_objects_quick.yaml: init states 40-44, every
+# graspable of task 0's scene named; 30 rollouts) with the residuals of eight VLM layers recorded at every chunk
+# start, for `vlalens probe fit|failure`. No blanked camera: its failures any meter would see. Its rollouts have
+# the objects sweep's ids: `vlalens report` reads the same dir (named x placed).
 # Run: vlalens probe collect assets/sweeps/probes_quick.yaml --out runs/probes --workers 2
 name: probes_quick
 model: embedded
@@ -13,4 +14,3 @@ record_poses: false
 features: {layers: [0, 4, 8, 12, 16, 20, 24, 28]}
 conditions:
   - {name: baseline}
-  - {name: blind, spec: "blank:image"}
