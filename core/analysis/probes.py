@@ -3,8 +3,8 @@
 A sweep with `features: {layers: [...]}` records, at every chunk start of every rollout, the mean residual
 (`vlm.L{l}.resid_pre`, the point directions steer) over each position group (text / image / state tokens,
 and all of them pooled), beside where the gripper, the named object and the receptacle are at that moment
-(evaluation only: labels, never policy inputs). `probe_table` joins that with the
-rollout's own step table into one row per chunk with its labels:
+(evaluation only: labels, never policy inputs). core.experiments.features.probe_table joins that with
+the rollout's own step table into one row per chunk with its labels (`chunk_labels`):
 
     gripper_closed  the last gripper command closes (LIBERO: >= 0)
     grasped         the named object is lifted > 3 cm above where it started, with the gripper closed
@@ -123,45 +123,6 @@ class ProbeTable:
     @property
     def layers(self) -> list[int]:
         return sorted({int(k.split(".")[0][1:]) for k in self.features})
-
-
-def probe_table(store_root, conditions=None) -> ProbeTable:
-    """The probe dataset of a sweep run with `features:` (core.experiments.store layout); `conditions`: only
-    the rollouts of these sweep conditions (default: all)."""
-    import pandas as pd
-    from safetensors.torch import load_file
-
-    from core.experiments.store import ResultStore
-
-    store = ResultStore(store_root)
-    rollouts, steps = store.rollouts(), store.steps()
-    files = sorted((store.root / "features").glob("*.safetensors"))
-    if rollouts is None or not files:
-        raise ValueError(f"{store_root}: no rollouts with features (run a sweep whose file has features: {{layers: [...]}})")
-    if conditions:
-        unknown = set(conditions) - set(rollouts["condition"])
-        if unknown:
-            raise ValueError(f"conditions {sorted(unknown)}: the store holds {', '.join(sorted(set(rollouts['condition'])))}")
-        rollouts = rollouts[rollouts["condition"].isin(conditions)]
-    rows, feats = [], {}
-    by_id = rollouts.set_index("rollout_id")
-    for f in files:
-        rid = f.stem
-        if rid not in by_id.index or pd.notna(by_id.at[rid, "error"]):  # a failed rollout: no labels
-            continue
-        t = load_file(str(f))
-        r = by_id.loc[rid]
-        lab = chunk_labels(steps[steps["rollout_id"] == rid].sort_values("step"), t["step"].numpy().clip(0),
-                           t["object_pos"][:, 2].numpy(), bool(r["success"]), str(r["named"]))
-        lab["eef_z"] = t["eef_pos"][:, 2].numpy()  # at the chunk start itself (the step table's is after a step)
-        n = len(t["step"])
-        where = {f"{k}_{c}": t[k][:, i].numpy() for k in ("eef_pos", "object_pos", "goal_pos") for i, c in enumerate("xyz")}
-        rows.append(pd.DataFrame({"rollout_id": rid, "init": int(r["init"]), "condition": r["condition"],
-                                  "spec": r["spec"], "steps": int(r["steps"]), "step": t["step"].numpy(), **lab, **where}))
-        for k, v in t.items():
-            if k.startswith("L"):
-                feats.setdefault(k, []).append(v.float().numpy()[:n])
-    return ProbeTable(pd.concat(rows, ignore_index=True), {k: np.concatenate(v) for k, v in feats.items()})
 
 
 def control_labels(y: np.ndarray, groups: np.ndarray, seed: int = 0) -> np.ndarray:

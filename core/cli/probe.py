@@ -71,7 +71,8 @@ def cmd_collect(args) -> int:
 def cmd_fit(args) -> int:
     from pathlib import Path
 
-    from core.analysis.probes import GROUPS, fit_probes, probe_table
+    from core.analysis.probes import GROUPS, fit_probes
+    from core.experiments.features import probe_table
 
     if args.folds < 2:
         raise ValueError(f"--folds {args.folds} is invalid: expected 2 or more")
@@ -95,7 +96,8 @@ def cmd_fit(args) -> int:
 
 def cmd_direction(args) -> int:
     from core.analysis.directions import save_direction
-    from core.analysis.probes import LABELS, probe_direction, probe_table
+    from core.analysis.probes import LABELS, probe_direction
+    from core.experiments.features import probe_table
 
     if args.label not in LABELS:
         raise ValueError(f"--label {args.label!r}: expected one of {', '.join(LABELS)}")
@@ -107,7 +109,7 @@ def cmd_direction(args) -> int:
 
 def cmd_failure(args) -> int:
     from core.analysis.failure import fit_failure
-    from core.analysis.probes import probe_table
+    from core.experiments.features import probe_table
 
     if not 0 < args.eps < 1:
         raise ValueError(f"--eps {args.eps} is invalid: expected a rate in (0, 1)")

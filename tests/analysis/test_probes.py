@@ -94,7 +94,9 @@ def test_a_sweep_with_features_records_a_row_per_chunk(tmp_path):
                      "features: {layers: [0, 3]}\nconditions:\n  - {name: baseline}\n")
     stats = run_sweep(sweep, tmp_path / "run", workers=0, progress=False)
     assert stats["done"] == 2 and stats["failed"] == 0
-    table = P.probe_table(tmp_path / "run")
+    from core.experiments.features import probe_table
+
+    table = probe_table(tmp_path / "run")
     assert table.layers == [0, 3] and len(table.labels) == 4  # 16 steps = 2 chunks of 8, 2 rollouts
     assert list(table.labels["step"][:2]) == [0, 8] and set(table.labels["init"]) == {40, 41}
     for g in P.GROUPS:
