@@ -10,6 +10,8 @@ The running maximum of a rollout's scores is its meter; it alarms once it crosse
 meter maximum among the n *successful* rollouts of the other folds (scored out of fold too). A successful
 rollout that alarms is a false alarm; for exchangeable rollouts the false-alarm rate is then ≤ ε.
 Lead time: steps from a failing rollout's first alarm to its end (the horizon, where the failure is final).
+All of it is read up to the step where the shortest successful rollout ends, while every rollout still runs:
+past it a failed rollout is only longer, and its length alone would separate it.
 
 Baseline that needs no failures to train on (`progress`): how far the rollout lags a steady schedule — the
 fraction of the horizon gone minus the task's progress (gripper to the named object, then the object to
@@ -86,14 +88,22 @@ def out_of_fold_scores(X, failed, rid, init, folds: int = 5, seed: int = 0) -> n
     return score
 
 
-def evaluate_meter(score, labels, eps: float, folds: int = 5) -> dict:
+def evaluate_meter(score, labels, eps: float, folds: int = 5, at_step: int | None = None) -> dict:
     """ROC-AUC of the rollouts' meter maxima (failed vs not) with a rollout-bootstrap CI, and with the
-    conformal τ per init fold: the realised false-alarm rate, the detection rate and the median lead time."""
+    conformal τ per init fold: the realised false-alarm rate, the detection rate and the median lead time.
+    Everything is read up to step `at_step` (default: the shortest successful rollout's last chunk start), when
+    every rollout still runs: later, a failed rollout is simply longer, and its length alone would tell."""
     from sklearn.metrics import roc_auc_score
     from sklearn.model_selection import GroupKFold
 
+    labels = labels.reset_index(drop=True)
+    if at_step is None:
+        ok = labels[labels["success"].astype(bool)]
+        at_step = int(ok.groupby("rollout_id")["step"].max().min()) if len(ok) else int(labels["step"].max())
+    keep = (labels["step"] <= at_step).to_numpy()
+    labels, score = labels[keep].reset_index(drop=True), np.asarray(score, dtype=float)[keep]
     rid, init = labels["rollout_id"].to_numpy(), labels["init"].to_numpy()
-    meter = running_max(np.asarray(score, dtype=float), rid)
+    meter = running_max(score, rid)
     ends = labels.assign(meter=meter).groupby("rollout_id", sort=False).agg(
         meter=("meter", "last"), failed=("success", lambda s: not bool(s.iloc[0])), init=("init", "first"),
         steps=("steps", "first"))
@@ -122,7 +132,7 @@ def evaluate_meter(score, labels, eps: float, folds: int = 5) -> dict:
                 if len(crossed):
                     lead.append(int(ends["steps"].iloc[j]) - int(g["step"].iloc[crossed[0]]))
     lo, hi = np.percentile(reps, [2.5, 97.5]) if reps else (math.nan, math.nan)
-    return dict(roc_auc=auc, roc_auc_ci=(float(lo), float(hi)), eps=eps,
+    return dict(roc_auc=auc, roc_auc_ci=(float(lo), float(hi)), eps=eps, at_step=at_step,
                 false_alarm_rate=float(np.mean(false_alarms)) if false_alarms else math.nan,
                 n_successes=int((~y).sum()), detection_rate=float(np.mean(detected)) if detected else math.nan,
                 n_failures=int(y.sum()), median_lead_steps=float(np.median(lead)) if lead else math.nan,

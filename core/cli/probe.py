@@ -132,5 +132,6 @@ def cmd_failure(args) -> int:
         r = res[name]
         print(f"{name:9s} ROC-AUC {r['roc_auc']:.3f} [{r['roc_auc_ci'][0]:.3f}, {r['roc_auc_ci'][1]:.3f}]  "
               f"false alarms {r['false_alarm_rate']:.3f} (eps {r['eps']:g}, {r['n_successes']} successes)  "
-              f"detected {r['detection_rate']:.3f} of {r['n_failures']} failures, median lead {r['median_lead_steps']:.0f} steps")
+              f"detected {r['detection_rate']:.3f} of {r['n_failures']} failures, median lead {r['median_lead_steps']:.0f} steps "
+              f"(read up to step {r['at_step']})")
     return 0
