@@ -156,10 +156,11 @@ def fit_failure(table, layers=None, group: str = "pooled", eps: float = 0.1, fol
 
 # ----- a saved meter, read live ----------------------------------------------------------------
 
-def fit_meter(table, layers=None, group: str = "pooled", eps: float = 0.1, folds: int = 5, C: float = 1e-2) -> dict:
+def fit_meter(table, layers=None, group: str = "pooled", eps: float = 0.1, folds: int = 5, C: float = 1e-2,
+              scores=None) -> dict:
     """The meter to run live: a logistic regression on every rollout of the table, and τ the conformal
     threshold over the successful rollouts' out-of-fold meter maxima (what `evaluate_meter` calibrates on).
-    Returns {"mean", "scale", "coef": arrays, "intercept", "tau", "eps", "layers", "group", "report"}."""
+    `scores`: those out-of-fold per-chunk scores when fit_failure already computed them. Returns {"mean", "scale", "coef": arrays, "intercept", "tau", "eps", "layers", "group", "report"}."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.preprocessing import StandardScaler
 
@@ -168,7 +169,9 @@ def fit_meter(table, layers=None, group: str = "pooled", eps: float = 0.1, folds
     layers = table.layers if layers is None else list(layers)
     X = failure_features(table, layers, group)
     rid = labels["rollout_id"].to_numpy()
-    oof = running_max(out_of_fold_scores(X, failed, rid, labels["init"].to_numpy(), folds), rid)
+    if scores is None:
+        scores = out_of_fold_scores(X, failed, rid, labels["init"].to_numpy(), folds)
+    oof = running_max(np.asarray(scores, dtype=float), rid)
     last = labels.assign(m=oof, failed=failed).groupby("rollout_id", sort=False).agg(m=("m", "last"), failed=("failed", "first"))
     tau = conformal_threshold(last.loc[~last["failed"], "m"], eps)
     scaler = StandardScaler().fit(X)

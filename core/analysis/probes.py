@@ -88,15 +88,14 @@ class FeatureRecorder:
         return out
 
 
-def chunk_labels(steps, start_steps, object_z, success: bool, named: str) -> dict[str, np.ndarray]:
+def chunk_labels(steps, start_steps, object_z, eef_z, success: bool, named: str) -> dict[str, np.ndarray]:
     """The labels (module doc) of the chunks that start at `start_steps` of one rollout whose step table is
-    `steps` (core.experiments.rollout: the state after each step); `object_z`: the named object's height at
-    each chunk start (the first: before any action)."""
+    `steps` (core.experiments.rollout: the state after each step); `object_z`, `eef_z`: the named object's
+    and the gripper's height at each chunk start (the first: before any action)."""
     cmd = steps["gripper_cmd"].to_numpy()
     eef = steps[["eef_x", "eef_y", "eef_z"]].to_numpy()
     start_steps = np.asarray(start_steps)
     closed = np.array([cmd[k - 1] >= 0 if k > 0 else False for k in start_steps])
-    eef_at = np.array([eef[k - 1] if k > 0 else eef[0] for k in start_steps])
     speed = []
     for k in start_steps:
         seg = eef[max(k - 1, 0): k + 8]
@@ -108,7 +107,7 @@ def chunk_labels(steps, start_steps, object_z, success: bool, named: str) -> dic
         carried = carried or g
         phase.append("carry" if g else "release" if carried else "grasp" if c else "approach")
     n = len(start_steps)
-    return {"gripper_closed": closed, "grasped": grasped, "phase": np.array(phase), "eef_z": eef_at[:, 2],
+    return {"gripper_closed": closed, "grasped": grasped, "phase": np.array(phase), "eef_z": np.asarray(eef_z, dtype=float),
             "speed": np.array(speed), "named": np.array([named] * n), "success": np.array([bool(success)] * n)}
 
 

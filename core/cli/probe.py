@@ -121,7 +121,7 @@ def cmd_failure(args) -> int:
     if args.save:
         from core.analysis.failure import fit_meter, save_meter
 
-        meter = fit_meter(table, args.layers, args.group, eps=args.eps, folds=args.folds)
+        meter = fit_meter(table, args.layers, args.group, eps=args.eps, folds=args.folds, scores=res["scores"])
         save_meter(meter, args.save)
         out["saved"] = {"path": args.save, "tau": meter["tau"]}
         print(f"saved the meter (tau {meter['tau']:.3f}) to {args.save}.safetensors/.json", file=sys.stderr)

@@ -35,8 +35,7 @@ def probe_table(store_root, conditions=None) -> ProbeTable:
         t = load_file(str(f))
         r = by_id.loc[rid]
         lab = chunk_labels(steps[steps["rollout_id"] == rid].sort_values("step"), t["step"].numpy().clip(0),
-                           t["object_pos"][:, 2].numpy(), bool(r["success"]), str(r["named"]))
-        lab["eef_z"] = t["eef_pos"][:, 2].numpy()  # at the chunk start itself (the step table's is after a step)
+                           t["object_pos"][:, 2].numpy(), t["eef_pos"][:, 2].numpy(), bool(r["success"]), str(r["named"]))
         n = len(t["step"])
         where = {f"{k}_{c}": t[k][:, i].numpy() for k in ("eef_pos", "object_pos", "goal_pos") for i, c in enumerate("xyz")}
         rows.append(pd.DataFrame({"rollout_id": rid, "init": int(r["init"]), "condition": r["condition"],

@@ -337,11 +337,13 @@ def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path,
 
 def init_stats(init: Path) -> dict:
     """The normalisation statistics checkpoint `init` was trained with (its meta.json), as tensors."""
+    from core.models.embedded.build import meta_stats
+
     meta_file = init / "meta.json"
-    stats = json.loads(meta_file.read_text()).get("stats") if meta_file.exists() else None
+    stats = meta_stats(json.loads(meta_file.read_text())) if meta_file.exists() else {}
     if not stats:
         raise ValueError(f"--init {init} has no normalisation stats in meta.json: expected a `vlalens train-embedded --out` dir")
-    return {k: {s: torch.tensor(v) for s, v in d.items()} for k, d in stats.items()}
+    return stats
 
 
 def warm_start(policy, init: Path, expect: dict) -> dict:

@@ -63,12 +63,12 @@ def test_chunk_labels_follow_the_grasp():
                           "eef_x": 0.0, "eef_y": 0.0, "eef_z": np.linspace(0.3, 0.1, 40)})
     starts = [0, 8, 16, 24, 32]
     object_z = [0.05, 0.05, 0.05, 0.12, 0.06]  # lifted at 24, put down by 32
-    lab = P.chunk_labels(steps, starts, object_z, success=True, named="milk_1")
+    lab = P.chunk_labels(steps, starts, object_z, [0.3, 0.26, 0.22, 0.18, 0.14], success=True, named="milk_1")
     assert list(lab["gripper_closed"]) == [False, False, True, True, False]
     assert list(lab["grasped"]) == [False, False, False, True, False]
     assert list(lab["phase"]) == ["approach", "approach", "grasp", "carry", "release"]
     assert lab["speed"][1] == pytest.approx(1000 * 0.2 / 39, rel=1e-6)
-    assert set(lab["named"]) == {"milk_1"} and lab["success"].all()
+    assert set(lab["named"]) == {"milk_1"} and lab["success"].all() and lab["eef_z"][1] == 0.26
 
 
 def test_bad_probe_input_is_one_clear_line():

@@ -201,7 +201,7 @@ def _assemble(out: Path, verbose: bool, asset_dir: Path) -> None:
         if missing:
             raise RuntimeError(f"{weights} lacks {sorted(missing)[:5]}…; rebuild it with `vlalens train-embedded`")
         policy.load_state_dict({k: v.float() for k, v in shipped.items()}, strict=False)
-        stats = {k: {s: torch.tensor(v) for s, v in d.items()} for k, d in meta.get("stats", {}).items()}
+        stats = meta_stats(meta)
     elif verbose:
         print("[vlalens] no trained expert in assets/embedded: the action expert is random", file=sys.stderr, flush=True)
     pre, post = make_pre_post_processors(policy.config, dataset_stats=stats)
@@ -215,3 +215,8 @@ def _assemble(out: Path, verbose: bool, asset_dir: Path) -> None:
                                                   "task": {k: meta[k] for k in ("suite", "task") if k in meta}}))
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
+
+
+def meta_stats(meta: dict) -> dict:
+    """The normalisation statistics a checkpoint's meta.json records ({} when none), as tensors."""
+    return {k: {s: torch.tensor(v) for s, v in d.items()} for k, d in meta.get("stats", {}).items()}
