@@ -9,7 +9,7 @@ from pathlib import Path
 
 class KnowsPanel:
     def __init__(self, gui):
-        self.gui, self.plot, self.results = gui, None, None
+        self.gui, self.results = gui, None
         self.source = gui.add_text("probe results", initial_value="", hint="a `vlalens probe collect` dir after `probe fit`")
         self.load = gui.add_button("load probes")
         self.label = gui.add_dropdown("label", options=("—",), initial_value="—")
@@ -17,6 +17,10 @@ class KnowsPanel:
         self.meter_path = gui.add_text("failure meter", initial_value="",
                                        hint="PATH of `vlalens probe failure DIR --save PATH`: the next rollout draws "
                                             "its failure risk and alarm in the metrics chart (empty: off)")
+        import plotly.graph_objects as go
+
+        # Made here, inside the tab: a plot added later would land in whatever container is current then.
+        self.plot = gui.add_plotly(go.Figure(), aspect=1.4, visible=False)
         self.load.on_click(lambda _: self.load_results(self.source.value))
         self.label.on_update(lambda _: self.show())
 
@@ -44,11 +48,8 @@ class KnowsPanel:
         self.note.content = (f"best selectivity: L{best['layer']} {best['group']} {best['score']:.2f} vs control "
                              f"{best['control']:.2f} ({int(best['n_rollouts'])} rollouts); {len(flat)} of {len(rows)} "
                              f"probes are no better than their control (intervals overlap)")
-        fig = probe_figure(self.results, self.label.value)
-        if self.plot is None:
-            self.plot = self.gui.add_plotly(fig, aspect=1.4, order=self.note.order + 0.01)
-        else:
-            self.plot.figure = fig
+        self.plot.figure = probe_figure(self.results, self.label.value)
+        self.plot.visible = True
 
     def meter(self) -> dict | None:
         """The saved meter named in the panel (None when empty); a bad path raises naming it."""

@@ -18,30 +18,22 @@ class MetricsPanel:
     def __init__(self, gui, period_s: float = 0.2, aspect: float = 2.2):
         self.period_s, self._last_send = period_s, 0.0
         self.summary = gui.add_html("<i>no rollout yet</i>")
-        # Never empty: viser 1.1's uPlot keeps the x range relative to the data's, and an empty x series
-        # (min inf, max -inf) turns that state into NaN for good — the chart then never draws.
-        self.gui, self.aspect, self.plot, self.meter = gui, aspect, None, False
-        self._make_plot()
-        self.delta = gui.add_html("")
-        self.reset()
-
-    def _make_plot(self) -> None:
-        """The chart with or without the failure-meter series (uPlot's series are fixed per chart)."""
+        # Both charts made here, in the panel's own container (uPlot's series are fixed per chart; a chart
+        # made later lands in whatever container is current then): the meter's is shown while one runs.
         series = [{"label": "step"},
                   {"label": "speed ×100", "stroke": "#d62728", "width": 2},
                   {"label": "eef z", "stroke": "#1f77b4", "width": 2},
                   {"label": "gripper open", "stroke": "#2ca02c", "width": 2}]
-        if self.meter:
-            series += [{"label": "failure risk", "stroke": "#9467bd", "width": 2},
-                       {"label": "alarm threshold", "stroke": "#9467bd", "width": 1, "dash": (6.0, 4.0)}]
-        order = None
-        if self.plot is not None:
-            order = self.plot.order
-            self.plot.remove()
+        meter_series = series + [{"label": "failure risk", "stroke": "#9467bd", "width": 2},
+                                 {"label": "alarm threshold", "stroke": "#9467bd", "width": 1, "dash": (6.0, 4.0)}]
         # x is the control step, not a time: uPlot's default x scale is UNIX time ("1/1/70 12:00am").
-        self.plot = self.gui.add_uplot(self._empty(len(series)), tuple(series), scales={"x": {"time": False}},
-                                       axes=({"label": "control step"}, {}), aspect=self.aspect,
-                                       **({"order": order} if order is not None else {}))
+        self._plots = {m: gui.add_uplot(self._empty(len(ss)), tuple(ss), scales={"x": {"time": False}},
+                                        axes=({"label": "control step"}, {}), aspect=aspect)
+                       for m, ss in ((False, series), (True, meter_series))}
+        self.meter, self.plot = False, self._plots[False]
+        self._plots[True].visible = False
+        self.delta = gui.add_html("")
+        self.reset()
 
     @staticmethod
     def _empty(n: int) -> tuple:
@@ -55,8 +47,8 @@ class MetricsPanel:
         self.risk, self.tau, self.alarm_step = [], None, None
         self.success, self.prev, self.controller = False, None, None
         if meter != self.meter:
-            self.meter = meter
-            self._make_plot()
+            self.meter, self.plot = meter, self._plots[meter]
+            self._plots[not meter].visible, self.plot.visible = False, True
         self.plot.data = self._empty(6 if meter else 4)
 
     def add(self, rec: dict, force: bool = False, controller=None) -> None:

@@ -231,7 +231,7 @@ def test_the_knows_tab_shows_probes_beside_their_controls(app, tmp_path):
     table = ProbeTable(labels, {"L2.text": X, "L5.text": rng.normal(size=X.shape).astype(np.float32)})
     fit_probes(table, ["grasped"], groups=("text",), folds=3).to_csv(tmp_path / "probes.csv", index=False)
     app.knows.load_results(str(tmp_path))
-    assert app.knows.label.value == "grasped" and app.knows.plot is not None
+    assert app.knows.label.value == "grasped" and app.knows.plot.visible
     assert "best selectivity: L2 text" in app.knows.note.content and "1 of 2 probes are no better" in app.knows.note.content
     app.knows.load_results(str(tmp_path / "nothing"))
     assert "does not exist" in app.knows.note.content
