@@ -13,9 +13,11 @@ Lead time: steps from a failing rollout's first alarm to its end (the horizon, w
 All of it is read up to the step where the shortest successful rollout ends, while every rollout still runs:
 past it a failed rollout is only longer, and its length alone would separate it.
 
-Baseline that needs no failures to train on (`progress`): how far the rollout lags a steady schedule — the
+Baselines that need no failures to train on: `progress`, how far the rollout lags a steady schedule — the
 fraction of the horizon gone minus the task's progress (gripper to the named object, then the object to
-the receptacle), from the simulator's positions.
+the receptacle), from the simulator's positions; and `spread`, the policy's own uncertainty — how much the
+action chunk changes across denoising noise draws at the same observation (SAFE's sample-variance
+baseline; recorded by a sweep with `features: {spread: N}`, `ChunkSpread`).
 """
 
 from __future__ import annotations
@@ -48,6 +50,33 @@ def progress_score(labels, horizon: int) -> np.ndarray:
         p = np.where(held, 2 - carry / max(carry[0], 1e-6), 1 - reach / max(reach[0], 1e-6)).clip(0, 2)
         out[g.index.to_numpy()] = g["step"].to_numpy() / horizon - p / 2
     return out
+
+
+class ChunkSpread:
+    """`run_rollout(on_chunk=...)`: at every chunk start, the chunk again under `draws` noise draws of its own
+    generator (the rollout's noise is untouched) in one batched pass; `spread[step]` = the std across draws,
+    averaged over the chunk's actions and action dimensions (real action units)."""
+
+    def __init__(self, model, draws: int = 4, seed: int = 0):
+        import torch
+
+        if model.info.noise_shape is None:
+            raise ValueError(f"{model.info.name} does not denoise: it has no chunk spread (draws needs a flow-matching policy)")
+        if not 2 <= int(draws) <= 64:
+            raise ValueError(f"draws={draws!r} is invalid: expected an integer in [2, 64]")
+        self.model, self.draws = model, int(draws)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.spread: dict[int, float] = {}
+
+    def __call__(self, obs: dict, step: int) -> None:
+        import torch
+
+        n = self.draws
+        batch = {k: ([v[0]] * n if isinstance(v, (list, tuple)) else v.expand(n, *v.shape[1:]).contiguous()
+                     if isinstance(v, torch.Tensor) else v) for k, v in obs.items()}
+        noise = torch.randn((n, *self.model.info.noise_shape), generator=self.generator).to(self.model.device)
+        chunks = np.asarray(self.model.predict_chunk(batch, step=step, noise=noise))
+        self.spread[int(step)] = float(chunks.std(axis=0).mean())
 
 
 def running_max(score: np.ndarray, rid: np.ndarray) -> np.ndarray:
@@ -141,17 +170,21 @@ def evaluate_meter(score, labels, eps: float, folds: int = 5, at_step: int | Non
 
 def fit_failure(table, layers=None, group: str = "pooled", eps: float = 0.1, folds: int = 5, horizon: int | None = None,
                 seed: int = 0) -> dict:
-    """The failure meter on a probe table, against the progress baseline: {"features": evaluate_meter(...),
-    "progress": ..., "scores": per-chunk scores}."""
+    """The failure meter on a probe table, against the progress baseline (and the spread baseline where the
+    table has `chunk_spread`): {"features": evaluate_meter(...), "progress": ..., ["spread": ...,] "scores":
+    per-chunk scores}."""
     labels = table.labels.reset_index(drop=True)
     failed = ~labels["success"].to_numpy().astype(bool)
     X = failure_features(table, layers, group)
     score = out_of_fold_scores(X, failed, labels["rollout_id"].to_numpy(), labels["init"].to_numpy(), folds, seed)
     horizon = horizon or int(labels["steps"].max())
     base = progress_score(labels, horizon)
-    return {"features": evaluate_meter(score, labels, eps, folds), "progress": evaluate_meter(base, labels, eps, folds),
-            "scores": score, "baseline_scores": base, "layers": table.layers if layers is None else list(layers),
-            "group": group}
+    out = {"features": evaluate_meter(score, labels, eps, folds), "progress": evaluate_meter(base, labels, eps, folds),
+           "scores": score, "baseline_scores": base, "layers": table.layers if layers is None else list(layers),
+           "group": group}
+    if "chunk_spread" in labels and labels["chunk_spread"].notna().all():
+        out["spread"] = evaluate_meter(labels["chunk_spread"].to_numpy(), labels, eps, folds)
+    return out
 
 
 # ----- a saved meter, read live ----------------------------------------------------------------

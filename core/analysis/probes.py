@@ -40,9 +40,11 @@ LIFTED_M = 0.03
 
 
 class FeatureRecorder:
-    """Within the block, every VLM prefix pass leaves one row: the step, the named object's height, and per
-    layer and group the mean residual over the group's valid tokens (a group the model lacks: zeros).
-    For one rollout at a time (batch 1); the hooks only read."""
+    """Within the block, the first VLM prefix pass at each control step leaves one row: the step, where the
+    gripper, the named object and the receptacle are, and per layer and group the mean residual over the
+    group's valid tokens (a group the model lacks: zeros). Later passes at the same step (a what-if, the
+    chunk spread's draws) are not the policy's own and are skipped. For one rollout at a time (batch 1);
+    the hooks only read."""
 
     def __init__(self, model, sim, layers, hook: str = "resid_pre"):
         for l in layers:
@@ -50,6 +52,7 @@ class FeatureRecorder:
         self.model, self.sim, self.layers, self.hook = model, sim, sorted(set(layers)), hook
         self.rows: list[dict] = []
         self._block = None
+        self._skip = False
 
     def __enter__(self):
         names = [hook_name("vlm", l, self.hook) for l in self.layers]
@@ -63,9 +66,14 @@ class FeatureRecorder:
     def _grab(self, act, ctx):
         from core.analysis.directions import position_mask
 
+        step = -1 if ctx.step is None else int(ctx.step)
+        if ctx.layer == self.layers[0]:
+            self._skip = bool(self.rows) and self.rows[-1]["step"] == step
+        if self._skip:
+            return
         if ctx.layer == self.layers[0]:
             target = self.sim.named or self.sim.objects_of_interest[0]
-            self.rows.append({"step": -1 if ctx.step is None else int(ctx.step),
+            self.rows.append({"step": step,
                               "object_pos": torch.as_tensor(self.sim.object_poses()[target][0], dtype=torch.float32),
                               "goal_pos": torch.as_tensor(self.sim.receptacle_point(), dtype=torch.float32),
                               "eef_pos": torch.as_tensor(self.sim.eef_pos, dtype=torch.float32)})

@@ -34,7 +34,7 @@ def register(sub) -> None:
                    help="also write the per-layer figure of each label (probe vs control) to this .html file")
     f.set_defaults(func=cmd_fit)
 
-    m = ps.add_parser("failure", help="a failure meter from the features, on unseen init states, beside a progress baseline")
+    m = ps.add_parser("failure", help="a failure meter from the features, on unseen init states, beside the progress and chunk-spread baselines")
     m.add_argument("dir", help="a `probe collect` results dir with failed and successful rollouts")
     m.add_argument("--layers", type=int, nargs="+", default=None, help="default: every recorded layer")
     m.add_argument("--group", default="pooled", choices=["text", "image", "state", "pooled"])
@@ -117,7 +117,7 @@ def cmd_failure(args) -> int:
         raise ValueError(f"--folds {args.folds} is invalid: expected 2 or more")
     table = probe_table(args.dir, args.conditions)
     res = fit_failure(table, args.layers, args.group, eps=args.eps, folds=args.folds)
-    out = {k: res[k] for k in ("features", "progress", "layers", "group")}
+    out = {k: res[k] for k in ("features", "progress", "spread", "layers", "group") if k in res}
     if args.save:
         from core.analysis.failure import fit_meter, save_meter
 
@@ -128,7 +128,10 @@ def cmd_failure(args) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    for name in ("features", "progress"):
+    for name in ("features", "progress", "spread"):
+        if name not in res:
+            print("spread    (not recorded: a sweep with features: {layers: [...], spread: N} records it)")
+            continue
         r = res[name]
         print(f"{name:9s} ROC-AUC {r['roc_auc']:.3f} [{r['roc_auc_ci'][0]:.3f}, {r['roc_auc_ci'][1]:.3f}]  "
               f"false alarms {r['false_alarm_rate']:.3f} (eps {r['eps']:g}, {r['n_successes']} successes)  "

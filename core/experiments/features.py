@@ -38,6 +38,8 @@ def probe_table(store_root, conditions=None) -> ProbeTable:
                            t["object_pos"][:, 2].numpy(), t["eef_pos"][:, 2].numpy(), bool(r["success"]), str(r["named"]))
         n = len(t["step"])
         where = {f"{k}_{c}": t[k][:, i].numpy() for k in ("eef_pos", "object_pos", "goal_pos") for i, c in enumerate("xyz")}
+        if "spread" in t:  # the sweep's features.spread: the chunk-spread baseline
+            where["chunk_spread"] = t["spread"].numpy()
         rows.append(pd.DataFrame({"rollout_id": rid, "init": int(r["init"]), "condition": r["condition"],
                                   "spec": r["spec"], "steps": int(r["steps"]), "step": t["step"].numpy(), **lab, **where}))
         for k, v in t.items():

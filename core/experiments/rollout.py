@@ -93,13 +93,16 @@ def _poses_rows(poses: dict, step: int) -> list[tuple]:
 def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: str | None = None,
                 seed: int = 0, record_poses: bool = True, on_step: Callable | None = None,
                 stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None,
-                live: LiveSteers | None = None, execution: str = "sync") -> Rollout:
+                live: LiveSteers | None = None, execution: str = "sync",
+                on_chunk: Callable | None = None) -> Rollout:
     """Run `model` closed loop in a LiberoSim (or build one from SimParams/dict in this thread and close
     it after). A given sim is reset to `init` (default: its current init) with `seed`. `steers`: a spec
     string or parsed steers; or `live`: a LiveSteers whose spec is re-read at every chunk start (the
     dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
     after `steps` steps, on success, at the sim's max_steps, or within one step of `stop_event.set()`.
-    `on_step(record, poses)` is called after every step. `instruction` (default: the task's own) says which
+    `on_step(record, poses)` is called after every step; `on_chunk(obs, step)` at every chunk start, with
+    the observation the chunk was computed from, once the step's action is known and with the steers on (a
+    reader that runs more passes, e.g. core.analysis.failure.ChunkSpread). `instruction` (default: the task's own) says which
     object is the goal: success means the object it names is in the receptacle (metrics `named`, `placed`).
     `execution`: "sync" (a chunk computed, then executed: every study's) or "async" (the next chunk computed
     while the current one executes, core.experiments.async_chunks; labelled in metrics and provenance)."""
@@ -124,7 +127,7 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
         sim.reset(init=init, seed=seed)
     try:
         return _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
-                     execution)
+                     execution, on_chunk)
     finally:
         live.close()
         if own_sim:
@@ -132,7 +135,7 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
 
 
 def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
-          execution="sync") -> Rollout:
+          execution="sync", on_chunk=None) -> Rollout:
     import pandas as pd
     import torch
 
@@ -192,6 +195,9 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
             t3 = time.perf_counter()
             t_env += (t1 - t0) + (t3 - t2)
             t_policy += t2 - t1
+            if chunk and on_chunk is not None:  # outside both timings: a reader's cost is its own
+                with live.quiet(k):  # steered, counting nothing; async: after the background chunk
+                    on_chunk(obs, k)
 
             fired_now = sum(model.fired().values())
             pos = sim.eef_pos

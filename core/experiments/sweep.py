@@ -29,6 +29,7 @@ Rollout ids hash what defines a rollout (not its controls), so a rerun after SIG
 added to the file, skips finished rollouts. Store layout (all writes tmp + rename):
     parts/rollouts/<id>.parquet  one results row per finished rollout (the row is written last)
     features/<id>.safetensors    with `features:`, its residuals at every chunk start (core.analysis.probes)
+                                 and, with `spread:`, the chunk's spread over noise draws
     parts/steps/<id>.parquet     its per-step table
     poses/<id>.parquet           body poses for replay (a side file, never compacted)
     rollouts.parquet, steps.parquet   compactions of the parts (at start and end of a sweep)
@@ -115,17 +116,21 @@ def _instructions(t: dict, where: str) -> list[tuple[str | None, str | None]]:
             for o in objects]
 
 
-def _features(value) -> tuple[int, ...]:
-    """`features: {layers: [...]}`: the VLM layers whose residuals every rollout records at its chunk starts
-    (core.analysis.probes); the layers are checked against the model when it loads."""
+def _features(value) -> tuple[tuple[int, ...], int]:
+    """`features: {layers: [...], spread: N}`: the VLM layers whose residuals every rollout records at its
+    chunk starts (core.analysis.probes; checked against the model when it loads), and optionally the chunk's
+    spread over N extra noise draws (core.analysis.failure.ChunkSpread; 0: none)."""
     if value is None:
-        return ()
-    if not isinstance(value, dict) or set(value) != {"layers"}:
-        raise SweepError(f"features: {value!r} is invalid: expected {{layers: [0, 8, ...]}}")
+        return (), 0
+    if not isinstance(value, dict) or "layers" not in value or set(value) - {"layers", "spread"}:
+        raise SweepError(f"features: {value!r} is invalid: expected {{layers: [0, 8, ...]}} and optionally spread: N")
     layers = _int_list(value["layers"], "features.layers")
     if not layers:
         raise SweepError("features.layers: expected at least one layer")
-    return tuple(sorted(set(layers)))
+    spread = value.get("spread", 0)
+    if isinstance(spread, bool) or not isinstance(spread, int) or not (spread == 0 or 2 <= spread <= 64):
+        raise SweepError(f"features.spread: {spread!r} is invalid: expected 0 (none) or a number of draws in [2, 64]")
+    return tuple(sorted(set(layers))), spread
 
 
 def rollout_id(**fields) -> str:
@@ -163,7 +168,7 @@ def load_sweep(path: str | Path, model: str | None = None, device: str | None = 
     if not isinstance(record_poses, bool):
         raise SweepError(f"record_poses: {record_poses!r} is invalid: expected true or false")
 
-    features = _features(cfg.get("features"))
+    features, spread = _features(cfg.get("features"))
 
     tasks = cfg.get("tasks")
     if not isinstance(tasks, list) or not tasks:
@@ -243,7 +248,7 @@ def load_sweep(path: str | Path, model: str | None = None, device: str | None = 
                 continue
             own.add(rid)
             jobs.append(RolloutJob(rid, model, device, suite, task, init, seed, instr, spec, alpha, name, control, draw,
-                            horizon, record_poses, features))
+                            horizon, record_poses, features, spread))
     seen = set()
     for j in jobs:
         if j.rollout_id in seen:

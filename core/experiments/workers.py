@@ -35,6 +35,7 @@ class RolloutJob:
     horizon: int
     record_poses: bool
     features: tuple[int, ...] = ()  # VLM layers whose residuals the rollout records (core.analysis.probes)
+    spread: int = 0  # noise draws of the chunk-spread baseline at every chunk start (core.analysis.failure)
 
 
 def job_row(job: RolloutJob, version: str, rollout=None) -> dict:
@@ -96,6 +97,7 @@ class Worker:
     def _run(self, job: RolloutJob, version: str):
         from contextlib import nullcontext
 
+        from core.analysis.failure import ChunkSpread
         from core.analysis.probes import FeatureRecorder
         from core.experiments.rollout import run_rollout
         from core.sim.libero import policy_sim
@@ -112,9 +114,11 @@ class Worker:
                 self._sim = policy_sim(self.model.info, job.suite, job.task, job.init, seed=job.seed,
                                        max_steps=job.horizon)
                 self._sim_key = key
+            spread = ChunkSpread(self.model, job.spread, seed=job.seed) if job.spread else None
             with FeatureRecorder(self.model, self._sim, job.features) if job.features else nullcontext() as rec:
                 r = run_rollout(self.model, self._sim, job.spec, steps=job.horizon, instruction=job.instruction,
-                                seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id)
+                                seed=job.seed, init=job.init, record_poses=job.record_poses, rollout_id=job.rollout_id,
+                                on_chunk=spread)
         except Exception as e:  # recorded, not raised: one bad rollout must not end the sweep
             if not isinstance(e, (ValueError, IndexError, KeyError)):  # the sim may be broken: rebuild it
                 self._sim_key = None
@@ -122,7 +126,12 @@ class Worker:
             row.update(error=f"{type(e).__name__}: {e}\n{tb}", wall_s=time.perf_counter() - t0,
                        instruction=job.instruction or "", fired="{}", **provenance(self.model, job.spec))
             return row, None, None, None
-        return job_row(job, version, r), r.steps, r.poses, rec.tensors() if rec is not None else None
+        features = rec.tensors() if rec is not None else None
+        if features and spread is not None:
+            import torch
+
+            features["spread"] = torch.tensor([spread.spread.get(int(k), float("nan")) for k in features["step"]])
+        return job_row(job, version, r), r.steps, r.poses, features
 
 
 

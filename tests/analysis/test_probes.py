@@ -91,13 +91,27 @@ def test_a_sweep_with_features_records_a_row_per_chunk(tmp_path):
     sweep = tmp_path / "probe.yaml"
     sweep.write_text("name: probe_test\nmodel: embedded\nhorizon: 16\nseeds: [0]\nrecord_poses: false\n"
                      "tasks:\n  - {suite: libero_object, task: 0, inits: [40, 41]}\n"
-                     "features: {layers: [0, 3]}\nconditions:\n  - {name: baseline}\n")
+                     "features: {layers: [0, 3], spread: 3}\nconditions:\n  - {name: baseline}\n")
     stats = run_sweep(sweep, tmp_path / "run", workers=0, progress=False)
     assert stats["done"] == 2 and stats["failed"] == 0
     from core.experiments.features import probe_table
+    from core.experiments.store import ResultStore
 
     table = probe_table(tmp_path / "run")
+    # One row per chunk: the spread's extra passes at the same step are not recorded as the policy's.
     assert table.layers == [0, 3] and len(table.labels) == 4  # 16 steps = 2 chunks of 8, 2 rollouts
+    spread = table.labels["chunk_spread"]
+    assert spread.notna().all() and (spread > 0).all() and (spread < 1).all()
+    # The spread draws from a generator of its own: the rollout is the one a plain rollout gives.
+    from core.experiments.rollout import SimParams, run_rollout
+    from core.models import load_model
+
+    plain = run_rollout(load_model("embedded"), SimParams("libero_object", 0, 40, 0), steps=16, record_poses=False)
+    steps = ResultStore(tmp_path / "run").steps()
+    rid = table.labels.loc[table.labels["init"] == 40, "rollout_id"].iloc[0]
+    swept = steps[steps["rollout_id"] == rid].sort_values("step")
+    cols = [f"action_{i}" for i in range(7)]
+    np.testing.assert_allclose(swept[cols].to_numpy(), plain.steps[cols].to_numpy(), atol=1e-5)
     assert list(table.labels["step"][:2]) == [0, 8] and set(table.labels["init"]) == {40, 41}
     for g in P.GROUPS:
         x = table.features[f"L3.{g}"]
@@ -150,3 +164,15 @@ def test_the_failure_meter_reads_a_planted_failure_signal():
     blind = fit_failure(P.ProbeTable(labels, {"L2.pooled": rng.normal(size=X.shape).astype(np.float32)}), eps=0.2,
                         folds=4)["features"]
     assert blind["roc_auc"] < 0.8
+
+
+@pytest.mark.parametrize("features, msg", [("{layers: [0], spread: 1}", r"features.spread: 1 is invalid: expected 0 \(none\) or a number of draws in \[2, 64\]"),
+                                           ("{layers: [0], draws: 4}", r"features: .* is invalid: expected \{layers")])
+def test_a_bad_features_key_is_one_clear_line(tmp_path, features, msg):
+    from core.experiments.sweep import SweepError, load_sweep
+
+    sweep = tmp_path / "bad.yaml"
+    sweep.write_text("name: bad\nmodel: embedded\nhorizon: 16\nseeds: [0]\ntasks:\n  - {suite: libero_object, task: 0, inits: [40]}\n"
+                     f"features: {features}\nconditions:\n  - {{name: baseline}}\n")
+    with pytest.raises(SweepError, match=msg):
+        load_sweep(sweep)
