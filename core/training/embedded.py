@@ -250,7 +250,8 @@ def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
 
 def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     """Train the vision tower on the datasets' fresh frames (core.training.vision), or load what an earlier
-    run of the same recipe saved in `work` (the phase is resumable). Returns its report."""
+    run of the same recipe on the same datasets (their recorded provenance) saved in `work` (the phase is
+    resumable). Returns its report."""
     from dataclasses import asdict
 
     from safetensors.torch import load_file, save_file
@@ -261,13 +262,13 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     weights, report_path = work / "vision.safetensors", work / "vision.json"
     tower = {id(p) for p in tower_parameters(policy)}
     names = [n for n, p in policy.named_parameters() if id(p) in tower]  # what the phase trains, by name
-    if weights.exists() and report_path.exists():
-        report = json.loads(report_path.read_text())
-        if report["recipe"] == asdict(recipe):
-            policy.load_state_dict(load_file(str(weights)), strict=False)
-            return {**report, "weights_sha256": sha256_file(weights), "resumed": True}
     recorded = [json.loads(f.read_text()) if (f := Path(ds.root) / "vlalens_record.json").exists() else {}
                 for ds in datasets]
+    if weights.exists() and report_path.exists():
+        report = json.loads(report_path.read_text())
+        if report["recipe"] == asdict(recipe) and report.get("datasets") == recorded:
+            policy.load_state_dict(load_file(str(weights)), strict=False)
+            return {**report, "weights_sha256": sha256_file(weights), "resumed": True}
     words = {tuple(r.get("point_words", ())) for r in recorded}
     if len(words) != 1 or not next(iter(words)) or any("label.points" not in ds.features for ds in datasets):
         raise ValueError("the vision phase needs datasets recorded with label.points of one scene (vlalens "
@@ -275,7 +276,7 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
     words = list(next(iter(words)))
     images, points, episode = vision_frames(datasets)
     tok = AutoTokenizer.from_pretrained(policy.config.vlm_model_name)
-    report = train_vision(policy, tok, images, points, episode, words, recipe, log=log)
+    report = {**train_vision(policy, tok, images, points, episode, words, recipe, log=log), "datasets": recorded}
     params = dict(policy.named_parameters())
     work.mkdir(parents=True, exist_ok=True)
     save_file({n: params[n].detach().contiguous() for n in names}, str(weights))
