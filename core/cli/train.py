@@ -12,7 +12,10 @@ def register(sub) -> None:
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--episodes", type=int, default=60, help="successful demonstrations to record")
     p.add_argument("--steps", type=int, default=2500,
-                   help="optimizer steps; 0 stops after caching the prefixes (one process per dataset, in parallel)")
+                   help="optimizer steps; 0 stops after caching the prefixes (processes in parallel: see --cache-only)")
+    p.add_argument("--cache-only", nargs="*", default=None, metavar="DATASET",
+                   help="with --steps 0: cache only these of the --dataset list (the statistics and the vision tower "
+                        "still come from all of them); none named: the vision tower only")
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--seed", type=int, default=0, help="data and training seed")
     p.add_argument("--threads", type=int, default=1,
@@ -104,6 +107,7 @@ def run(args) -> int:
                           args.steps, batch=args.batch, seed=args.seed, frame_stride=args.frame_stride,
                           datasets=[Path(d) for d in args.dataset] if args.dataset else None,
                           fused=args.attention == "fused", vision=vision,
-                          init=Path(args.init) if args.init else None)
+                          init=Path(args.init) if args.init else None,
+                          cache_only=None if args.cache_only is None else [Path(d) for d in args.cache_only])
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

@@ -383,13 +383,15 @@ def warm_start(policy, init: Path, expect: dict) -> dict:
 def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
                    seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
                    datasets: list[Path] | None = None, fused: bool = True, vision=None,
-                   init: Path | None = None) -> dict:
+                   init: Path | None = None, cache_only: list[Path] | None = None) -> dict:
     """The whole recipe: scripted demos -> LeRobotDataset(s) -> [vision tower] -> cached prefixes -> expert
     -> assets. `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here.
     `vision`: a core.training.vision.VisionRecipe to train the tower first (needs datasets with
     `label.points`); None keeps it random and frozen (the older recipe). `init`: a checkpoint dir of the same
     recipe whose expert the training continues from (a warm start, recorded in meta.json as `init`), with the
-    init's normalisation stats. `steps` 0 runs the phases up to the cached prefixes and returns."""
+    init's normalisation stats. `steps` 0 runs the phases up to the cached prefixes and returns; `cache_only`
+    (with steps 0): cache only these of `datasets` — statistics and vision tower still from all of them, so
+    two processes can cache halves of one recipe — and [] stops after the vision tower."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
@@ -406,6 +408,12 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
                progress=lambda st: bar.update(1) or bar.set_postfix(attempts=st["attempts"]))
         bar.close()
         datasets = [work / "dataset"]
+    if cache_only is not None:
+        given = {Path(d).resolve() for d in datasets}
+        bad = [str(d) for d in cache_only if Path(d).resolve() not in given]
+        if steps != 0 or bad:
+            raise ValueError(f"cache_only={bad or cache_only!r} is invalid: expected steps 0 and datasets among "
+                             f"{[str(d) for d in datasets]}")
     dss = [LeRobotDataset(f"vlalens/{suite}_{task}", root=Path(d)) for d in datasets]
     # Each dataset's own provenance (vlalens_record.json, written by record()), when it has one.
     rec = {"datasets": [str(d) for d in datasets],
@@ -440,6 +448,13 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     key = {"frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
            "vision": vision_report["weights_sha256"] if vision_report else "random, frozen",
            "state_stats": {s: v.tolist() for s, v in stats["observation.state"].items()}}
+    if cache_only is not None:
+        wanted = {Path(d).resolve() for d in cache_only}
+        part = [ds for ds, d in zip(dss, datasets) if Path(d).resolve() in wanted]
+        if not part:  # the vision tower only
+            return {"cached_frames": 0, "dataset_frames": 0, "work": str(work)}
+        _, targets, _, n_frames = prefix_phase(policy, pre, part, stats["action"], frame_stride, work, key)
+        return {"cached_frames": len(targets), "dataset_frames": n_frames, "work": str(work)}
     cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, stats["action"], frame_stride, work, key)
     if steps == 0:  # the phases up to the cache only (e.g. one process per dataset): nothing to export
         return {"cached_frames": len(targets), "dataset_frames": n_frames, "work": str(work)}

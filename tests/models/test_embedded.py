@@ -44,6 +44,17 @@ def test_record_rejects_bad_noise_and_inits(tmp_path):
             parse_inits(bad)
 
 
+def test_cache_only_names_datasets_of_the_recipe(tmp_path):
+    """Caching half a recipe takes datasets of its own list and no training steps; anything else is refused
+    before any dataset is read."""
+    from core.training.embedded import train_embedded
+
+    a, b = tmp_path / "dataset0", tmp_path / "dataset1"
+    for kw, bad in [(dict(steps=0, cache_only=[b]), "dataset1"), (dict(steps=10, cache_only=[a]), "dataset0")]:
+        with pytest.raises(ValueError, match=f"cache_only=.*{bad}.* is invalid: expected steps 0 and datasets among"):
+            train_embedded(tmp_path, tmp_path / "out", "libero_object", 0, 1, datasets=[a], **kw)
+
+
 @pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_dataset_round_trips_through_lerobot(demo):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
