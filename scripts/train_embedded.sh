@@ -1,37 +1,47 @@
 #!/usr/bin/env bash
-# The embedded policy's whole recipe, timed by phase: two scripted-demo recordings in parallel (one per core;
-# every graspable of libero_object task 0's scene named in turn, 8 init states each), then on one core the
-# vision tower (object and gripper positions from the frames), prefix caching and expert training. Phases are
-# resumable: a recording whose dataset is complete is kept, the vision tower is reloaded from WORK when its
-# recipe is unchanged. Writes the checkpoint to OUT (default: a fresh dir in the cache; pass assets/embedded
-# to replace the shipped one) and the phase times to WORK/phases.txt.
+# The embedded policy's whole recipe from scratch, timed by phase, both cores busy wherever the work splits:
+#   record  four scripted-demo recordings, two at a time (every graspable of libero_object task 0's scene
+#           named in turn; init states 0-7, 8-15, 16-27, 28-39; 240 episodes)
+#   vision  the vision tower on all four datasets' frames (object and gripper positions), one process
+#   cache   the VLM prefixes of the training frames, two processes (one pair of datasets each)
+#   expert  the action expert on all four, one process (it needs the whole cache in the page cache)
+# Every phase is resumable: a finished recording, the vision tower of the same recipe and datasets, and every
+# cached dataset are kept in WORK and reused. Writes the checkpoint to OUT (default: a fresh dir in the
+# cache; pass assets/embedded to replace the shipped one) and the phase times to WORK/phases.txt.
 # Usage: scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-$HOME/.cache/vlalens/retrained}
 W=${2:-$HOME/.cache/vlalens/train-seeing}
-STEPS=${3:-2500}
+STEPS=${3:-3000}
 V=.venv/bin/vlalens
 export OMP_NUM_THREADS=1
 mkdir -p "$W"
-t0=$(date +%s)
-record() {  # dataset seed inits: skipped when an earlier run finished it
+record() {  # dataset episodes seed inits: skipped when an earlier run finished it
   [ -f "$W/$1/vlalens_record.json" ] && return 0
-  $V record-demos --episodes 48 --seed "$2" --inits "$3" --noise 0.2 --objects all --out "$W/$1" > "$W/$1.log" 2>&1
+  $V record-demos --episodes "$2" --seed "$3" --inits "$4" --noise 0.2 --objects all --out "$W/$1" > "$W/$1.log" 2>&1
 }
-record dataset0 10 0:8 &
-record dataset1 11 8:16
+ALL=("$W/dataset0" "$W/dataset1" "$W/dataset2" "$W/dataset3")
+train() { $V train-embedded --dataset "${ALL[@]}" --vision-steps 1500 --batch 32 --frame-stride 3 --work "$W" "$@"; }
+t0=$(date +%s)
+{ record dataset0 48 10 0:8; record dataset2 72 12 16:28; } &
+{ record dataset1 48 11 8:16; record dataset3 72 13 28:40; }
 wait
 t1=$(date +%s)
-$V train-embedded --dataset "$W/dataset0" "$W/dataset1" --vision-steps 1500 --steps "$STEPS" --batch 32 \
-    --frame-stride 3 --work "$W" --out "$OUT" > "$W/train.log" 2>&1
+train --steps 0 --cache-only > "$W/vision.log" 2>&1
 t2=$(date +%s)
-.venv/bin/python - "$OUT/meta.json" "$t0" "$t1" "$t2" <<'PY' | tee "$W/phases.txt"
+train --steps 0 --cache-only "$W/dataset0" "$W/dataset3" > "$W/cache-a.log" 2>&1 &
+train --steps 0 --cache-only "$W/dataset1" "$W/dataset2" > "$W/cache-b.log" 2>&1
+wait
+t3=$(date +%s)
+train --steps "$STEPS" --out "$OUT" > "$W/train.log" 2>&1
+t4=$(date +%s)
+.venv/bin/python - "$OUT/meta.json" "$t0" "$t1" "$t2" "$t3" "$t4" <<'PY' | tee "$W/phases.txt"
 import json, sys
-meta, t0, t1, t2 = json.load(open(sys.argv[1])), *map(int, sys.argv[2:])
-m = meta["minutes"]
+meta, (t0, t1, t2, t3, t4) = json.load(open(sys.argv[1])), map(int, sys.argv[2:])
 v = meta["vision"] if isinstance(meta["vision"], dict) else {}
-print(f"record {(t1 - t0) / 60:.1f} min (two processes), vision {m['vision']:.1f} min, cache {m['cache']:.1f} min, "
-      f"train {m['train']:.1f} min, total {(t2 - t0) / 60:.1f} min; expert loss {meta['loss_first50']:.2f} -> "
-      f"{meta['loss_last50']:.2f}; held-out cell accuracy {v.get('after', {}).get('cell_accuracy', float('nan')):.2f}")
+print(f"record {(t1 - t0) / 60:.1f} min (two processes), vision {(t2 - t1) / 60:.1f} min, cache {(t3 - t2) / 60:.1f} min "
+      f"(two processes), expert {(t4 - t3) / 60:.1f} min, total {(t4 - t0) / 60:.1f} min; expert loss "
+      f"{meta['loss_first50']:.2f} -> {meta['loss_last50']:.2f}; held-out cell accuracy "
+      f"{v.get('after', {}).get('cell_accuracy', float('nan')):.2f}")
 PY
