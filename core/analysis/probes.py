@@ -322,6 +322,8 @@ def probe_figure(results, label: str):
                         error_y=dict(type="data", symmetric=False, array=g["ci_high"] - g["score"],
                                      arrayminus=g["score"] - g["ci_low"], thickness=1))
     metric = rows["metric"].iloc[0]
-    fig.update_layout(height=280, margin=dict(t=30, b=30, l=40, r=10), template="plotly_white", xaxis_title="layer",
-                      yaxis_title=metric, title=f"{label}: probe (solid) vs control task (dashed); shaded = selectivity")
+    # Two short title lines: one long line was clipped in the dashboard's narrow Analyse rail.
+    fig.update_layout(height=300, margin=dict(t=50, b=30, l=40, r=10), template="plotly_white", xaxis_title="layer",
+                      yaxis_title=metric, title=dict(text=f"{label}<br><sup>probe solid · control dashed · shaded = "
+                                                           f"selectivity</sup>", font=dict(size=14)))
     return fig
