@@ -28,6 +28,19 @@ def register(sub) -> None:
     p.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=saliency)
+    p = sub.add_parser("grounding", help="does the policy look at the object it is told to fetch? occlusion maps of "
+                       "toward:OBJ at each episode's start against where the camera shows OBJ")
+    p.add_argument("--inits", default="40:45", metavar="START:STOP", help="init states (default 40:45: no demonstration's)")
+    p.add_argument("--objects", nargs="+", default=None, metavar="NAME",
+                   help="scene objects to name in turn (e.g. milk_1; default: every graspable of the scene)")
+    p.add_argument("--suite", default="libero_object")
+    p.add_argument("--task", type=int, default=0)
+    p.add_argument("--camera", default=None, help="camera name (default: the model's first)")
+    p.add_argument("--out", default="runs/grounding", help="output dir: grounding.csv, summary.json")
+    p.add_argument("--model", default=None, help="hub id or checkpoint dir (default: the embedded SmolVLA-135)")
+    p.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=grounding)
 
 
 def _methods():
@@ -115,4 +128,42 @@ def saliency(args) -> int:
         print(f"rank correlation {pair}: {rho:.2f}")
     print(f"wrote {out}/ (maps.npz, summary.json, {min(args.png, len(frames)) * len(methods)} PNGs) in "
           f"{summary['wall_s']:.0f} s")
+    return 0
+
+
+def grounding(args) -> int:
+    import contextlib
+    import sys
+    import time
+    from pathlib import Path
+
+    from core.analysis.attribution import log_stderr
+    from core.cli.train import parse_inits
+    from core.experiments.grounding import grounding as run, grounding_summary
+    from core.models import load_model
+
+    inits = parse_inits(args.inits)  # a bad one: one line naming it
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(sys.stderr):
+        model = load_model(args.model, args.device)
+        rows = run(model, inits, args.objects, args.suite, args.task, args.camera, log=log_stderr)
+    summary = {**grounding_summary(rows), "model": model.info.name, "inits": f"{inits.start}:{inits.stop}",
+               "wall_s": round(time.perf_counter() - t0, 1)}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows.to_csv(out / "grounding.csv", index=False)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    s = summary
+    print(f"occlusion of toward:OBJ at the first chunk, {s['n']} (init state, named object) frames "
+          f"({s['out_of_view']} with the object out of view), {s['cells']} cells:")
+    print(f"  top cell = the named object's  {s['top_is_named']:.2f} [{s['top_is_named_ci'][0]:.2f}, "
+          f"{s['top_is_named_ci'][1]:.2f}]   chance {s['chance_top']:.3f}")
+    print(f"  top cell = another object's    {s['top_is_other']:.2f} [{s['top_is_other_ci'][0]:.2f}, "
+          f"{s['top_is_other_ci'][1]:.2f}]")
+    print(f"  the named object's cell ranks  {s['mean_rank']:.1f} [{s['mean_rank_ci'][0]:.1f}, "
+          f"{s['mean_rank_ci'][1]:.1f}] on average   chance {s['chance_rank']:.1f}")
+    print(f"wrote {out}/ (grounding.csv, summary.json) in {s['wall_s']:.0f} s")
     return 0

@@ -199,3 +199,33 @@ def test_cli_saliency_and_attribute_by_token(tmp_path, capsys):
     assert main(["attribute", "--by", "token", "--model", str(ckpt), "--synthetic", "--frames", "1", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert {k["kind"] for k in res["kinds"]} == {"image", "text"} and res["meta"]["n_frames"] == 1
+
+
+def test_object_cell_reads_x_right_y_down():
+    from core.experiments.grounding import object_cell
+
+    assert object_cell((0.1, 0.1), 4) == 0 and object_cell((0.9, 0.1), 4) == 3 and object_cell((0.1, 0.9), 4) == 12
+    assert object_cell((-1.0, -1.0), 4) is None and object_cell((1.0, 0.5), 4) is None  # out of view
+
+
+def test_grounding_ranks_the_named_objects_cell(tmp_path, capsys):
+    """The real policy and simulator, one frame: the named object's cell and its rank in the occlusion map of
+    toward:OBJ agree with the map's top cell, and the command writes its rows and summary."""
+    import json
+
+    import pandas as pd
+
+    from core.cli import main
+
+    out = tmp_path / "g"
+    assert main(["grounding", "--inits", "40:41", "--objects", "milk_1", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    rows = pd.read_csv(out / "grounding.csv")
+    assert len(rows) == 1 and summary["n"] + summary["out_of_view"] == 1 and summary["cells"] == 16
+    r = rows.iloc[0]
+    assert r["named"] == "milk_1" and 0 <= r["cell"] < 16 and 1 <= r["rank"] <= 16
+    assert (r["rank"] == 1) == bool(r["top_is_named"]) and not (r["top_is_named"] and r["top_is_other"])
+    assert r["drop_top"] >= r["drop_named"] and summary["chance_rank"] == 8.5
+    assert main(["grounding", "--inits", "40:41", "--objects", "ketchup_1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("vlalens grounding: error: objects: 'ketchup_1' is invalid: expected names from alphabet_soup_1")
