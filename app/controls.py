@@ -283,7 +283,7 @@ class Controls:
 
     def name_object(self, word: str) -> None:
         """The instruction that fetches `word` (OWN_TASK: the task's own instruction)."""
-        from core.training.demos import pick_and_place
+        from core.sim.objects import pick_and_place
 
         self.instruction.value = "" if word == OWN_TASK else pick_and_place(word)
 

@@ -30,9 +30,8 @@ def grounding(model, inits, objects=None, suite: str = "libero_object", task: in
     import pandas as pd
 
     from core.analysis.saliency import camera_of, frame_saliency
-    from core.experiments.sweep import PICK_AND_PLACE
     from core.sim.libero import policy_sim
-    from core.sim.objects import object_word
+    from core.sim.objects import object_word, pick_and_place
 
     inits = list(inits)
     sim = policy_sim(model.info, suite, task, inits[0], seed=0)
@@ -46,7 +45,7 @@ def grounding(model, inits, objects=None, suite: str = "libero_object", task: in
         cam = camera.removeprefix("observation.images.")
         for init in inits:
             for obj in objects:
-                sim.instruct(PICK_AND_PLACE.replace("{object}", object_word(obj)))
+                sim.instruct(pick_and_place(object_word(obj)))
                 sim.reset(init=init, seed=0)
                 obs = sim.observation(render=True)
                 obs["task"] = [sim.instruction]

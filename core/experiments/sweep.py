@@ -51,7 +51,6 @@ from core.experiments.workers import RolloutJob
 TOP_KEYS = {"name", "model", "device", "horizon", "seeds", "tasks", "alphas", "record_poses", "conditions", "features"}
 TASK_KEYS = {"suite", "task", "inits", "instruction", "objects"}
 COND_KEYS = {"name", "spec", "alphas", "draws", "pair_draws", "control", "instruction"}
-PICK_AND_PLACE = "pick up the {object} and place it in the basket"
 
 
 class SweepError(ValueError):
@@ -92,8 +91,8 @@ def control_list(value, where: str) -> list[str]:
 
 def _instructions(t: dict, where: str) -> list[tuple[str | None, str | None]]:
     """A task entry's (instruction, object word) pairs: one per `objects` word, its `instruction` template's
-    {object} filled (default PICK_AND_PLACE), else [(instruction or None, None)]."""
-    from core.sim.objects import GROCERIES, object_word
+    {object} filled (default core.sim.objects.PICK_AND_PLACE), else [(instruction or None, None)]."""
+    from core.sim.objects import GROCERIES, PICK_AND_PLACE, object_word
 
     instr, objects = t.get("instruction"), t.get("objects")
     if instr is not None and (not isinstance(instr, str) or not instr.strip()):

@@ -17,6 +17,15 @@ def object_word(name: str) -> str:
     return base.replace("_", " ")
 
 
+# libero_object's instruction, {object} an object word ("pick up the milk and place it in the basket").
+PICK_AND_PLACE = "pick up the {object} and place it in the basket"
+
+
+def pick_and_place(word: str) -> str:
+    """libero_object's instruction for an object word."""
+    return PICK_AND_PLACE.replace("{object}", word)
+
+
 # Evaluation-only observation key: every graspable's offset from the end effector, for metrics such as
 # `toward:OBJ`. Models never read it: they read `observation.*` and `task`, and LeRobot's pre-processor drops it.
 OFFSETS_KEY = "eval.object_offsets"

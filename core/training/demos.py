@@ -60,11 +60,6 @@ def point_classes(sim) -> tuple[list[str], list[str]]:
     return names, [*(object_word(n) for n in names[:-1]), "gripper"]
 
 
-def pick_and_place(word: str) -> str:
-    """libero_object's instruction for an object word."""
-    return f"pick up the {word} and place it in the basket"
-
-
 def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, image_stride: int = 8,
            image_size: int = 128, max_steps: int = 500, inits: range | None = None, noise: float = 0.0,
            objects: list[str] | None = None, environment_state: bool = False, progress=None):
@@ -84,7 +79,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from core.sim.libero import LiberoSim
-    from core.sim.objects import object_word
+    from core.sim.objects import object_word, pick_and_place
     from core.sim.scripted import ScriptedExpert
 
     if not 0.0 <= noise <= 0.5:

@@ -408,7 +408,8 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
                progress=lambda st: bar.update(1) or bar.set_postfix(attempts=st["attempts"]))
         bar.close()
         datasets = [work / "dataset"]
-    if cache_only is not None:
+    wanted = None if cache_only is None else {Path(d).resolve() for d in cache_only}
+    if wanted is not None:
         given = {Path(d).resolve() for d in datasets}
         bad = [str(d) for d in cache_only if Path(d).resolve() not in given]
         if steps != 0 or bad:
@@ -448,14 +449,10 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     key = {"frame_stride": frame_stride, "seed": seed, "state_dim": state_dim,
            "vision": vision_report["weights_sha256"] if vision_report else "random, frozen",
            "state_stats": {s: v.tolist() for s, v in stats["observation.state"].items()}}
-    if cache_only is not None:
-        wanted = {Path(d).resolve() for d in cache_only}
-        part = [ds for ds, d in zip(dss, datasets) if Path(d).resolve() in wanted]
-        if not part:  # the vision tower only
-            return {"cached_frames": 0, "dataset_frames": 0, "work": str(work)}
-        _, targets, _, n_frames = prefix_phase(policy, pre, part, stats["action"], frame_stride, work, key)
-        return {"cached_frames": len(targets), "dataset_frames": n_frames, "work": str(work)}
-    cache, targets, pad, n_frames = prefix_phase(policy, pre, dss, stats["action"], frame_stride, work, key)
+    to_cache = dss if wanted is None else [ds for ds, d in zip(dss, datasets) if Path(d).resolve() in wanted]
+    if not to_cache:  # cache_only named none: the vision tower only
+        return {"cached_frames": 0, "dataset_frames": 0, "work": str(work)}
+    cache, targets, pad, n_frames = prefix_phase(policy, pre, to_cache, stats["action"], frame_stride, work, key)
     if steps == 0:  # the phases up to the cache only (e.g. one process per dataset): nothing to export
         return {"cached_frames": len(targets), "dataset_frames": n_frames, "work": str(work)}
     t_cache = time.time() - t0 - t_record - t_vision
