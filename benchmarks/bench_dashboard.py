@@ -8,8 +8,11 @@ the old behaviour).
 Then the what-if preview: an α change reaching the server -> both paths queued to the browser, next to
 one bare chunk at the same observation (the preview's floor: it reuses the unsteered chunk).
 
+`--threads-study`: instead, the live rate at 1 and at 2 torch threads (headless and dashboard + Chromium,
+sync and async), interleaved in one run: which the dashboard should use on this CPU.
+
 Targets (issue 13): >= 10 steps/s with the browser attached; what-if <= 1 s. Run:
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_dashboard.py [--steps 64] [--rounds 2]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_dashboard.py [--steps 64] [--rounds 2] [--threads-study]
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=64)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--threads-study", action="store_true", help="the live rate at 1 vs 2 torch threads")
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -108,6 +112,8 @@ def main() -> int:
         time.sleep(0.5)
     app.controls.load_spec(SPEC)
     settle(app)
+    if args.threads_study:
+        return threads_study(app, model, port, args)
     rates: dict[str, list[float]] = {k: [] for k in ("headless", "headless async", "dash", "dash+browser",
                                                      "dash+browser async", "dash+browser unthrottled")}
     with sync_playwright() as p:
@@ -142,6 +148,38 @@ def main() -> int:
           f"({', '.join(f'{x:.2f}' for x in lat)}); bare chunk median {statistics.median(chunk):.3f} s; "
           f"ratio {statistics.median(lat) / statistics.median(chunk):.2f}")
     print("targets: >= 10 steps/s with the browser attached; what-if <= 1 s (idle 2-core box)")
+    return 0
+
+
+def threads_study(app, model, port: int, args) -> int:
+    from playwright.sync_api import sync_playwright
+
+    from app.server import SCENE_PERIOD_S
+
+    rates: dict[tuple[str, int], list[float]] = {}
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        page = b.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(f"http://127.0.0.1:{port}")
+        page.locator("canvas").first.wait_for(timeout=120_000)
+        time.sleep(5)
+        for _ in range(args.rounds):
+            for threads in (1, 2):
+                torch.set_num_threads(threads)
+                for execution in ("sync", "async"):
+                    rates.setdefault(("headless " + execution, threads), []).append(
+                        headless(model, args.steps, execution))
+                    rates.setdefault(("dash+browser " + execution, threads), []).append(
+                        dashboard_rate(app, SCENE_PERIOD_S, execution))
+        b.close()
+    app.close()
+    torch.set_num_threads(1)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; {args.steps} steps, spec {SPEC}, "
+          f"rounds {args.rounds}; steps/s at 1 | 2 torch threads (median; rounds)")
+    for name in dict.fromkeys(k for k, _ in rates):
+        one, two = (statistics.median(rates[name, t]) for t in (1, 2))
+        print(f"  {name:22s} {one:6.2f} | {two:6.2f}  (2 / 1: {two / one:.2f}; "
+              f"{', '.join(f'{x:.2f}' for x in rates[name, 1])} | {', '.join(f'{x:.2f}' for x in rates[name, 2])})")
     return 0
 
 

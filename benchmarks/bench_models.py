@@ -87,8 +87,11 @@ def floor(model, obs, repeats) -> None:
     n = round((flops / 2) ** (1 / 3))
     a, b = torch.randn(n, n), torch.randn(n, n)
     torch.mm(a, b)  # warm-up
-    gemm = _median(lambda: torch.mm(a, b), repeats) * flops / (2 * n ** 3)
-    chunk = _median(lambda: model.predict_chunk(obs), repeats)
+    gemms, chunks = [], []
+    for _ in range(repeats):  # interleaved, so a change of load hits the floor and the chunk alike
+        gemms.append(_median(lambda: torch.mm(a, b), 1) * flops / (2 * n ** 3))
+        chunks.append(_median(lambda: model.predict_chunk(obs), 1))
+    gemm, chunk = sorted(gemms)[repeats // 2], sorted(chunks)[repeats // 2]
     prefix = _median(lambda: model.run_prefix(obs), repeats)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         t = time.perf_counter()

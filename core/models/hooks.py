@@ -50,11 +50,15 @@ class HookRegistry:
     """Temporary named hooks, TransformerLens style, and the bookkeeping every adapter shares.
 
     A subclass calls `_init_hooks(layers)` with {"vlm": [decoder layers], "expert": [...]} (layers
-    with `.mlp.down_proj`) and installs torch hooks that call `self._run(name, act)`."""
+    with `.mlp.down_proj`) and implements `_attach(name)`: the torch hooks that make one point call
+    `self._run(name, act)`. They are attached while the point has a hook and removed with its last one:
+    a torch hook costs Python on every layer call (27 ms of a 0.41 s chunk for all 240 of SmolVLA-135's,
+    benchmarks/bench_models.py), so an unhooked pass runs none."""
 
     def _init_hooks(self, layers: dict[str, list]) -> None:
         self._layers = layers
         self._hooks: dict[str, list[HookFn]] = defaultdict(list)
+        self._handles: dict[str, list] = {}  # the torch hooks of each point that has a hook
         self._fired: dict[str, int] = defaultdict(int)
         self._pad_mask: torch.Tensor | None = None  # [B, T] valid tokens of the current VLM pass
         self._layout: dict[str, slice] = {}  # token positions of each input in the last prefix pass
@@ -91,6 +95,8 @@ class HookRegistry:
         try:
             for name, fn in fwd_hooks:
                 self.check_hook(name, editing)
+                if name not in self._handles:
+                    self._handles[name] = self._attach(name)
                 self._hooks[name].append(fn)
                 added.append((name, fn))
             yield self
@@ -99,6 +105,13 @@ class HookRegistry:
                 self._hooks[name].remove(fn)
                 if not self._hooks[name]:
                     del self._hooks[name]
+            for name in [n for n in self._handles if n not in self._hooks]:  # also one whose fn never got added
+                for handle in self._handles.pop(name):
+                    handle.remove()
+
+    def _attach(self, name: str) -> list:
+        """Register the torch hooks of point `name` (already checked); return their handles."""
+        raise NotImplementedError(f"{type(self).__name__} must say how hook point {name} is read")
 
     @contextmanager
     def run_with_cache(self, names: Iterable[str]):
@@ -141,14 +154,19 @@ class HookRegistry:
         """Inside the block, setting `stop_event` aborts a running forward pass at the next layer with
         RolloutStopped: a new chunk can take seconds on a loaded CPU, and a stop must not wait for it."""
         previous, self._stop_event = self._stop_event, stop_event
+        handles = []
         try:
+            for module, layers in self._layers.items():
+                for l, layer in enumerate(layers):
+                    def check(mod, args, name=hook_name(module, l, "mlp.act")):
+                        if self._stop_event is not None and self._stop_event.is_set():
+                            raise RolloutStopped(name)
+                    handles.append(layer.mlp.down_proj.register_forward_pre_hook(check))
             yield
         finally:
+            for handle in handles:
+                handle.remove()
             self._stop_event = previous
-
-    def _check_stop(self, name: str) -> None:
-        if self._stop_event is not None and self._stop_event.is_set():
-            raise RolloutStopped(name)
 
     def _run(self, name: str, act: torch.Tensor) -> torch.Tensor | None:
         fns = self._hooks.get(name)

@@ -33,6 +33,12 @@ def sim():
     s.close()
 
 
+def torch_hooks(model) -> int:
+    """Torch hooks on the model's layers: a point's are attached only while it has a named hook."""
+    return sum(len(m._forward_pre_hooks) + len(m._forward_hooks)
+               for layers in model._layers.values() for layer in layers for m in layer.modules())
+
+
 def act(model, obs, **kw):
     model.reset()
     torch.manual_seed(0)  # SmolVLA's flow-matching noise; LlamaVLA decodes greedily
@@ -95,8 +101,23 @@ def test_hooks_are_removed_on_error(model):
     with pytest.raises(RuntimeError, match="boom"):
         with model.hooks([("vlm.L2.resid_post", lambda a, c: a * 0)]):
             raise RuntimeError("boom")
-    assert model._hooks == {}
+    assert model._hooks == {} and torch_hooks(model) == 0
     assert np.array_equal(act(model, obs), base)
+
+
+def test_torch_hooks_live_only_while_a_point_is_hooked(model):
+    assert torch_hooks(model) == 0
+    keep = lambda a, c: None  # noqa: E731
+    with model.hooks([("vlm.L1.resid_post", keep), ("vlm.L1.mlp.act", keep)]):
+        attached = torch_hooks(model)
+        with model.hooks([("vlm.L1.mlp.act", keep), ("vlm.L0.resid_pre", keep)]):
+            assert torch_hooks(model) == attached + 1  # a second fn on a hooked point adds no torch hook
+        assert torch_hooks(model) == attached  # the outer block's points are still read
+        model.reset_counts()
+        act(model, model.example_observation())
+        fired = model.fired()  # once per VLM pass (LlamaVLA: one per action token)
+        assert set(fired) == {"vlm.L1.resid_post", "vlm.L1.mlp.act"} and len(set(fired.values())) == 1
+    assert torch_hooks(model) == 0
 
 
 def test_clamp_changes_the_action_and_leaves_nothing_behind(model):
@@ -139,6 +160,7 @@ def test_chunking_and_interruptible(model):
     model.reset()
     with model.interruptible(stop), pytest.raises(RolloutStopped):
         model.select_action(obs)
+    assert torch_hooks(model) == 0
     assert np.isfinite(act(model, obs)).all()  # outside the block nothing stops it
 
 

@@ -137,3 +137,45 @@ def test_language_weights_match_the_modules(embedded_model):
     w = embedded_model.language_weights()
     assert w.n_layers == 30 and w.d_mlp == 1536 and w.unembed.shape[1] == 576
     assert w.down_proj[25].shape == (576, 1536)
+
+
+def test_cached_rope_is_lerobots_bit_for_bit():
+    from core.models.smolvla.reuse import _lerobot_rope, cached_rope
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 7, 3, 64, generator=g)
+    for positions in (torch.arange(7).expand(2, 7), torch.tensor([[0, 1, 2, 2, 3, 4, 5], [3, 4, 5, 6, 7, 8, 9]])):
+        for _ in range(2):  # computed, then from the cache
+            assert torch.equal(cached_rope(x, positions), _lerobot_rope(x, positions))
+    assert not torch.equal(cached_rope(x, positions + 1), _lerobot_rope(x, positions))
+
+
+def test_prefix_projections_are_computed_once_per_chunk(tiny_model):
+    """The expert's K/V projections of the prefix cache: one tensor for all denoising steps of a chunk, a
+    new one for the next chunk, and the chunk as without the reuse."""
+    from core.models.smolvla.reuse import reuse_prefix_projections
+
+    m = tiny_model
+    wx = m.policy.model.vlm_with_expert
+    proj = wx.lm_expert.layers[1].self_attn.k_proj  # layer 1: cross-attention (self-attention every 2nd)
+    outputs = []
+    handle = proj.register_forward_hook(lambda mod, args, out: outputs.append(out))
+    obs = m.example_observation()
+    try:
+        torch.manual_seed(0)
+        first = m.predict_chunk(obs)
+        m.predict_chunk(obs)
+    finally:
+        handle.remove()
+    steps = m.policy.config.num_steps
+    assert len(outputs) == 2 * steps
+    assert all(o is outputs[0] for o in outputs[:steps]) and outputs[steps] is not outputs[0]
+    memoized = [p for p in wx.lm_expert.modules() if "forward" in vars(p)]
+    assert proj in memoized and wx.lm_expert.layers[0].self_attn.k_proj not in memoized
+    for p in memoized:
+        del p.forward  # LeRobot's own recomputation
+    try:
+        torch.manual_seed(0)
+        assert np.array_equal(m.predict_chunk(obs), first)
+    finally:
+        reuse_prefix_projections(wx)

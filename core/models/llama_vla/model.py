@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from core.models.hooks import KINDS, HookRegistry, ModelInfo, hook_name
+from core.models.hooks import HookRegistry, ModelInfo, parse_hook_name
 from core.models.llama_vla.actions import ActionBins
 from core.models.weights import LanguageWeights, from_causal_lm
 
@@ -70,34 +70,31 @@ class LlamaVLA(HookRegistry):
                               vocab_size=cfg.vocab_size, chunk_size=1, n_action_steps=1, cameras=(camera,),
                               state_dim=0, action_dim=bins.action_dim, image_size=image_size,
                               last_vlm_layer_inert=False)
-        self._install()
 
-    def _install(self) -> None:
-        for l, layer in enumerate(self._layers["vlm"]):
-            pre, act, post = (hook_name("vlm", l, k) for k in KINDS)
-
-            def resid_pre(mod, args, kwargs, name=pre):
+    def _attach(self, name: str) -> list:
+        _, l, kind = parse_hook_name(name)
+        layer = self._layers["vlm"][l]
+        if kind == "resid_pre":
+            def resid_pre(mod, args, kwargs):
                 h = args[0] if args else kwargs["hidden_states"]
                 new = self._run(name, h)
                 if new is None:
                     return None
                 return ((new, *args[1:]), kwargs) if args else (args, {**kwargs, "hidden_states": new})
-
-            def mlp_act(mod, args, name=act):
-                self._check_stop(name)
+            return [layer.register_forward_pre_hook(resid_pre, with_kwargs=True)]
+        if kind == "mlp.act":
+            def mlp_act(mod, args):
                 new = self._run(name, args[0])
                 return None if new is None else (new, *args[1:])
+            return [layer.mlp.down_proj.register_forward_pre_hook(mlp_act)]
 
-            def resid_post(mod, args, kwargs, output, name=post):
-                h = output[0] if isinstance(output, tuple) else output
-                new = self._run(name, h)
-                if new is None:
-                    return None
-                return (new, *output[1:]) if isinstance(output, tuple) else new
-
-            layer.register_forward_pre_hook(resid_pre, with_kwargs=True)
-            layer.mlp.down_proj.register_forward_pre_hook(mlp_act)
-            layer.register_forward_hook(resid_post, with_kwargs=True)
+        def resid_post(mod, args, kwargs, output):
+            h = output[0] if isinstance(output, tuple) else output
+            new = self._run(name, h)
+            if new is None:
+                return None
+            return (new, *output[1:]) if isinstance(output, tuple) else new
+        return [layer.register_forward_hook(resid_post, with_kwargs=True)]
 
     # ----- inputs ------------------------------------------------------------------------------
     def prepare(self, obs: dict) -> dict:

@@ -15,7 +15,8 @@ import warnings
 import numpy as np
 import torch
 
-from core.models.hooks import KINDS, HookRegistry, ModelInfo, hook_name
+from core.models.hooks import HookRegistry, ModelInfo, parse_hook_name
+from core.models.smolvla.reuse import install_cached_rope, reuse_prefix_projections
 from core.models.weights import LanguageWeights
 
 
@@ -53,7 +54,9 @@ class HookedVLA(HookRegistry):
             image_size=max((f.shape[-1] for f in cfg.image_features.values()), default=256),
             noise_shape=(cfg.chunk_size, cfg.max_action_dim),
         )
-        self._install()
+        self._record_prefix()
+        install_cached_rope()
+        reuse_prefix_projections(wx)
 
     # ----- hook points (names, checks, hooks(), run_with_cache(): HookRegistry) ------------------
     def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
@@ -63,40 +66,34 @@ class HookedVLA(HookRegistry):
                           f"layer inputs); steering it has no effect", stacklevel=3)
         return module, layer, kind
 
-    def _install(self) -> None:
-        """Permanent, cheap torch hooks that dispatch to whatever named hooks are active."""
-        for module, layers in self._layers.items():
-            for l, layer in enumerate(layers):
-                pre, act, post = (hook_name(module, l, k) for k in KINDS)
+    def _attach(self, name: str) -> list:
+        module, l, kind = parse_hook_name(name)
+        layer = self._layers[module][l]
+        if kind == "resid_pre":
+            def resid_pre(mod, args):
+                new = self._run(name, args[0])
+                if new is not None:
+                    args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
+            return [layer.input_layernorm.register_forward_pre_hook(resid_pre)]
+        if kind == "mlp.act":
+            def mlp_act(mod, args):
+                new = self._run(name, args[0])
+                return None if new is None else (new, *args[1:])
+            return [layer.mlp.down_proj.register_forward_pre_hook(mlp_act)]
 
-                def resid_pre(mod, args, name=pre):
-                    new = self._run(name, args[0])
-                    if new is not None:
-                        args[0].copy_(new)  # in place: the layer's skip connection reads this tensor too
+        def resid_mid(mod, args):
+            self._resid_mid[name] = args[0]
 
-                def mlp_act(mod, args, name=act):
-                    self._check_stop(name)
-                    new = self._run(name, args[0])
-                    return None if new is None else (new, *args[1:])
+        def resid_post(mod, args, output):
+            resid = self._resid_mid.pop(name) + output
+            new = self._run(name, resid)
+            return None if new is None else output + (new - resid)
 
-                def resid_mid(mod, args, name=post):
-                    if name in self._hooks:
-                        self._resid_mid[name] = args[0]
+        return [layer.post_attention_layernorm.register_forward_pre_hook(resid_mid),
+                layer.mlp.register_forward_hook(resid_post)]
 
-                def resid_post(mod, args, output, name=post):
-                    if name not in self._hooks:
-                        return None
-                    mid = self._resid_mid.pop(name)
-                    resid = mid + output
-                    new = self._run(name, resid)
-                    return None if new is None else output + (new - resid)
-
-                layer.input_layernorm.register_forward_pre_hook(resid_pre)
-                layer.mlp.down_proj.register_forward_pre_hook(mlp_act)
-                layer.post_attention_layernorm.register_forward_pre_hook(resid_mid)
-                layer.mlp.register_forward_hook(resid_post)
-
-        # Record the prefix pad mask so hooks can find the last valid token ("pos=last").
+    def _record_prefix(self) -> None:
+        """Record each prefix pass's pad mask (hooks find the last valid token, "pos=last") and layout."""
         inner = self.policy.model
         embed_prefix = inner.embed_prefix
 

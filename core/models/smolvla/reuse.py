@@ -1,0 +1,88 @@
+"""Work LeRobot's SmolVLA repeats within one action chunk, done once, with bit-identical results.
+
+A chunk is one VLM prefix pass and `num_steps` denoising passes of the expert over the same prefix
+K/V cache. LeRobot recomputes, on every layer call of every pass:
+- the RoPE angles (arange, pow, sin, cos) of the same positions: `cached_rope` keeps them per position
+  set;
+- in the expert's cross-attention layers, the expert's K/V projections of the prefix cache, identical in
+  every denoising step: `reuse_prefix_projections` computes them at the first step of a chunk.
+Together with hooks attached only while used, this brought an embedded chunk from 0.43-0.47 s to
+~0.37 s on a 2-core AMD EPYC (benchmarks/bench_models.py --floor; figures in docs/benchmarks.md).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import torch
+from torch.utils.weak import WeakIdKeyDictionary
+
+import lerobot.policies.smolvla.smolvlm_with_expert as lerobot_expert
+
+_lerobot_rope = lerobot_expert.apply_rope
+
+
+@functools.lru_cache(maxsize=16)
+def _angles(positions: bytes, shape: tuple, d: int, max_wavelength: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """sin and cos of the RoPE angles, computed exactly as LeRobot's apply_rope does."""
+    pos = torch.frombuffer(bytearray(positions), dtype=torch.int64).reshape(shape)
+    freq_exponents = (2.0 / d) * torch.arange(d // 2, dtype=torch.float32)
+    timescale = max_wavelength**freq_exponents
+    radians = pos[..., None].to(torch.float32) / timescale[None, None, :].to(torch.float32)
+    radians = radians[..., None, :]
+    return torch.sin(radians), torch.cos(radians)
+
+
+def cached_rope(x: torch.Tensor, positions: torch.Tensor, max_wavelength=10_000) -> torch.Tensor:
+    """LeRobot's apply_rope (positions [B, L] applied to x [B, L, H, D]) with the angles cached per
+    position set. On an accelerator the original runs: the cache key would cost a device sync."""
+    if positions.device.type != "cpu" or positions.dtype != torch.int64:
+        return _lerobot_rope(x, positions, max_wavelength)
+    d_half = x.shape[-1] // 2
+    dtype = x.dtype
+    sin, cos = _angles(positions.contiguous().numpy().tobytes(), tuple(positions.shape), x.shape[-1],
+                       max_wavelength)
+    x = x.to(torch.float32)
+    x1, x2 = x.split(d_half, dim=-1)
+    res = torch.empty_like(x)
+    res[..., :d_half] = x1 * cos - x2 * sin
+    res[..., d_half:] = x2 * cos + x1 * sin
+    return res.to(dtype)
+
+
+def install_cached_rope() -> None:
+    """Every SmolVLA in this process uses cached_rope (LeRobot's layers call the module's apply_rope)."""
+    lerobot_expert.apply_rope = cached_rope
+
+
+def _memoized(linear: torch.nn.Linear):
+    """`linear.forward` that gives its earlier output again for the same input view of the same tensor
+    (same weights): the prefix K/V a chunk's denoising steps share. Entries die with the cache tensor."""
+    forward = linear.forward
+    memo = WeakIdKeyDictionary()
+
+    def memoized(x: torch.Tensor) -> torch.Tensor:
+        root = x if x._base is None else x._base
+        key = (tuple(x.shape), x.stride(), x.storage_offset(), linear.weight._version, torch.is_grad_enabled())
+        hit = memo.get(root)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        out = forward(x)
+        memo[root] = (key, out)
+        return out
+
+    return memoized
+
+
+def reuse_prefix_projections(vlm_with_expert) -> None:
+    """Memoise the K/V projections of the expert's cross-attention layers (those that read the prefix
+    cache; LeRobot's forward picks them the same way)."""
+    wx = vlm_with_expert
+    if "cross" not in wx.attention_mode:
+        return
+    n = wx.self_attn_every_n_layers
+    expert_layers = wx.get_model_layers([wx.get_vlm_model().text_model, wx.lm_expert])[1]
+    for i, layer in enumerate(expert_layers):
+        if layer is not None and not (n > 0 and i % n == 0):
+            for proj in (layer.self_attn.k_proj, layer.self_attn.v_proj):
+                proj.forward = _memoized(proj)
