@@ -42,6 +42,7 @@ from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
 from app.scene_view import Replay, SceneView, poses_by_step
 from app.worker import RolloutWorker
+from core.analysis.failure import check_meter_policy
 from core.sim.objects import object_word
 
 NOTHING_TO_STOP = " · *stop: nothing is running*"
@@ -173,6 +174,8 @@ class Dashboard(Experiments):
         rid = f"dash-{int(time.time())}-{self._counter}"
         try:
             meter = self.knows.meter()
+            if meter is not None:
+                check_meter_policy(meter, self.model)
         except (OSError, ValueError) as e:
             self._status(f"**failure meter:** {e}")
             return

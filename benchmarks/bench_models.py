@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/bench_models.py [--repeats N] [--threads T] [--model DIR] [--versus DIR ...]
 
 `--floor`: where a chunk's time goes on this CPU: its FLOPs (torch's FlopCounterMode), the time of one
-square GEMM of the same FLOPs on the same thread in the same run (the floor) and chunk ÷ floor; the VLM
+square GEMM of the same FLOPs on the same thread in the same run (the floor) and chunk ÷ floor; the same
+chunk through LeRobot's own code (core/models/smolvla/denoise.py: lerobot_path), its time and how far its
+actions are from ours; the VLM
 prefix alone vs the expert's denoising (chunk − prefix); and from torch.profiler the share of the time in
 matrix products, in the other ops, and outside any op (Python and dispatch).
 
@@ -19,6 +21,7 @@ import time
 import torch
 
 from core.models import load_model
+from core.models.hooks import chunk_noise
 
 
 def time_chunks(model, obs, repeats):
@@ -87,11 +90,22 @@ def floor(model, obs, repeats) -> None:
     n = round((flops / 2) ** (1 / 3))
     a, b = torch.randn(n, n), torch.randn(n, n)
     torch.mm(a, b)  # warm-up
-    gemms, chunks = [], []
-    for _ in range(repeats):  # interleaved, so a change of load hits the floor and the chunk alike
+    from core.models.smolvla.denoise import lerobot_path
+
+    reference = lerobot_path(model.policy.model.vlm_with_expert)
+    gemms, chunks, lerobots = [], [], []
+    for _ in range(repeats):  # interleaved, so a change of load hits the floor and both paths alike
         gemms.append(_median(lambda: torch.mm(a, b), 1) * flops / (2 * n ** 3))
         chunks.append(_median(lambda: model.predict_chunk(obs), 1))
-    gemm, chunk = sorted(gemms)[repeats // 2], sorted(chunks)[repeats // 2]
+        with lerobot_path(model.policy.model.vlm_with_expert):
+            lerobots.append(_median(lambda: model.predict_chunk(obs), 1))
+    # best of the interleaved repeats: on a shared VM the spread is load, not the code (timeit's rule)
+    gemm, chunk, lerobot = (min(x) for x in (gemms, chunks, lerobots))
+    print("chunk times (s):", " ".join(f"{x:.3f}" for x in chunks), "| floor:", " ".join(f"{x:.3f}" for x in gemms))
+    noise = chunk_noise(model, 0)
+    ours = model.predict_chunk(obs, noise=noise)
+    with reference:
+        theirs = model.predict_chunk(obs, noise=noise)
     prefix = _median(lambda: model.run_prefix(obs), repeats)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         t = time.perf_counter()
@@ -103,6 +117,8 @@ def floor(model, obs, repeats) -> None:
     calls = sum(e.count for e in ops)
     print(f"chunk {chunk:.3f} s, {flops / 1e9:.2f} GFLOP; one {n}x{n} GEMM of the same FLOPs {gemm:.3f} s "
           f"({flops / gemm / 1e9:.1f} GFLOP/s): chunk / floor {chunk / gemm:.2f}")
+    print(f"LeRobot's own code path {lerobot:.3f} s: this one {chunk / lerobot:.2f}x its time; actions differ by at "
+          f"most {abs(ours - theirs).max():.1e} (largest action {abs(theirs).max():.2f})")
     print(f"VLM prefix {prefix:.3f} s ({prefix / chunk:.0%}), expert denoising {chunk - prefix:.3f} s "
           f"({1 - prefix / chunk:.0%})")
     print(f"profiled chunk {wall:.3f} s: matrix products {mm / wall:.0%}, other ops {(in_ops - mm) / wall:.0%} "

@@ -210,7 +210,7 @@ def fit_meter(table, layers=None, group: str = "pooled", eps: float = 0.1, folds
     scaler = StandardScaler().fit(X)
     clf = LogisticRegression(C=C, max_iter=500).fit(scaler.transform(X), failed)
     return {"mean": scaler.mean_, "scale": scaler.scale_, "coef": clf.coef_[0], "intercept": float(clf.intercept_[0]),
-            "tau": tau, "eps": eps, "layers": layers, "group": group,
+            "tau": tau, "eps": eps, "layers": layers, "group": group, "policies": list(table.policies),
             "report": evaluate_meter(oof, labels, eps, folds)}
 
 
@@ -228,7 +228,7 @@ def save_meter(meter: dict, path) -> None:
     tmp = p.with_name(f".{p.name}.tmp")
     save_file({k: torch.as_tensor(np.asarray(meter[k], dtype=np.float32)) for k in ("mean", "scale", "coef")}, str(tmp))
     os.replace(tmp, p)
-    info = {k: meter[k] for k in ("intercept", "tau", "eps", "layers", "group", "report")}
+    info = {k: meter[k] for k in ("intercept", "tau", "eps", "layers", "group", "policies", "report") if k in meter}
     js = p.with_suffix(".json")
     tmp = js.with_name(f".{js.name}.tmp")
     tmp.write_text(json.dumps(info, indent=1, default=float))
@@ -248,6 +248,17 @@ def load_meter(path) -> dict:
     return {**{k: v.numpy() for k, v in load_file(str(p)).items()}, **json.loads(p.with_suffix(".json").read_text())}
 
 
+def check_meter_policy(meter: dict, model) -> None:
+    """A meter reads one policy's features: refuse it on another (its scores would mean nothing there). A
+    meter saved before meters recorded their policy, or a model built in memory, is not checked."""
+    from core.hashes import policy_sha256
+
+    fitted, here = meter.get("policies") or [], policy_sha256(model)
+    if fitted and here and here not in fitted:
+        raise ValueError(f"failure meter fitted on policy {', '.join(h[:12] for h in fitted)}; this model's weights are "
+                         f"{here[:12]} ({model.info.name}): fit a meter on this policy's rollouts (`vlalens probe failure`)")
+
+
 def meter_score(meter: dict, row: dict) -> float:
     """The failure probability of one chunk start from a FeatureRecorder row ("L{l}.{group}" tensors)."""
     x = np.concatenate([np.asarray(row[f"L{l}.{meter['group']}"], dtype=np.float64) for l in meter["layers"]])
@@ -263,6 +274,7 @@ class LiveMeter:
     def __init__(self, meter: dict, model, sim):
         from core.analysis.probes import FeatureRecorder
 
+        check_meter_policy(meter, model)
         self.meter = meter
         self.recorder = FeatureRecorder(model, sim, meter["layers"])
         self.scores: dict[int, float] = {}

@@ -126,6 +126,7 @@ class ProbeTable:
 
     labels: "pd.DataFrame"  # noqa: F821
     features: dict[str, np.ndarray]
+    policies: tuple[str, ...] = ()  # the sha256 of the weights the rollouts ran (a meter keeps it)
 
     @property
     def layers(self) -> list[int]:

@@ -45,4 +45,6 @@ def probe_table(store_root, conditions=None) -> ProbeTable:
         for k, v in t.items():
             if k.startswith("L"):
                 feats.setdefault(k, []).append(v.float().numpy()[:n])
-    return ProbeTable(pd.concat(rows, ignore_index=True), {k: np.concatenate(v) for k, v in feats.items()})
+    kept = by_id.loc[[r["rollout_id"].iloc[0] for r in rows]]
+    policies = tuple(sorted(set(kept["policy_sha256"].dropna()) - {""})) if "policy_sha256" in kept else ()
+    return ProbeTable(pd.concat(rows, ignore_index=True), {k: np.concatenate(v) for k, v in feats.items()}, policies)

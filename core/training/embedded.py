@@ -22,6 +22,7 @@ import torch
 
 from core.hashes import sha256_file
 from core.models.embedded.build import ACTION_DIM
+from core.models.smolvla.denoise import sdpa_attention
 
 
 def dataset_stats(datasets) -> dict:
@@ -122,20 +123,11 @@ def cache_rows(cache) -> int:
     return sum(len(p["masks"]) for p in ([cache] if isinstance(cache, dict) else cache))
 
 
-def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
-    """LeRobot's `eager_attention_forward` (expand K/V to all heads, fp32 softmax) as one fused
-    scaled_dot_product_attention with grouped K/V: equal to ~1e-6; an isolated training step 1.18x faster
-    (benchmarks/bench_bf16.py --step), though the one full run measured no faster than eager (README).
-    Training only: inference keeps LeRobot's own attention, so rollouts are unchanged."""
-    q, k, v = (x.transpose(1, 2).float() for x in (query_states, key_states, value_states))
-    out = torch.nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=attention_mask[:, None],
-                                                           enable_gqa=True)
-    return out.transpose(1, 2).reshape(batch_size, -1, self.num_attention_heads * head_dim).to(value_states.dtype)
-
-
 @contextmanager
 def fused_attention(policy):
-    """Within the block the expert's attention is `sdpa_attention`; always restored, even on error."""
+    """Within the block the expert's attention is `sdpa_attention`; always restored, even on error. An
+    isolated training step is 1.18x faster with it (benchmarks/bench_bf16.py --step), though the one full
+    run measured no faster than eager (README)."""
     vwe = policy.model.vlm_with_expert
     before = vars(vwe).get("eager_attention_forward")  # nested blocks restore what the outer one set
     vwe.eager_attention_forward = types.MethodType(sdpa_attention, vwe)

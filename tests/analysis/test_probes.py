@@ -106,7 +106,11 @@ def test_a_sweep_with_features_records_a_row_per_chunk(tmp_path):
     from core.experiments.rollout import SimParams, run_rollout
     from core.models import load_model
 
-    plain = run_rollout(load_model("embedded"), SimParams("libero_object", 0, 40, 0), steps=16, record_poses=False)
+    from core.hashes import policy_sha256
+
+    model = load_model("embedded")
+    assert table.policies == (policy_sha256(model),)  # what a meter fitted on this table records
+    plain = run_rollout(model, SimParams("libero_object", 0, 40, 0), steps=16, record_poses=False)
     steps = ResultStore(tmp_path / "run").steps()
     rid = table.labels.loc[table.labels["init"] == 40, "rollout_id"].iloc[0]
     swept = steps[steps["rollout_id"] == rid].sort_values("step")

@@ -201,10 +201,14 @@ def test_a_failure_meter_draws_its_risk_line(app, tmp_path):
 
     from core.analysis.failure import save_meter
 
+    from core.hashes import policy_sha256
+
     d = app.model.info.d_model
     rng = np.random.default_rng(0)
-    save_meter({"mean": np.zeros(d), "scale": np.ones(d), "coef": rng.normal(size=d), "intercept": 0.0, "tau": 0.5,
-                "eps": 0.1, "layers": [0], "group": "pooled", "report": {}}, tmp_path / "meter")
+    meter = {"mean": np.zeros(d), "scale": np.ones(d), "coef": rng.normal(size=d), "intercept": 0.0, "tau": 0.5,
+             "eps": 0.1, "layers": [0], "group": "pooled", "policies": [policy_sha256(app.model)], "report": {}}
+    save_meter(meter, tmp_path / "meter")
+    save_meter({**meter, "policies": ["0" * 64]}, tmp_path / "other_policy")
     app.knows.meter_path.value = str(tmp_path / "meter")
     try:
         _finish(app, app.run)
@@ -213,6 +217,9 @@ def test_a_failure_meter_draws_its_risk_line(app, tmp_path):
         app.knows.meter_path.value = str(tmp_path / "missing")
         app.run()
         assert "failure meter" in app.controls.status.content and "missing" in app.controls.status.content
+        app.knows.meter_path.value = str(tmp_path / "other_policy")
+        app.run()  # refused before anything runs: another policy's meter scores nothing here
+        assert "fitted on policy 000000000000" in app.controls.status.content
     finally:
         app.knows.meter_path.value = ""
     _finish(app, app.run)

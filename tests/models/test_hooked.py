@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 import torch
@@ -140,42 +142,61 @@ def test_language_weights_match_the_modules(embedded_model):
 
 
 def test_cached_rope_is_lerobots_bit_for_bit():
-    from core.models.smolvla.reuse import _lerobot_rope, cached_rope
+    from core.models.smolvla.reuse import lerobot_rope, cached_rope
 
     g = torch.Generator().manual_seed(0)
     x = torch.randn(2, 7, 3, 64, generator=g)
     for positions in (torch.arange(7).expand(2, 7), torch.tensor([[0, 1, 2, 2, 3, 4, 5], [3, 4, 5, 6, 7, 8, 9]])):
         for _ in range(2):  # computed, then from the cache
-            assert torch.equal(cached_rope(x, positions), _lerobot_rope(x, positions))
-    assert not torch.equal(cached_rope(x, positions + 1), _lerobot_rope(x, positions))
+            assert torch.equal(cached_rope(x, positions), lerobot_rope(x, positions))
+    assert not torch.equal(cached_rope(x, positions + 1), lerobot_rope(x, positions))
 
 
 def test_prefix_projections_are_computed_once_per_chunk(tiny_model):
     """The expert's K/V projections of the prefix cache: one tensor for all denoising steps of a chunk, a
-    new one for the next chunk, and the chunk as without the reuse."""
-    from core.models.smolvla.reuse import reuse_prefix_projections
-
+    new one for the next chunk."""
     m = tiny_model
     wx = m.policy.model.vlm_with_expert
     proj = wx.lm_expert.layers[1].self_attn.k_proj  # layer 1: cross-attention (self-attention every 2nd)
     outputs = []
     handle = proj.register_forward_hook(lambda mod, args, out: outputs.append(out))
-    obs = m.example_observation()
     try:
-        torch.manual_seed(0)
-        first = m.predict_chunk(obs)
-        m.predict_chunk(obs)
+        m.predict_chunk(m.example_observation())
+        m.predict_chunk(m.example_observation())
     finally:
         handle.remove()
     steps = m.policy.config.num_steps
     assert len(outputs) == 2 * steps
     assert all(o is outputs[0] for o in outputs[:steps]) and outputs[steps] is not outputs[0]
-    memoized = [p for p in wx.lm_expert.modules() if "forward" in vars(p)]
-    assert proj in memoized and wx.lm_expert.layers[0].self_attn.k_proj not in memoized
-    for p in memoized:
-        del p.forward  # LeRobot's own recomputation
-    try:
+    assert "forward" not in vars(wx.lm_expert.layers[0].self_attn.k_proj)  # self-attention: nothing to reuse
+
+
+def test_fast_denoising_is_lerobots_to_float_rounding_and_hooks_see_the_same(tiny_model):
+    from core.models.smolvla.denoise import lerobot_path
+
+    m = tiny_model
+    wx = m.policy.model.vlm_with_expert
+    obs = m.example_observation()
+    names = [n for n in m.hook_names() if n.startswith("expert.")]
+    runs = []
+    for reference in (False, True):
+        with lerobot_path(wx) if reference else contextlib.nullcontext(), m.run_with_cache(names) as cache:
+            torch.manual_seed(0)
+            runs.append((m.predict_chunk(obs), cache))
+    (ours, ours_cache), (theirs, theirs_cache) = runs
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5)
+    for name in names:
+        assert len(ours_cache[name]) == len(theirs_cache[name]) == m.policy.config.num_steps, name
+        torch.testing.assert_close(ours_cache[name][-1], theirs_cache[name][-1], rtol=1e-4, atol=1e-5)
+    assert "forward" in vars(wx)  # the block put the fast path back
+    torch.manual_seed(0)
+    assert np.array_equal(m.predict_chunk(obs), ours)  # and it is bit-identical to itself
+    with apply_steers(m, "add:expert.L1:3@2"):
         torch.manual_seed(0)
-        assert np.array_equal(m.predict_chunk(obs), first)
-    finally:
-        reuse_prefix_projections(wx)
+        steered = m.predict_chunk(obs)
+        with lerobot_path(wx):
+            torch.manual_seed(0)
+            np.testing.assert_allclose(m.predict_chunk(obs), steered, rtol=0, atol=1e-5)
+    assert np.abs(steered - ours).max() > 1e-4  # an expert steer acts on the fast path
+    m.action_attention(obs)
+    assert "forward" in vars(wx) and "eager_attention_forward" not in vars(wx)

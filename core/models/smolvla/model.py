@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from core.models.hooks import HookRegistry, ModelInfo, parse_hook_name
+from core.models.smolvla.denoise import install_denoising_forward
 from core.models.smolvla.reuse import install_cached_rope, reuse_prefix_projections
 from core.models.weights import LanguageWeights
 
@@ -57,6 +58,7 @@ class HookedVLA(HookRegistry):
         self._record_prefix()
         install_cached_rope()
         reuse_prefix_projections(wx)
+        install_denoising_forward(wx)
 
     # ----- hook points (names, checks, hooks(), run_with_cache(): HookRegistry) ------------------
     def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
@@ -207,11 +209,13 @@ class HookedVLA(HookRegistry):
                 rows.append(w.masked_fill(~mask[:, None], float("-inf")).softmax(-1)[0].mean((0, 1)))
             return attend(mask, batch_size, head_dim, q, k, v)
 
-        wx.forward, wx.eager_attention_forward = forward_flagged, attend_recorded
+        saved = {k: vars(wx)[k] for k in ("forward", "eager_attention_forward") if k in vars(wx)}
+        wx.forward, wx.eager_attention_forward = forward_flagged, attend_recorded  # LeRobot's eager path runs
         try:
             self._chunks(obs, noise)
         finally:
-            del wx.forward, wx.eager_attention_forward  # back to the class's methods
+            del wx.forward, wx.eager_attention_forward
+            vars(wx).update(saved)  # the denoising forward back in place
         t = self._pad_mask.shape[1]
         return torch.stack([r[:t] for r in rows]).mean(0)
 

@@ -19,35 +19,33 @@ from torch.utils.weak import WeakIdKeyDictionary
 
 import lerobot.policies.smolvla.smolvlm_with_expert as lerobot_expert
 
-_lerobot_rope = lerobot_expert.apply_rope
+lerobot_rope = lerobot_expert.apply_rope
 
 
 @functools.lru_cache(maxsize=16)
 def _angles(positions: bytes, shape: tuple, d: int, max_wavelength: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """sin and cos of the RoPE angles, computed exactly as LeRobot's apply_rope does."""
+    """sin and cos of the RoPE angles, computed exactly as LeRobot's apply_rope does, laid out for
+    cached_rope's one multiply-add."""
     pos = torch.frombuffer(bytearray(positions), dtype=torch.int64).reshape(shape)
     freq_exponents = (2.0 / d) * torch.arange(d // 2, dtype=torch.float32)
     timescale = max_wavelength**freq_exponents
     radians = pos[..., None].to(torch.float32) / timescale[None, None, :].to(torch.float32)
     radians = radians[..., None, :]
-    return torch.sin(radians), torch.cos(radians)
+    sin, cos = torch.sin(radians), torch.cos(radians)
+    # x1*cos - x2*sin and x2*cos + x1*sin as one product with [x2, x1]: a - b equals a + (-b) exactly
+    return torch.cat([-sin, sin], -1), torch.cat([cos, cos], -1)
 
 
 def cached_rope(x: torch.Tensor, positions: torch.Tensor, max_wavelength=10_000) -> torch.Tensor:
     """LeRobot's apply_rope (positions [B, L] applied to x [B, L, H, D]) with the angles cached per
     position set. On an accelerator the original runs: the cache key would cost a device sync."""
     if positions.device.type != "cpu" or positions.dtype != torch.int64:
-        return _lerobot_rope(x, positions, max_wavelength)
-    d_half = x.shape[-1] // 2
-    dtype = x.dtype
+        return lerobot_rope(x, positions, max_wavelength)
     sin, cos = _angles(positions.contiguous().numpy().tobytes(), tuple(positions.shape), x.shape[-1],
                        max_wavelength)
-    x = x.to(torch.float32)
-    x1, x2 = x.split(d_half, dim=-1)
-    res = torch.empty_like(x)
-    res[..., :d_half] = x1 * cos - x2 * sin
-    res[..., d_half:] = x2 * cos + x1 * sin
-    return res.to(dtype)
+    x32 = x.to(torch.float32)
+    x1, x2 = x32.chunk(2, dim=-1)
+    return (x32 * cos + torch.cat([x2, x1], -1) * sin).to(x.dtype)
 
 
 def install_cached_rope() -> None:
