@@ -121,6 +121,16 @@ def floor(model, obs, repeats) -> None:
           f"most {abs(ours - theirs).max():.1e} (largest action {abs(theirs).max():.2f})")
     print(f"VLM prefix {prefix:.3f} s ({prefix / chunk:.0%}), expert denoising {chunk - prefix:.3f} s "
           f"({1 - prefix / chunk:.0%})")
+    # The prefix's largest product with its weights in cache (the same one again) and from memory (each of
+    # the 60 gate/up projections in turn, as a prefix pass reads them).
+    mlp = [l.mlp for l in model.policy.model.vlm_with_expert.get_vlm_model().text_model.layers]
+    weights = [w for m in mlp for w in (m.gate_proj.weight, m.up_proj.weight)]
+    x = torch.randn(model._pad_mask.shape[1], weights[0].shape[1])
+    hot = min(_median(lambda: [torch.nn.functional.linear(x, weights[0]) for _ in weights], 1) for _ in range(repeats))
+    cold = min(_median(lambda: [torch.nn.functional.linear(x, w) for w in weights], 1) for _ in range(repeats))
+    print(f"prefix gate/up product {tuple(x.shape)} x {tuple(weights[0].shape[::-1])}: {hot / len(weights) * 1e6:.0f} us "
+          f"with its weights in cache, {cold / len(weights) * 1e6:.0f} us reading each of the {len(weights)} from memory "
+          f"({cold / hot:.2f}x)")
     print(f"profiled chunk {wall:.3f} s: matrix products {mm / wall:.0%}, other ops {(in_ops - mm) / wall:.0%} "
           f"({calls} op calls in all), outside ops (Python, dispatch) {max(0.0, 1 - in_ops / wall):.0%}")
 

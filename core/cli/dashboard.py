@@ -27,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--allow-remote", action="store_true",
                    help="serve a --host beyond loopback: no authentication, anyone who reaches the port can drive it")
     p.add_argument("--face-budget", type=int, default=50_000, help="total mesh faces sent to the browser")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch threads (default 1: the faster live rate on a 2-core box, sync and async alike; "
+                        "docs/benchmarks.md)")
     p.set_defaults(func=dashboard)
 
 
@@ -35,6 +38,8 @@ def dashboard(args) -> int:
         raise ValueError(f"--face-budget {args.face_budget}: expected at least 100")
     if args.steps < 1:
         raise ValueError(f"--steps {args.steps}: expected at least 1")
+    if args.threads < 1:
+        raise ValueError(f"--threads {args.threads}: expected at least 1")
     from core.paths import check_host, is_loopback
 
     check_host(args.host, args.allow_remote)
@@ -48,6 +53,9 @@ def dashboard(args) -> int:
     for k in ("suite", "task", "init", "seed"):
         if getattr(args, k) is not None:
             task[k] = getattr(args, k)
+    import torch
+
+    torch.set_num_threads(args.threads)
     print("[vlalens] loading the model…", flush=True)
     model = load_model(args.model, args.device)
     serve(model, host=args.host, port=args.port, face_budget=args.face_budget, steps=args.steps,

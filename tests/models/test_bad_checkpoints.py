@@ -121,6 +121,11 @@ def test_dashboard_port_in_use(tmp_path):
     assert f"--port {port}: cannot serve on 127.0.0.1:{port}" in line
 
 
+def test_dashboard_bad_threads(tmp_path):
+    assert one_line_error(tmp_path, ["dashboard", "--threads", "0"]) == (
+        "vlalens dashboard: error: --threads 0: expected at least 1")
+
+
 # ----- cases that import or load a model: one process for all -------------------------------------------------
 
 CHILD = r"""

@@ -10,6 +10,7 @@ each layer's K/V, computed from that layer's *input*.
 
 from __future__ import annotations
 
+import types
 import warnings
 
 import numpy as np
@@ -27,6 +28,10 @@ class HookedVLA(HookRegistry):
     def __init__(self, policy, preprocessor, postprocessor, name: str = "", device: str = "cpu",
                  state_keys: list[str] | None = None):
         self.policy = policy.eval()
+        # LeRobot's select_action calls eval() on every control step: a walk over ~9,000 modules, ~9 ms of a
+        # 10 ms queued action on a 2-core AMD EPYC. The policy is put in eval mode here once; later calls only
+        # walk the modules if something switched it to training.
+        policy.eval = types.MethodType(lambda p: p if not p.training else torch.nn.Module.eval(p), policy)
         # observation.state is these observation entries concatenated (the embedded policy also
         # reads observation.environment_state: privileged object positions).
         self.state_keys = list(state_keys or ["observation.state"])
