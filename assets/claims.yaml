@@ -341,17 +341,24 @@ tables:
          missed: "1.65 on 2026-12-16 at load 16-18 (two processes on an oversubscribed 2-core box measure the scheduler)"}
       - {cell: "no-op hooks / plain chunk", command: "benchmarks/bench_models.py",
          pattern: 'overhead ratio ([0-9.]+)', claimed: 0.97, target: "<= 1.1"}
+      - {cell: "new chunk / its FLOP floor", command: "benchmarks/bench_models.py --floor --repeats 11",
+         pattern: 'chunk / floor ([0-9.]+)', claimed: 2.51, target: "<= 2.5",
+         missed: "2.51 and 2.53 (2.35 once) on 2026-12-20, AMD EPYC 2 cores: the prefix's 29-row products read their weights from memory (1.38x in cache)"}
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
          pattern: 'steered chunk .*ratio ([0-9.]+)', target: "<= 1.1"}
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",
          pattern: 'ratio projection / GEMM: ([0-9.]+)', claimed: 1.10, target: "<= 1.5"}
       - {cell: "dashboard + browser steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 12.90, target: ">= 10"}
+         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 8.75, target: ">= 10",
+         missed: "8.75 on 2026-12-20, AMD EPYC 2 cores (12.90 on 2026-12-16's Intel Xeon): the simulator, the chunk and headless Chromium's software WebGL share two cores"}
+      - {cell: "dashboard + browser, async steps/s", command: "benchmarks/bench_dashboard.py",
+         pattern: 'dash\+browser async +([0-9.]+) steps/s', claimed: 7.37, target: ">= 10",
+         missed: "7.37 on 2026-12-20, AMD EPYC 2 cores: the background chunk needs the core Chromium holds"}
       - {cell: "dashboard + browser / headless steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.79, target: ">= 0.9",
-         missed: "0.79 on 2026-12-16 (idle box): headless Chromium's software WebGL takes ~0.7 of a core"}
+         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.83, target: ">= 0.9",
+         missed: "0.83 on 2026-12-20 (0.96 earlier that day; 0.79 on 2026-12-16): headless Chromium's software WebGL takes ~0.7 of a core"}
       - {cell: "what-if latency (s)", command: "benchmarks/bench_dashboard.py",
-         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.37, target: "<= 1"}
+         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.39, target: "<= 1"}
 
   saliency:
     title: "Image saliency of the speed metric, checked by deletion and insertion against random cells (vlalens saliency --metric speed --frames 32)"
