@@ -342,8 +342,8 @@ tables:
       - {cell: "no-op hooks / plain chunk", command: "benchmarks/bench_models.py",
          pattern: 'overhead ratio ([0-9.]+)', claimed: 0.97, target: "<= 1.1"}
       - {cell: "new chunk / its FLOP floor", command: "benchmarks/bench_models.py --floor --repeats 11",
-         pattern: 'chunk / floor ([0-9.]+)', claimed: 2.51, target: "<= 2.5",
-         missed: "2.51 and 2.53 (2.35 once) on 2026-12-20, AMD EPYC 2 cores: the prefix's 29-row products read their weights from memory (1.38x in cache)"}
+         pattern: 'chunk / floor ([0-9.]+)', claimed: 2.56, target: "<= 2.5",
+         missed: "2.24-2.56 over five runs on 2026-12-20, AMD EPYC 2 cores (met in two): the prefix's 29-row products read their weights from memory (1.35x in cache)"}
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
          pattern: 'steered chunk .*ratio ([0-9.]+)', target: "<= 1.1"}
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",

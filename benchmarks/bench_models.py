@@ -106,7 +106,12 @@ def floor(model, obs, repeats) -> None:
     ours = model.predict_chunk(obs, noise=noise)
     with reference:
         theirs = model.predict_chunk(obs, noise=noise)
-    prefix = _median(lambda: model.run_prefix(obs), repeats)
+    prefixes, lerobot_prefixes = [], []
+    for _ in range(repeats):
+        prefixes.append(_median(lambda: model.run_prefix(obs), 1))
+        with lerobot_path(model.policy.model.vlm_with_expert):
+            lerobot_prefixes.append(_median(lambda: model.run_prefix(obs), 1))
+    prefix, lerobot_prefix = min(prefixes), min(lerobot_prefixes)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         t = time.perf_counter()
         model.predict_chunk(obs)
@@ -119,7 +124,7 @@ def floor(model, obs, repeats) -> None:
           f"({flops / gemm / 1e9:.1f} GFLOP/s): chunk / floor {chunk / gemm:.2f}")
     print(f"LeRobot's own code path {lerobot:.3f} s: this one {chunk / lerobot:.2f}x its time; actions differ by at "
           f"most {abs(ours - theirs).max():.1e} (largest action {abs(theirs).max():.2f})")
-    print(f"VLM prefix {prefix:.3f} s ({prefix / chunk:.0%}), expert denoising {chunk - prefix:.3f} s "
+    print(f"VLM prefix {prefix:.3f} s (LeRobot's {lerobot_prefix:.3f} s) ({prefix / chunk:.0%}), expert denoising {chunk - prefix:.3f} s "
           f"({1 - prefix / chunk:.0%})")
     # The prefix's largest product with its weights in cache (the same one again) and from memory (each of
     # the 60 gate/up projections in turn, as a prefix pass reads them).

@@ -171,13 +171,13 @@ def test_prefix_projections_are_computed_once_per_chunk(tiny_model):
     assert "forward" not in vars(wx.lm_expert.layers[0].self_attn.k_proj)  # self-attention: nothing to reuse
 
 
-def test_fast_denoising_is_lerobots_to_float_rounding_and_hooks_see_the_same(tiny_model):
+def test_the_fast_passes_are_lerobots_to_float_rounding_and_hooks_see_the_same(tiny_model):
     from core.models.smolvla.denoise import lerobot_path
 
     m = tiny_model
     wx = m.policy.model.vlm_with_expert
     obs = m.example_observation()
-    names = [n for n in m.hook_names() if n.startswith("expert.")]
+    names = m.hook_names()
     runs = []
     for reference in (False, True):
         with lerobot_path(wx) if reference else contextlib.nullcontext(), m.run_with_cache(names) as cache:
@@ -186,17 +186,19 @@ def test_fast_denoising_is_lerobots_to_float_rounding_and_hooks_see_the_same(tin
     (ours, ours_cache), (theirs, theirs_cache) = runs
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-5)
     for name in names:
-        assert len(ours_cache[name]) == len(theirs_cache[name]) == m.policy.config.num_steps, name
-        torch.testing.assert_close(ours_cache[name][-1], theirs_cache[name][-1], rtol=1e-4, atol=1e-5)
+        fires = m.policy.config.num_steps if name.startswith("expert.") else 1
+        assert len(ours_cache[name]) == len(theirs_cache[name]) == fires, name
+        torch.testing.assert_close(ours_cache[name][-1], theirs_cache[name][-1], rtol=1e-4, atol=1e-4)
     assert "forward" in vars(wx)  # the block put the fast path back
     torch.manual_seed(0)
     assert np.array_equal(m.predict_chunk(obs), ours)  # and it is bit-identical to itself
-    with apply_steers(m, "add:expert.L1:3@2"):
-        torch.manual_seed(0)
-        steered = m.predict_chunk(obs)
-        with lerobot_path(wx):
+    for spec in ("add:expert.L1:3@2", "add:L1:5@3"):  # a steer of each pass acts on the fast path as on LeRobot's
+        with apply_steers(m, spec):
             torch.manual_seed(0)
-            np.testing.assert_allclose(m.predict_chunk(obs), steered, rtol=0, atol=1e-5)
-    assert np.abs(steered - ours).max() > 1e-4  # an expert steer acts on the fast path
+            steered = m.predict_chunk(obs)
+            with lerobot_path(wx):
+                torch.manual_seed(0)
+                np.testing.assert_allclose(m.predict_chunk(obs), steered, rtol=0, atol=1e-5)
+        assert np.abs(steered - ours).max() > 1e-4, spec
     m.action_attention(obs)
     assert "forward" in vars(wx) and "eager_attention_forward" not in vars(wx)

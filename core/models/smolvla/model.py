@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from core.models.hooks import HookRegistry, ModelInfo, parse_hook_name
-from core.models.smolvla.denoise import install_denoising_forward
+from core.models.smolvla.denoise import install_fast_forward
 from core.models.smolvla.reuse import install_cached_rope, reuse_prefix_projections
 from core.models.weights import LanguageWeights
 
@@ -63,7 +63,7 @@ class HookedVLA(HookRegistry):
         self._record_prefix()
         install_cached_rope()
         reuse_prefix_projections(wx)
-        install_denoising_forward(wx)
+        install_fast_forward(wx)
 
     # ----- hook points (names, checks, hooks(), run_with_cache(): HookRegistry) ------------------
     def check_hook(self, name: str, editing: bool = True) -> tuple[str, int, str]:
