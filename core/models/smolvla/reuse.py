@@ -6,8 +6,8 @@ K/V cache. LeRobot recomputes, on every layer call of every pass:
   set;
 - in the expert's cross-attention layers, the expert's K/V projections of the prefix cache, identical in
   every denoising step: `reuse_prefix_projections` computes them at the first step of a chunk.
-Together with hooks attached only while used, this brought an embedded chunk from 0.43-0.47 s to
-~0.37 s on a 2-core AMD EPYC (benchmarks/bench_models.py --floor; figures in docs/benchmarks.md).
+What it saves, beside the fast passes of denoise.py: benchmarks/bench_models.py --floor, figures in
+docs/benchmarks.md.
 """
 
 from __future__ import annotations
