@@ -156,7 +156,7 @@ class HookRegistry:
         previous, self._stop_event = self._stop_event, stop_event
         handles = []
         try:
-            for module, layers in self._layers.items():
+            for module, layers in (self._layers.items() if stop_event is not None else ()):  # None: nothing to check
                 for l, layer in enumerate(layers):
                     def check(mod, args, name=hook_name(module, l, "mlp.act")):
                         if self._stop_event is not None and self._stop_event.is_set():

@@ -161,6 +161,8 @@ def test_chunking_and_interruptible(model):
     with model.interruptible(stop), pytest.raises(RolloutStopped):
         model.select_action(obs)
     assert torch_hooks(model) == 0
+    with model.interruptible(None):  # what a rollout without a stop button passes: no checks on its passes
+        assert torch_hooks(model) == 0
     assert np.isfinite(act(model, obs)).all()  # outside the block nothing stops it
 
 
