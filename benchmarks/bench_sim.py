@@ -1,7 +1,8 @@
 """Claim: rendering dominates a LIBERO step, so LiberoSim renders only when asked. Prints, measured in
 this run (blocks interleaved so machine load hits all alike): a step without rendering, a render of
 the cameras (`observation(render=True)`), a step as LeRobot's stock env does it (cameras rendered every
-step), and the ratios.
+step), and the ratios. Also a reset (robosuite's hard reset) keeping the render context against
+robosuite's own, which uploads the scene to GL again (`core/sim/render_context.py`).
 
     .venv/bin/python benchmarks/bench_sim.py [--size 256] [--rounds 3] [--steps 20]
 """
@@ -34,10 +35,14 @@ def main() -> None:
     sim.reset()
     reset = time.perf_counter() - t
     rng = np.random.default_rng(0)
-    times = {"step": [], "render": [], "stock_step": []}
+    times = {"step": [], "render": [], "stock_step": [], "reset_kept": [], "reset_robosuite": []}
     for _ in range(args.rounds):
-        if sim.steps > MAX_STEPS - 3 * args.steps:
+        for keep in (True, False):
+            sim._rs.keep_render_context = keep
+            t = time.perf_counter()
             sim.reset()
+            times["reset_kept" if keep else "reset_robosuite"].append(time.perf_counter() - t)
+        sim._rs.keep_render_context = True
         for _ in range(args.steps):
             t = time.perf_counter()
             sim.step(rng.uniform(-0.3, 0.3, 7))
@@ -64,6 +69,9 @@ def main() -> None:
     print(f"render, observation(render=True):                  {ms['render']:7.1f} ms  (median of {len(times['render'])})")
     print(f"stock step, cameras rendered every step:           {ms['stock_step']:7.1f} ms  (median of {len(times['stock_step'])})")
     print(f"ratio render / step: {ms['render'] / ms['step']:.1f}x;  stock step / step: {ms['stock_step'] / ms['step']:.1f}x")
+    print(f"reset keeping the render context: {ms['reset_kept'] / 1000:.2f} s, robosuite's reset (scene uploaded "
+          f"again): {ms['reset_robosuite'] / 1000:.2f} s  (medians of {args.rounds}; "
+          f"{ms['reset_robosuite'] / ms['reset_kept']:.1f}x)")
 
 
 if __name__ == "__main__":

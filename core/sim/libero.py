@@ -22,6 +22,7 @@ import threading
 import numpy as np
 import torch
 
+from core.sim import render_context
 from core.sim.assets import prepare_libero
 from core.sim.objects import GROCERIES, OFFSETS_KEY, named_word, object_word
 
@@ -57,6 +58,8 @@ def suite_info(suite: str):
 
 def _make_env_class():
     from lerobot.envs.libero import LiberoEnv
+
+    render_context.install()  # before the env's first hard reset (LeRobot resets it once on creation)
 
     class _CameraOnDemandLiberoEnv(LiberoEnv):
         """LeRobot's LiberoEnv, tolerating switched-off cameras: its reset() (seed, init state, settle
@@ -183,6 +186,9 @@ class LiberoSim:
     def _render(self) -> dict[str, np.ndarray]:
         """Render the cameras with robosuite's own camera sensors (same pixels as with them on)."""
         self._check_thread()
+        # robosuite renders in whichever GL context is current: another sim's (made later in this thread)
+        # would draw this scene with that context's buffers.
+        self._rs.sim._render_context_offscreen.gl_ctx.make_current()
         images = {}
         for cam in self.cameras:
             ob = self._rs._observables[CAMERAS[cam]]
@@ -398,6 +404,10 @@ class LiberoSim:
     def close(self) -> None:
         if self._env is not None:
             self._check_thread()
+            ctx = self._rs.sim._render_context_offscreen if self._rs.sim is not None else None
+            if ctx is not None:  # robosuite would free it in whichever GL context is current
+                self._rs.sim._render_context_offscreen = None
+                render_context.free(ctx)
             self._env.close()
             self._env = None
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
 
 import numpy as np
 import pytest
@@ -145,6 +146,50 @@ def test_rendering_from_another_thread_is_refused(sim):
     worker.start()
     worker.join()
     assert isinstance(errors[0], RuntimeError) and "thread" in str(errors[0])
+
+
+def _image(s):
+    return s.observation(render=True)["observation.images.image"]
+
+
+def test_hard_reset_keeps_the_render_context_and_renders_as_robosuite_reset_does(sim):
+    ctx = sim._rs.sim._render_context_offscreen
+    sim.reset(init=1)
+    assert sim._rs.sim._render_context_offscreen is ctx  # the model and data are new, the context is not
+    assert ctx.sim is sim._rs.sim and ctx.model is sim._rs.sim.model and ctx.data is sim._rs.sim.data
+    kept, old = _image(sim), weakref.ref(ctx)
+    del ctx  # a context still referenced is freed later, in whichever GL context is current then
+    sim._rs.keep_render_context = False
+    try:
+        sim.reset(init=1)  # robosuite's own: the old context freed, a fresh one built, the scene uploaded again
+    finally:
+        sim._rs.keep_render_context = True
+    assert old() is None and sim._rs.sim._render_context_offscreen is not None
+    assert kept.std() > 0.05 and torch.equal(_image(sim), kept)
+
+
+def test_kept_render_context_leaves_the_physics_as_robosuite_reset_does(sim):
+    """Against robosuite's own hard reset on a second sim (keep_render_context off), in the same thread: the
+    state after reset and 20 steps is bit-equal, and neither sim's reset or close blanks the other's images."""
+    reference = LiberoSim("libero_object", task=0, init=0, seed=0, image_size=SIZE, cameras=("image",), max_steps=400)
+    try:
+        reference._rs.keep_render_context = False
+        actions = np.random.default_rng(1).uniform(-1, 1, size=(20, 7))
+        states = []
+        for s in (sim, reference):
+            s._rs.sim._render_context_offscreen.gl_ctx.make_current()  # robosuite frees the old context in the current one
+            s.reset(init=2, seed=4)
+            for a in actions:
+                s.step(a)
+            d = s._rs.sim.data
+            states.append((d.qpos.copy(), d.qvel.copy(), d.qacc_warmstart.copy()))
+        for x, y in zip(*states):
+            np.testing.assert_array_equal(x, y)
+        before = _image(sim)
+        assert _image(reference).std() > 0.05 and torch.equal(_image(sim), before)
+    finally:
+        reference.close()
+    assert torch.equal(_image(sim), before)  # closing a sim frees its context in its own GL context
 
 
 def _catch(fn):
