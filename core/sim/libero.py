@@ -22,9 +22,9 @@ import threading
 import numpy as np
 import torch
 
-from core.sim import render_context
 from core.sim.assets import prepare_libero
 from core.sim.objects import GROCERIES, OFFSETS_KEY, named_word, object_word
+from core.sim.render_context import keep_render_contexts
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
 # LeRobot's camera names (keys `observation.images.<name>`) → robosuite observable names.
@@ -59,7 +59,7 @@ def suite_info(suite: str):
 def _make_env_class():
     from lerobot.envs.libero import LiberoEnv
 
-    render_context.install()  # before the env's first hard reset (LeRobot resets it once on creation)
+    keep_render_contexts()  # before the env's first hard reset (LeRobot resets it once on creation)
 
     class _CameraOnDemandLiberoEnv(LiberoEnv):
         """LeRobot's LiberoEnv, tolerating switched-off cameras: its reset() (seed, init state, settle
@@ -404,10 +404,6 @@ class LiberoSim:
     def close(self) -> None:
         if self._env is not None:
             self._check_thread()
-            ctx = self._rs.sim._render_context_offscreen if self._rs.sim is not None else None
-            if ctx is not None:  # robosuite would free it in whichever GL context is current
-                self._rs.sim._render_context_offscreen = None
-                render_context.free(ctx)
             self._env.close()
             self._env = None
 

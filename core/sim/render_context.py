@@ -8,14 +8,19 @@ sim instead. The physics is robosuite's own hard reset (a soft reset would be 10
 controller from other random draws, 0.2 mm away after LeRobot's settle steps, so it is not used).
 
 The context is kept only when the XML's <asset> section is unchanged (else a fresh one is made, as before),
-and only within one reset. Two sims in one thread each render and free in their own GL context
-(`core.sim.libero` makes it current first): robosuite's own reset frees the old context in whichever
-one is current, and the other sim then renders black.
+and only within one reset. Every context is freed in its own GL context (`core.sim.libero` makes it current
+before rendering, too): robosuite frees one in whichever is current, deleting that one's textures and
+buffers by their GL names, so a second sim in the thread rendered black or corrupted after the first one's
+reset, close or garbage collection.
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
 import xml.etree.ElementTree as ET
+
+_current = threading.local()  # .gl_ctx: weakref to the GL context made current last in this thread
 
 
 def _assets(env) -> bytes:
@@ -23,13 +28,19 @@ def _assets(env) -> bytes:
     return ET.tostring(ET.fromstring(env.model.get_xml()).find("asset"))
 
 
-def free(ctx) -> None:
-    """Free a robosuite render context in its own GL context. MuJoCo deletes the context's textures and
-    buffers by their GL names in whichever context is current: another sim's, if it was made later in this
-    thread, which then renders black."""
+def free_render_context(ctx) -> None:
+    """Free a robosuite render context in its own GL context (once), then make current again the one that
+    was current before. MuJoCo deletes the context's textures and buffers by their GL names in whichever
+    context is current: another sim's, if it was made later in this thread."""
+    if getattr(ctx, "_freed", False):
+        return
+    ctx._freed = True
+    before = getattr(_current, "gl_ctx", lambda: None)()
     ctx.gl_ctx.make_current()
     ctx.con.free()
     ctx.gl_ctx.free()
+    if before is not None and before is not ctx.gl_ctx and getattr(before, "_context", None):  # not freed since
+        before.make_current()
 
 
 def _keeps(env) -> bool:
@@ -42,13 +53,23 @@ def _keeps(env) -> bool:
             and getattr(env, "keep_render_context", True))
 
 
-def install() -> None:
-    """Make every robosuite env of this process keep its render context across hard resets (idempotent).
-    An env with `keep_render_context = False` resets as robosuite does (the reference in tests)."""
+def keep_render_contexts() -> None:
+    """Make every robosuite env of this process keep its render context across hard resets, and every render
+    context free in its own GL context (idempotent). An env with `keep_render_context = False` resets as
+    robosuite does, its old context freed as above (the reference in tests)."""
     from robosuite.environments.base import MujocoEnv
+    from robosuite.utils import binding_utils
 
     if getattr(MujocoEnv.reset, "_keeps_render_context", False):
         return
+    make_current = binding_utils.GLContext.make_current
+
+    def make_current_tracked(gl_ctx):
+        make_current(gl_ctx)
+        _current.gl_ctx = weakref.ref(gl_ctx)
+
+    binding_utils.GLContext.make_current = make_current_tracked
+    binding_utils.MjRenderContext.__del__ = free_render_context  # robosuite's: in whichever context is current
     reset = MujocoEnv.reset
 
     def reset_keeping_context(self):
@@ -65,7 +86,7 @@ def install() -> None:
                 self.sim.add_render_context(ctx)
                 ctx.sim, ctx.model, ctx.data = self.sim, self.sim.model, self.sim.data
             else:  # robosuite makes a fresh one; this one is freed in its own GL context
-                free(ctx)
+                free_render_context(ctx)
 
         self._initialize_sim = initialize_sim  # this reset only: the instance attribute goes in `finally`
         try:

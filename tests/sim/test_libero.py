@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 import weakref
@@ -170,15 +171,15 @@ def test_hard_reset_keeps_the_render_context_and_renders_as_robosuite_reset_does
 
 def test_kept_render_context_leaves_the_physics_as_robosuite_reset_does(sim):
     """Against robosuite's own hard reset on a second sim (keep_render_context off), in the same thread: the
-    state after reset and 20 steps is bit-equal, and neither sim's reset or close blanks the other's images."""
+    state after reset and 20 steps is bit-equal, and neither sim's reset, close or garbage collection blanks
+    the other's images."""
     reference = LiberoSim("libero_object", task=0, init=0, seed=0, image_size=SIZE, cameras=("image",), max_steps=400)
     try:
         reference._rs.keep_render_context = False
         actions = np.random.default_rng(1).uniform(-1, 1, size=(20, 7))
         states = []
         for s in (sim, reference):
-            s._rs.sim._render_context_offscreen.gl_ctx.make_current()  # robosuite frees the old context in the current one
-            s.reset(init=2, seed=4)
+            s.reset(init=2, seed=4)  # the reference's reset frees its old context while sim's is current
             for a in actions:
                 s.step(a)
             d = s._rs.sim.data
@@ -190,6 +191,11 @@ def test_kept_render_context_leaves_the_physics_as_robosuite_reset_does(sim):
     finally:
         reference.close()
     assert torch.equal(_image(sim), before)  # closing a sim frees its context in its own GL context
+    stray = LiberoSim("libero_object", task=0, init=0, seed=0, image_size=SIZE, cameras=("image",))
+    assert torch.equal(_image(sim), before) and _image(stray).std() > 0.05
+    del stray  # never closed: its context goes with a garbage collection, in its own GL context too
+    gc.collect()
+    assert torch.equal(_image(sim), before)
 
 
 def _catch(fn):
