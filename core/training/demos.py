@@ -8,7 +8,9 @@ where the policy's camera shows each object and the gripper (`label.points`): th
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +52,28 @@ def features(image_size: int, state_dim: int, n_points: int) -> dict:
         # Not an input: where the image shows each point class (record()'s `classes`), x, y in [0, 1].
         "label.points": {"dtype": "float32", "shape": (2 * n_points,), "names": None},
     }
+
+
+@functools.cache
+def linking_dataset():
+    """LeRobotDataset, writing each distinct image once: a stale frame (the camera not rendered that step, 7 in
+    8 frames) hard-links the PNG of the frame before instead of encoding the same pixels again (PNG at level
+    6 was a tenth of a recording's time). The files, and so the dataset, are the same bytes."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    class LinkingDataset(LeRobotDataset):
+        _last: tuple[np.ndarray, Path] | None = None
+
+        def _save_image(self, image, fpath: Path, compress_level: int = 1) -> None:
+            last = self._last
+            if (isinstance(image, np.ndarray) and last is not None and last[1].exists()
+                    and last[0].shape == image.shape and np.array_equal(last[0], image)):
+                os.link(last[1], fpath)
+            else:
+                super()._save_image(image, fpath, compress_level)
+            self._last = (np.array(image), Path(fpath)) if isinstance(image, np.ndarray) else None
+
+    return LinkingDataset
 
 
 def point_classes(sim) -> tuple[list[str], list[str]]:
@@ -100,7 +124,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     if root.exists():
         shutil.rmtree(root)
     state_dim = 8 + (len(sim.environment_state()) if environment_state else 0)
-    ds = LeRobotDataset.create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
+    ds = linking_dataset().create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
                                features=features(image_size, state_dim, len(names)), use_videos=False)
     rng = np.random.default_rng(seed)
     stats = {"attempts": 0, "saved": 0, "noisy": 0, "saved_per_object": dict.fromkeys(objects, 0),

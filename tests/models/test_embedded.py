@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,6 +45,37 @@ def test_record_rejects_bad_noise_and_inits(tmp_path):
             parse_inits(bad)
 
 
+def test_a_repeated_image_is_linked_and_reads_back_as_lerobot_writes_it(tmp_path):
+    """The recorder's dataset links a stale frame's PNG to the frame before instead of encoding it again;
+    read back, every frame equals the same frames written by LeRobot's own dataset."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from core.training.demos import linking_dataset
+
+    features = {"observation.images.image": {"dtype": "image", "shape": (8, 8, 3),
+                                             "names": ["height", "width", "channel"]},
+                "action": {"dtype": "float32", "shape": (2,), "names": None}}
+    a, b = np.random.default_rng(0).random((2, 8, 8, 3), dtype=np.float32)
+    images = [a, a.copy(), a.copy(), b, b.copy(), a.copy()]
+    back = []
+    for cls in (linking_dataset(), LeRobotDataset):
+        root = tmp_path / cls.__name__
+        ds = cls.create(repo_id="vlalens/linking", fps=20, root=root, features=features, use_videos=False)
+        for i, image in enumerate(images):
+            ds.add_frame({"observation.images.image": image, "action": np.full(2, i, np.float32), "task": "t"})
+        inodes = [Path(f).stat().st_ino for f in ds.episode_buffer["observation.images.image"]]
+        ds.save_episode()
+        ds.finalize()
+        back.append(LeRobotDataset("vlalens/linking", root=root))
+        if cls is not LeRobotDataset:
+            assert inodes[0] == inodes[1] == inodes[2] != inodes[3] == inodes[4] != inodes[5]
+    assert len(back[0]) == len(back[1]) == len(images)
+    for i in range(len(images)):
+        assert torch.equal(back[0][i]["observation.images.image"], back[1][i]["observation.images.image"])
+        assert torch.equal(back[0][i]["action"], back[1][i]["action"])
+    assert not torch.equal(back[0][2]["observation.images.image"], back[0][3]["observation.images.image"])
+
+
 def test_cache_only_names_datasets_of_the_recipe(tmp_path):
     """Caching half a recipe takes datasets of its own list and no training steps; anything else is refused
     before any dataset is read."""
@@ -76,6 +108,8 @@ def test_dataset_round_trips_through_lerobot(demo):
     assert torch.equal(points[1], points[0]) and not torch.equal(points[8], points[0])  # stale frames repeat
     fresh = np.asarray(back.hf_dataset["observation.camera_fresh"]).reshape(-1)
     assert fresh[0] and fresh[8] and not fresh[1]
+    image = [back[i]["observation.images.image"] for i in (0, 7, 8)]
+    assert torch.equal(image[1], image[0]) and not torch.equal(image[2], image[0])  # a stale frame repeats the image
     acts = torch.stack([back[i]["action"] for i in range(len(back))])
     assert (acts[:, 6] > 0).any() and (acts[:, 6] < 0).any()  # the gripper closes and opens
 
