@@ -343,7 +343,7 @@ tables:
          pattern: 'overhead ratio ([0-9.]+)', claimed: 0.97, target: "<= 1.1"}
       - {cell: "new chunk / its FLOP floor", command: "benchmarks/bench_models.py --floor --repeats 11",
          pattern: 'chunk / floor ([0-9.]+)', claimed: 2.56, target: "<= 2.5",
-         missed: "2.24-2.56 over five runs on 2026-12-20, AMD EPYC 2 cores (met in two): the prefix's 29-row products read their weights from memory (1.35x in cache)"}
+         missed: "2.24-2.56 over six runs on 2026-12-20 and 2026-12-22, AMD EPYC 2 cores (met in three, 2.33 on 2026-12-22): the prefix's 29-row products read their weights from memory (1.35x in cache)"}
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
          pattern: 'steered chunk .*ratio ([0-9.]+)', target: "<= 1.1"}
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",

@@ -10,7 +10,9 @@ prefix alone vs the expert's denoising (chunk − prefix); and from torch.profil
 matrix products, in the other ops, and outside any op (Python and dispatch).
 
 `--versus`: other checkpoints (e.g. an older embedded one by path) timed in the same rounds, interleaved
-with the first, and their new-chunk time given as a ratio to it.
+with the first, and their new-chunk time given as a ratio to it. `--second-camera`: beside them, the
+embedded default reading the wrist camera too (its expert weights, the second image through the same
+vision tower): what a second camera would cost a chunk.
 """
 
 from __future__ import annotations
@@ -42,10 +44,13 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="the model to time (default: the embedded one)")
     ap.add_argument("--versus", nargs="*", default=[], metavar="DIR", help="models timed beside it, as ratios")
     ap.add_argument("--floor", action="store_true", help="the chunk against its FLOP floor, with the profile split")
+    ap.add_argument("--second-camera", action="store_true", help="the embedded default with the wrist camera too")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     model = load_model(args.model, "cpu")
     obs = model.example_observation("pick up the alphabet soup and place it in the basket")
+    if args.second_camera:
+        args.versus.append(str(with_second_camera()))
     if args.versus:
         versus(model, obs, args.versus, args.repeats)
     if args.floor:
@@ -140,6 +145,26 @@ def floor(model, obs, repeats) -> None:
           f"({calls} op calls in all), outside ops (Python, dispatch) {max(0.0, 1 - in_ops / wall):.0%}")
 
 
+def with_second_camera():
+    """The embedded default's checkpoint assembled with both LIBERO cameras as inputs (once per content)."""
+    import json
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from core.models.embedded.build import ASSET_DIR, materialize
+
+    src = Path(tempfile.mkdtemp(prefix="vlalens-two-cameras-"))
+    meta = json.loads((ASSET_DIR / "meta.json").read_text())
+    meta["policy"] = {**meta.get("policy", {}), "cameras": ["image", "image2"]}
+    (src / "meta.json").write_text(json.dumps(meta))
+    (src / "expert.safetensors").symlink_to(ASSET_DIR / "expert.safetensors")
+    try:
+        return materialize(verbose=False, asset_dir=src)
+    finally:
+        shutil.rmtree(src)
+
+
 def versus(model, obs, others, repeats) -> None:
     """New-chunk time of `model` and of each other checkpoint, rounds interleaved so load hits all alike."""
     from core.hashes import policy_weights
@@ -154,7 +179,8 @@ def versus(model, obs, others, repeats) -> None:
             t.append(time_chunks(m, o, repeats))
     base = min(times[0])
     for (m, _), t, name in zip(models, times, ["--model"] + list(others)):
-        print(f"{name}: state_dim {m.info.state_dim}, weights {policy_weights(m).parent.name}: new chunk "
+        print(f"{name}: state_dim {m.info.state_dim}, cameras {', '.join(m.info.cameras)}, prefix "
+              f"{m._pad_mask.shape[1]} tokens, weights {policy_weights(m).parent.name}: new chunk "
               f"{min(t):.3f} s ({min(t) / base:.2f}x the first)")
 
 

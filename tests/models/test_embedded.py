@@ -76,6 +76,28 @@ def test_a_repeated_image_is_linked_and_reads_back_as_lerobot_writes_it(tmp_path
     assert not torch.equal(back[0][2]["observation.images.image"], back[0][3]["observation.images.image"])
 
 
+def test_a_second_camera_is_a_second_image_in_the_prefix():
+    """The wrist camera as a second input (`cameras`): its image through the same vision tower, its tokens
+    after the agent view's, which it leaves as they were."""
+    from core.models.embedded.build import build_policy
+
+    policy = build_policy(state_dim=8, cameras=("image", "image2"))
+    assert list(policy.config.image_features) == ["observation.images.image", "observation.images.image2"]
+    g = torch.Generator().manual_seed(0)
+    images, masks = policy.prepare_images({k: torch.rand(1, 3, 128, 128, generator=g)
+                                           for k in policy.config.image_features})
+    lang = torch.ones(1, 4, dtype=torch.long), torch.ones(1, 4, dtype=torch.bool)
+    state = policy.prepare_state({"observation.state": torch.zeros(1, 8)})
+    with torch.no_grad():
+        both, _, _ = policy.model.embed_prefix(images, masks, *lang, state=state)
+        one, _, _ = policy.model.embed_prefix(images[:1], masks[:1], *lang, state=state)
+        n = policy.model.vlm_with_expert.embed_image(images[1]).shape[1]
+    assert n > 0 and both.shape[1] == one.shape[1] + n
+    torch.testing.assert_close(both[:, :n], one[:, :n])  # the agent view's tokens
+    assert not torch.allclose(both[:, n:2 * n], both[:, :n])  # then the wrist's
+    torch.testing.assert_close(both[:, 2 * n:], one[:, n:])  # then the text and the state, as before
+
+
 def test_cache_only_names_datasets_of_the_recipe(tmp_path):
     """Caching half a recipe takes datasets of its own list and no training steps; anything else is refused
     before any dataset is read."""

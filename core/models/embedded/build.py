@@ -101,17 +101,19 @@ def build_vlm_dir(out: Path, text_overrides: dict | None = None, vision: dict | 
     return out
 
 
-def policy_config(vlm_dir: Path, state_dim: int = STATE_DIM, **overrides):
+def policy_config(vlm_dir: Path, state_dim: int = STATE_DIM, cameras=("image",), **overrides):
+    """`cameras`: LeRobot's LIBERO camera keys the policy reads ("image" the agent view, "image2" the wrist)."""
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.smolvla.configuration_smolvla import SmolVLAConfig
 
     kw = {**DEFAULT_POLICY, **overrides}
+    image = PolicyFeature(FeatureType.VISUAL, (3, IMAGE_SIZE, IMAGE_SIZE))
     return SmolVLAConfig(
         vlm_model_name=str(vlm_dir),
         load_vlm_weights=False,
         device="cpu",
         input_features={
-            "observation.images.image": PolicyFeature(FeatureType.VISUAL, (3, IMAGE_SIZE, IMAGE_SIZE)),
+            **{f"observation.images.{c}": image for c in cameras},
             "observation.state": PolicyFeature(FeatureType.STATE, (state_dim,)),
         },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (ACTION_DIM,))},
