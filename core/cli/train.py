@@ -51,6 +51,9 @@ def register(sub) -> None:
                         "scene); the instruction names each (default: the task's own object)")
     p.add_argument("--environment-state", action="store_true",
                    help="append the privileged object and receptacle offsets to observation.state (the older recipe)")
+    p.add_argument("--cameras", nargs="+", default=["image"], metavar="KEY",
+                   help="LeRobot's LIBERO cameras to record: image (the agent view, default) and image2 (the wrist); "
+                        "train-embedded gives the policy the cameras its datasets hold")
     p.add_argument("--out", required=True, help="dataset root (replaced)")
     p.set_defaults(func=record_demos)
 
@@ -78,7 +81,8 @@ def record_demos(args) -> int:
     bar = tqdm(total=args.episodes, desc="scripted demos")
     _, stats = record(Path(args.out), args.suite, args.task, args.episodes, seed=args.seed,
                       inits=parse_inits(args.inits), noise=args.noise, objects=args.objects,
-                      environment_state=args.environment_state, progress=lambda st: bar.update(1))
+                      environment_state=args.environment_state, cameras=args.cameras,
+                      progress=lambda st: bar.update(1))
     bar.close()
     print(json.dumps(stats))
     return 0

@@ -41,15 +41,15 @@ class Manner:
 ALL_MANNERS = [Manner(s, h) for s in SPEEDS for h in HEIGHTS]
 
 
-def features(image_size: int, state_dim: int, n_points: int) -> dict:
+def features(image_size: int, state_dim: int, n_points: int, cameras=("image",)) -> dict:
+    image = {"dtype": "image", "shape": (image_size, image_size, 3), "names": ["height", "width", "channel"]}
     return {
-        "observation.images.image": {"dtype": "image", "shape": (image_size, image_size, 3),
-                                     "names": ["height", "width", "channel"]},
+        **{f"observation.images.{c}": image for c in cameras},
         "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
         "action": {"dtype": "float32", "shape": (7,), "names": None},
         # No "image" in this name: LeRobot validates any feature whose key contains "image" as a picture.
         "observation.camera_fresh": {"dtype": "bool", "shape": (1,), "names": None},
-        # Not an input: where the image shows each point class (record()'s `classes`), x, y in [0, 1].
+        # Not an input: where the agent view shows each point class (record()'s `classes`), x, y in [0, 1].
         "label.points": {"dtype": "float32", "shape": (2 * n_points,), "names": None},
     }
 
@@ -57,21 +57,21 @@ def features(image_size: int, state_dim: int, n_points: int) -> dict:
 @functools.cache
 def linking_dataset():
     """LeRobotDataset, writing each distinct image once: a stale frame (the camera not rendered that step, 7 in
-    8 frames) hard-links the PNG of the frame before instead of encoding the same pixels again (PNG at level
-    6 was a tenth of a recording's time). The files, and so the dataset, are the same bytes."""
+    8 frames) hard-links the PNG of the same camera's frame before instead of encoding the same pixels again
+    (PNG at level 6 was a tenth of a recording's time). The files, and so the dataset, are the same bytes."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     class LinkingDataset(LeRobotDataset):
-        _last: tuple[np.ndarray, Path] | None = None
-
         def _save_image(self, image, fpath: Path, compress_level: int = 1) -> None:
-            last = self._last
+            fpath = Path(fpath)
+            camera = fpath.parent.parent  # images/<camera key>/episode-…/frame-….png
+            last = vars(self).setdefault("_last", {}).get(camera)
             if (isinstance(image, np.ndarray) and last is not None and last[1].exists()
                     and last[0].shape == image.shape and np.array_equal(last[0], image)):
                 os.link(last[1], fpath)
             else:
                 super()._save_image(image, fpath, compress_level)
-            self._last = (np.array(image), Path(fpath)) if isinstance(image, np.ndarray) else None
+            self._last[camera] = (np.array(image), fpath)
 
     return LinkingDataset
 
@@ -86,11 +86,13 @@ def point_classes(sim) -> tuple[list[str], list[str]]:
 
 def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, image_stride: int = 8,
            image_size: int = 128, max_steps: int = 500, inits: range | None = None, noise: float = 0.0,
-           objects: list[str] | None = None, environment_state: bool = False, progress=None):
+           objects: list[str] | None = None, environment_state: bool = False, cameras=("image",), progress=None):
     """Record `episodes` successful scripted episodes: attempt i fetches `objects[i % len(objects)]` (scene
     names, e.g. 'milk_1'; ['all']: every graspable; default the task's own object) from init state `inits[i // len(objects)]` (cycled;
     default all); manners and noise are drawn with `seed`. `observation.state` is LIBERO's 8-D robot state,
-    plus the privileged object and receptacle offsets when `environment_state` (the older recipe).
+    plus the privileged object and receptacle offsets when `environment_state` (the older recipe). `cameras`:
+    LeRobot's LIBERO camera keys recorded ("image" the agent view, which `label.points` refers to, "image2"
+    the wrist).
 
     Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
     between repeat the last image and carry observation.camera_fresh = False.
@@ -108,7 +110,11 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
 
     if not 0.0 <= noise <= 0.5:
         raise ValueError(f"noise={noise!r} is invalid: expected a std in [0, 0.5] action units")
-    sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=("image",), max_steps=max_steps)
+    cameras = tuple(cameras)
+    if "image" not in cameras or not set(cameras) <= {"image", "image2"} or len(set(cameras)) != len(cameras):
+        raise ValueError(f"cameras={list(cameras)!r} is invalid: expected ['image'] or ['image', 'image2'] "
+                         "(the agent view, then the wrist)")
+    sim = LiberoSim(suite, task, init=0, seed=seed, image_size=image_size, cameras=cameras, max_steps=max_steps)
     if inits is None:
         inits = range(sim.n_inits)
     if len(inits) == 0 or min(inits) < 0 or max(inits) >= sim.n_inits:
@@ -125,7 +131,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
         shutil.rmtree(root)
     state_dim = 8 + (len(sim.environment_state()) if environment_state else 0)
     ds = linking_dataset().create(repo_id=f"vlalens/{suite}_{task}", fps=FPS, root=root,
-                               features=features(image_size, state_dim, len(names)), use_videos=False)
+                               features=features(image_size, state_dim, len(names), cameras), use_videos=False)
     rng = np.random.default_rng(seed)
     stats = {"attempts": 0, "saved": 0, "noisy": 0, "saved_per_object": dict.fromkeys(objects, 0),
              "attempts_per_object": dict.fromkeys(objects, 0)}
@@ -150,7 +156,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             idle += expert.done
             fresh = step % image_stride == 0
             obs = sim.observation(render=fresh)
-            img = obs["observation.images.image"][0].permute(1, 2, 0).numpy()
+            images = {k: obs[k][0].permute(1, 2, 0).numpy() for k in (f"observation.images.{c}" for c in cameras)}
             state = obs["observation.state"][0]
             if environment_state:
                 state = torch.cat([state, obs["observation.environment_state"][0]])
@@ -158,7 +164,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
                 at = sim.image_points("image")
                 points = np.concatenate([at[n] for n in names]).astype(np.float32)
             action = expert.act().astype(np.float32)
-            ds.add_frame({"observation.images.image": img, "observation.state": state.numpy(), "action": action,
+            ds.add_frame({**images, "observation.state": state.numpy(), "action": action,
                           "observation.camera_fresh": np.array([fresh]), "label.points": points, "task": text})
             drift = 0.9 * drift + np.sqrt(1 - 0.9**2) * sigma * rng.standard_normal(3)
             executed = action.copy()
@@ -180,7 +186,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     # Provenance beside LeRobot's own metadata: what train-embedded copies into the checkpoint's meta.
     (root / "vlalens_record.json").write_text(json.dumps(
         {"suite": suite, "task": task, "episodes": episodes, "seed": seed, "image_stride": image_stride,
-         "image_size": image_size, "inits": f"{inits.start}:{inits.stop}",
+         "image_size": image_size, "cameras": list(cameras), "inits": f"{inits.start}:{inits.stop}",
          "noise": noise, "objects": objects, "points": names, "point_words": words,
          "environment_state": list(LiberoSim.ENVIRONMENT_STATE) if environment_state else [], **stats}, indent=1))
     # Reopen from disk: the writer object's in-memory table is empty after finalize().

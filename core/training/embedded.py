@@ -58,9 +58,8 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
     keys, vals, masks = [], [], []
     for start in range(0, len(frames), batch):
         items = [ds[i] for i in frames[start:start + batch]]
-        obs = {"observation.images.image": torch.stack([it["observation.images.image"] for it in items]),
-               "observation.state": torch.stack([it["observation.state"] for it in items]),
-               "task": [it["task"] for it in items]}
+        obs = {k: torch.stack([it[k] for it in items]) for k in [*policy.config.image_features, "observation.state"]}
+        obs["task"] = [it["task"] for it in items]
         b = pre(obs)
         images, img_masks = policy.prepare_images(b)
         embs, pad, att = inner.embed_prefix(images, img_masks, b["observation.language.tokens"],
@@ -416,6 +415,14 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     state_dim = dss[0].meta.features["observation.state"]["shape"][0]
     privileged = state_dim > 8  # LIBERO's 8-D robot state, then the older recipe's object offsets
     policy_overrides = {"train_state_proj": False}
+    held = [[k.removeprefix("observation.images.") for k in ds.meta.features if k.startswith("observation.images.")]
+            for ds in dss]
+    cameras = held[0]
+    if any(h != cameras for h in held):
+        raise ValueError(f"datasets={[str(d) for d in datasets]!r} is invalid: their cameras differ ({held}); "
+                         "expected the same cameras in all")
+    if cameras != ["image"]:  # the agent view alone is the default; a second camera goes through the same tower
+        policy_overrides["cameras"] = cameras
     policy = build_policy(state_dim=state_dim, seed=seed, **policy_overrides)
     # A warm start keeps its init's normalisation: new datasets would otherwise shift the state token the
     # expert has learnt to read and the action scale it has learnt to predict.

@@ -146,6 +146,9 @@ def train_vision(policy, tokenizer, images: torch.Tensor, points: np.ndarray, ep
     g = torch.Generator().manual_seed(recipe.seed)
     torch.manual_seed(recipe.seed)
     eps = np.unique(episode)
+    if len(eps) < 2:
+        raise ValueError(f"episodes={len(eps)} is invalid: the vision phase holds whole episodes out, expected at "
+                         "least 2 (record more, or pass --vision-steps 0)")
     held = set(np.random.default_rng(recipe.seed).choice(eps, max(1, int(len(eps) * recipe.holdout)), replace=False))
     test = np.isin(episode, list(held))
     train_idx = torch.as_tensor(np.flatnonzero(~test))

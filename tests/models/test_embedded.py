@@ -46,40 +46,48 @@ def test_record_rejects_bad_noise_and_inits(tmp_path):
 
 
 def test_a_repeated_image_is_linked_and_reads_back_as_lerobot_writes_it(tmp_path):
-    """The recorder's dataset links a stale frame's PNG to the frame before instead of encoding it again;
-    read back, every frame equals the same frames written by LeRobot's own dataset."""
+    """The recorder's dataset links a stale frame's PNG to the same camera's frame before instead of encoding
+    it again; read back, every frame equals the same frames written by LeRobot's own dataset."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from core.training.demos import linking_dataset
 
-    features = {"observation.images.image": {"dtype": "image", "shape": (8, 8, 3),
-                                             "names": ["height", "width", "channel"]},
+    image = {"dtype": "image", "shape": (8, 8, 3), "names": ["height", "width", "channel"]}
+    features = {"observation.images.image": image, "observation.images.image2": image,
                 "action": {"dtype": "float32", "shape": (2,), "names": None}}
-    a, b = np.random.default_rng(0).random((2, 8, 8, 3), dtype=np.float32)
-    images = [a, a.copy(), a.copy(), b, b.copy(), a.copy()]
+    a, b, c, d = np.random.default_rng(0).random((4, 8, 8, 3), dtype=np.float32)
+    frames = [(a, c), (a, c), (a, d), (b, d), (b, d), (a, d)]  # (agent view, wrist)
     back = []
     for cls in (linking_dataset(), LeRobotDataset):
         root = tmp_path / cls.__name__
         ds = cls.create(repo_id="vlalens/linking", fps=20, root=root, features=features, use_videos=False)
-        for i, image in enumerate(images):
-            ds.add_frame({"observation.images.image": image, "action": np.full(2, i, np.float32), "task": "t"})
-        inodes = [Path(f).stat().st_ino for f in ds.episode_buffer["observation.images.image"]]
+        for i, (agent, wrist) in enumerate(frames):
+            ds.add_frame({"observation.images.image": agent.copy(), "observation.images.image2": wrist.copy(),
+                          "action": np.full(2, i, np.float32), "task": "t"})
+        inodes = {k: [Path(f).stat().st_ino for f in ds.episode_buffer[k]] for k in features if "images" in k}
         ds.save_episode()
         ds.finalize()
         back.append(LeRobotDataset("vlalens/linking", root=root))
         if cls is not LeRobotDataset:
-            assert inodes[0] == inodes[1] == inodes[2] != inodes[3] == inodes[4] != inodes[5]
-    assert len(back[0]) == len(back[1]) == len(images)
-    for i in range(len(images)):
-        assert torch.equal(back[0][i]["observation.images.image"], back[1][i]["observation.images.image"])
-        assert torch.equal(back[0][i]["action"], back[1][i]["action"])
+            x, y = inodes["observation.images.image"], inodes["observation.images.image2"]
+            assert x[0] == x[1] == x[2] != x[3] == x[4] != x[5]
+            assert y[0] == y[1] != y[2] == y[3] == y[4] == y[5] and not set(x) & set(y)
+    assert len(back[0]) == len(back[1]) == len(frames)
+    for i in range(len(frames)):
+        for k in features:
+            assert torch.equal(back[0][i][k], back[1][i][k])
     assert not torch.equal(back[0][2]["observation.images.image"], back[0][3]["observation.images.image"])
 
 
-def test_a_second_camera_is_a_second_image_in_the_prefix():
+def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     """The wrist camera as a second input (`cameras`): its image through the same vision tower, its tokens
-    after the agent view's, which it leaves as they were."""
+    after the agent view's, which it leaves as they were; the training cache holds both."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
+
     from core.models.embedded.build import build_policy
+    from core.training import embedded as T
+    from core.training.demos import features
 
     policy = build_policy(state_dim=8, cameras=("image", "image2"))
     assert list(policy.config.image_features) == ["observation.images.image", "observation.images.image2"]
@@ -96,6 +104,21 @@ def test_a_second_camera_is_a_second_image_in_the_prefix():
     torch.testing.assert_close(both[:, :n], one[:, :n])  # the agent view's tokens
     assert not torch.allclose(both[:, n:2 * n], both[:, :n])  # then the wrist's
     torch.testing.assert_close(both[:, 2 * n:], one[:, n:])  # then the text and the state, as before
+    ds = LeRobotDataset.create(repo_id="vlalens/two_cameras", fps=20, root=tmp_path / "ds", use_videos=False,
+                               features=features(128, 8, 2, cameras=("image", "image2")))
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        ds.add_frame({"observation.images.image": rng.random((128, 128, 3), dtype=np.float32),
+                      "observation.images.image2": rng.random((128, 128, 3), dtype=np.float32),
+                      "observation.state": rng.standard_normal(8).astype(np.float32),
+                      "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
+                      "label.points": rng.random(4, dtype=np.float32), "task": "pick up the milk"})
+    ds.save_episode()
+    ds.finalize()
+    ds = LeRobotDataset("vlalens/two_cameras", root=tmp_path / "ds")  # the writer's own table is empty now
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
+    cache = T.cache_prefixes(policy, pre, ds, [0, 1, 2])
+    assert len(cache["masks"]) == 3 and cache["keys"][0].shape[1] == cache["masks"][0].shape[0] > 2 * n
 
 
 def test_cache_only_names_datasets_of_the_recipe(tmp_path):
