@@ -69,7 +69,8 @@ def bench_step(repeats: int) -> None:
     """One real training step of the expert on random cached prefixes of the embedded model's shapes:
     LeRobot's eager attention vs the fused `sdpa_attention` (fp32), and fused under bf16 autocast."""
     from core.models.embedded.build import build_policy
-    from core.training.embedded import flow_matching_loss, fused_attention, pad_cache, trainable_parameters
+    from core.training.cache import pad_cache
+    from core.training.embedded import flow_matching_loss, fused_attention, trainable_parameters
 
     policy = build_policy(state_dim=14, train_state_proj=False)
     inner = policy.model

@@ -86,6 +86,7 @@ def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     from lerobot.policies.factory import make_pre_post_processors
 
     from core.models.embedded.build import build_policy
+    from core.training import cache as C
     from core.training import embedded as T
     from core.training.demos import features
 
@@ -117,7 +118,7 @@ def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     ds.finalize()
     ds = LeRobotDataset("vlalens/two_cameras", root=tmp_path / "ds")  # the writer's own table is empty now
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
-    cache = T.cache_prefixes(policy, pre, ds, [0, 1, 2])
+    cache = C.cache_prefixes(policy, pre, ds, [0, 1, 2])
     assert len(cache["masks"]) == 3 and cache["keys"][0].shape[1] == cache["masks"][0].shape[0] > 2 * n
 
 
@@ -163,6 +164,7 @@ def test_dataset_round_trips_through_lerobot(demo):
 def test_a_few_training_steps_reduce_the_loss(demo):
     from lerobot.policies.factory import make_pre_post_processors
 
+    from core.training import cache as C
     from core.training import embedded as T
     from core.models.embedded.build import build_policy
 
@@ -171,15 +173,15 @@ def test_a_few_training_steps_reduce_the_loss(demo):
     stats = T.dataset_stats([ds])
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     frames = list(range(0, 64, 4))
-    rows_cache = T.cache_prefixes(policy, pre, ds, frames)
+    rows_cache = C.cache_prefixes(policy, pre, ds, frames)
     assert len(rows_cache["keys"]) == 16 and rows_cache["keys"][0].shape[0] == 30  # one K per VLM layer
     k3, m3 = rows_cache["keys"][3], rows_cache["masks"][3]
-    cache = T.pad_cache(rows_cache)
+    cache = C.pad_cache(rows_cache)
     assert cache["keys"].shape[:2] == (30, 16) and rows_cache["keys"][3] is None  # the lists are emptied
     assert torch.equal(cache["keys"][:, 3, : m3.shape[0]], k3) and torch.equal(cache["masks"][3, : m3.shape[0]], m3)
-    targets, pad = T.chunk_targets(ds, policy.config.chunk_size)
+    targets, pad = C.chunk_targets(ds, policy.config.chunk_size)
     a = stats["action"]
-    targets = T.pad_actions((targets - a["mean"]) / a["std"], policy.config.max_action_dim)[frames]
+    targets = C.pad_actions((targets - a["mean"]) / a["std"], policy.config.max_action_dim)[frames]
     before = {k: v.clone() for k, v in policy.state_dict().items() if "text_model" in k or "state_proj" in k}
     # The same fixed noise and times before and after: a deterministic measure of the loss.
     g = torch.Generator().manual_seed(1)
@@ -205,6 +207,7 @@ def test_prefix_phase_saves_and_resumes(demo, tmp_path):
     from lerobot.policies.factory import make_pre_post_processors
 
     from core.models.embedded.build import build_policy
+    from core.training import cache as C
     from core.training import embedded as T
 
     _, ds, _ = demo
@@ -212,21 +215,21 @@ def test_prefix_phase_saves_and_resumes(demo, tmp_path):
     stats = T.dataset_stats([ds])
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     key = {"datasets": "demo", "frame_stride": 16, "seed": 0, "state_dim": 14, "vision": "random, frozen"}
-    first = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
+    first = C.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 1
-    again = T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
+    again = C.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, key)
     assert all(torch.equal(first[0][0][k], again[0][0][k]) for k in ("keys", "values", "masks"))
     assert torch.equal(first[1], again[1]) and torch.equal(first[2], again[2]) and first[3] == again[3] == ds.num_frames
     # A dataset already cached is read back, not cached again, whatever else the run trains on.
-    twice = T.prefix_phase(policy, pre, [ds, ds], stats["action"], 16, tmp_path, key)
+    twice = C.prefix_phase(policy, pre, [ds, ds], stats["action"], 16, tmp_path, key)
     assert len(twice[0]) == 2 and len(list(tmp_path.glob("prefixes-*.pt"))) == 1 and len(twice[1]) == 2 * len(first[1])
-    T.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
+    C.prefix_phase(policy, pre, [ds], stats["action"], 16, tmp_path, {**key, "seed": 1})  # another key: its own file
     assert len(list(tmp_path.glob("prefixes-*.pt"))) == 2
 
 
 @pytest.mark.slow  # records a scripted demo (1-3 min): make test-all
 def test_chunk_targets_pad_at_episode_end(demo):
-    from core.training.embedded import chunk_targets
+    from core.training.cache import chunk_targets
 
     _, ds, _ = demo
     targets, pad = chunk_targets(ds, 16)
@@ -278,7 +281,7 @@ def test_warm_start_loads_the_expert_and_refuses_another_recipe(tmp_path):
 
 def test_a_batch_gathers_rows_across_cache_parts():
     """Parts padded to their own lengths give the batch one padded cache of all their frames would give."""
-    from core.training.embedded import _collate, cache_rows, pad_cache
+    from core.training.cache import _collate, cache_rows, pad_cache
 
     g = torch.Generator().manual_seed(0)
     lengths = [5, 3, 7, 4, 6]

@@ -1,0 +1,159 @@
+"""What the action expert trains on: every training frame's VLM prefix computed once and kept (the K/V of
+each VLM layer, fp16, padded into one tensor per dataset and saved in WORK, memory-mapped when read back),
+beside the frame's action chunk. Nothing trainable feeds the prefix (core/training/embedded.py), so the
+cache stays valid while the expert trains.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """For every frame: the next `chunk` actions of its episode, padded with the last one, and a mask
+    of the real ones (LeRobot's action_is_pad)."""
+    actions = torch.stack([torch.as_tensor(a) for a in ds.hf_dataset["action"]]).float()
+    episode = torch.as_tensor(np.asarray(ds.hf_dataset["episode_index"]))
+    n = len(actions)
+    raw = torch.arange(n)[:, None] + torch.arange(chunk)[None, :]
+    idx = raw.clamp_max(n - 1)
+    same = (episode[idx] == episode[:, None]) & (raw < n)
+    last = torch.where(same, idx, torch.zeros_like(idx)).max(1, keepdim=True).values
+    idx = torch.where(same, idx, last)
+    return actions[idx], same
+
+
+@torch.no_grad()
+def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress=None) -> dict:
+    """Per training frame: the VLM's K/V per layer (fp16) and the prefix pad mask."""
+    from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
+
+    inner = policy.model
+    keys, vals, masks = [], [], []
+    for start in range(0, len(frames), batch):
+        items = [ds[i] for i in frames[start:start + batch]]
+        obs = {k: torch.stack([it[k] for it in items]) for k in [*policy.config.image_features, "observation.state"]}
+        obs["task"] = [it["task"] for it in items]
+        b = pre(obs)
+        images, img_masks = policy.prepare_images(b)
+        embs, pad, att = inner.embed_prefix(images, img_masks, b["observation.language.tokens"],
+                                            b["observation.language.attention_mask"], state=policy.prepare_state(b))
+        _, kv = inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
+                                              position_ids=torch.cumsum(pad, 1) - 1, past_key_values=None,
+                                              inputs_embeds=[embs, None], use_cache=True, fill_kv_cache=True)
+        for j in range(len(items)):
+            keys.append(torch.stack([kv[l]["key_states"][j] for l in sorted(kv)]).half())
+            vals.append(torch.stack([kv[l]["value_states"][j] for l in sorted(kv)]).half())
+            masks.append(pad[j])
+        if progress:
+            progress(min(start + batch, len(frames)), len(frames))
+    return {"keys": keys, "values": vals, "masks": masks}
+
+
+def pad_cache(cache: dict) -> dict:
+    """The cached prefixes as three padded tensors: keys/values [layer, frame, token, head, dim] (fp16) and
+    masks [frame, token]. One index then gathers a batch instead of a copy per row. Empties the lists as it
+    copies: the full recipe's padded cache is 6.3 GB, and a second copy beside the training does not fit."""
+    keys, values, masks = cache["keys"], cache["values"], cache["masks"]
+    n, T = len(masks), max(m.shape[0] for m in masks)
+    L, _, H, D = keys[0].shape
+    out = {"keys": torch.zeros(L, n, T, H, D, dtype=torch.float16), "masks": torch.zeros(n, T, dtype=torch.bool)}
+    out["values"] = torch.zeros_like(out["keys"])
+    for i, m in enumerate(masks):
+        t = m.shape[0]
+        out["keys"][:, i, :t], out["values"][:, i, :t], out["masks"][i, :t] = keys[i], values[i], m
+        keys[i] = values[i] = None
+    return out
+
+
+def _collate(cache, rows):
+    """A batch of cached prefixes as LeRobot's past_key_values (pad tokens masked out). `cache`: one
+    pad_cache dict, or a list of them (one per dataset, each padded to its own length): the batch then
+    gathers its rows part by part and pads them to the longest part."""
+    parts = [cache] if isinstance(cache, dict) else cache
+    rows = torch.as_tensor(rows)
+    if len(parts) == 1:
+        k, v, mask = parts[0]["keys"][:, rows].float(), parts[0]["values"][:, rows].float(), parts[0]["masks"][rows]
+    else:
+        starts = torch.tensor([0] + [len(p["masks"]) for p in parts]).cumsum(0)
+        part_of = torch.searchsorted(starts, rows, right=True) - 1
+        L, _, _, H, D = parts[0]["keys"].shape
+        T = max(p["masks"].shape[1] for p in parts)
+        k, v = torch.zeros(L, len(rows), T, H, D), torch.zeros(L, len(rows), T, H, D)
+        mask = torch.zeros(len(rows), T, dtype=torch.bool)
+        for i, p in enumerate(parts):
+            sel = torch.nonzero(part_of == i)[:, 0]
+            if len(sel):
+                local, t = rows[sel] - starts[i], p["masks"].shape[1]
+                k[:, sel, :t], v[:, sel, :t] = p["keys"][:, local].float(), p["values"][:, local].float()
+                mask[sel, :t] = p["masks"][local]
+    kv = {l: {"key_states": k[l], "value_states": v[l]} for l in range(k.shape[0])}
+    return kv, mask
+
+
+def cache_rows(cache) -> int:
+    """How many frames a cache (one pad_cache dict or a list of them) holds."""
+    return sum(len(p["masks"]) for p in ([cache] if isinstance(cache, dict) else cache))
+
+
+def pad_actions(actions: torch.Tensor, dim: int) -> torch.Tensor:
+    out = torch.zeros(*actions.shape[:-1], dim)
+    out[..., : actions.shape[-1]] = actions
+    return out
+
+
+def training_frames(ds, frame_stride: int) -> list[int]:
+    """Frames whose image was rendered then (as at inference, where a chunk starts on a fresh render), and
+    every `frame_stride`-th frame in between with the last image."""
+    fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
+    return [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
+
+
+def prefix_path(work: Path, key: dict, ds) -> Path:
+    """Where prefix_phase keeps dataset `ds`'s cached prefixes: named by `key` and the dataset's provenance
+    (its vlalens_record.json, else its path)."""
+    record_file = Path(ds.root) / "vlalens_record.json"
+    origin = json.loads(record_file.read_text()) if record_file.exists() else str(ds.root)
+    digest = hashlib.sha256(json.dumps({**key, "dataset": origin}, sort_keys=True, default=str).encode())
+    return Path(work) / f"prefixes-{digest.hexdigest()[:12]}.pt"
+
+
+def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path, key: dict):
+    """The training frames' cached prefixes (one pad_cache part per dataset), targets and pads. Each part is
+    saved in `work` under a key of what it depends on (`key`: frame stride, seed, state, vision weights and
+    the state statistics the prefix's state token is normalised with; plus the dataset's own provenance),
+    so the phase is resumable, a second expert training on the same data skips it, and adding a dataset
+    caches only that one. `a_stats`: the action statistics the targets are normalised with.
+    Returns (parts, targets, pad, dataset frames)."""
+    from tqdm import tqdm
+
+    chunk = policy.config.chunk_size
+    parts, targets, pads, n_frames = [], [], [], 0
+    for ds in dss:
+        path = prefix_path(work, key, ds)
+        frames = training_frames(ds, frame_stride)
+        if path.exists():  # memory-mapped: the GBs of a full recipe are paged in as batches read them
+            part = torch.load(path, mmap=True, weights_only=True)
+        else:
+            bar = tqdm(total=len(frames), desc="caching VLM prefixes")
+            part = pad_cache(cache_prefixes(policy, pre, ds, frames, progress=lambda k, n: bar.update(k - bar.n)))
+            bar.close()
+            work.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            # torch.save writes tensor by tensor; safetensors' save_file builds the whole file in memory first,
+            # a second copy of the cache that pushed a 24 GB machine out of memory beside a test run.
+            torch.save(part, tmp)
+            tmp.replace(path)  # whole or absent: an interrupted save is never read back
+        if len(part["masks"]) != len(frames):
+            raise ValueError(f"{path} holds {len(part['masks'])} frames, expected {len(frames)}: delete it to recache")
+        parts.append({k: part[k] for k in ("keys", "values", "masks")})
+        t, p = chunk_targets(ds, chunk)
+        targets.append(pad_actions((t - a_stats["mean"]) / a_stats["std"], policy.config.max_action_dim)[frames])
+        pads.append(p[frames])
+        n_frames += len(ds)
+    return parts, torch.cat(targets), torch.cat(pads), n_frames
