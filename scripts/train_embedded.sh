@@ -8,21 +8,28 @@
 # Every phase is resumable: a finished recording, the vision tower of the same recipe and datasets, and every
 # cached dataset are kept in WORK and reused. Writes the checkpoint to OUT (default: a fresh dir in the
 # cache; pass assets/embedded to replace the shipped one) and the phase times to WORK/phases.txt.
-# Usage: scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
+# Usage: [CAMERAS="image image2"] [FRAME_STRIDE=3] scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
+#   CAMERAS  the cameras recorded and read by the policy (default: the agent view; "image image2" adds the
+#            wrist, in a WORK of its own); its cache is 45/29 the size per frame, so FRAME_STRIDE=6 keeps it
+#            near the agent view's at 3 (~17 GB for the four datasets by token and frame counts, not yet run;
+#            training needs the whole cache in the page cache)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+CAMERAS=${CAMERAS:-image}
+FRAME_STRIDE=${FRAME_STRIDE:-3}
 OUT=${1:-$HOME/.cache/vlalens/retrained}
-W=${2:-$HOME/.cache/vlalens/train-seeing}
+W=${2:-$HOME/.cache/vlalens/train-seeing$([ "$CAMERAS" = image ] || echo "-${CAMERAS// /-}")}
 STEPS=${3:-3000}
 V=.venv/bin/vlalens
 export OMP_NUM_THREADS=1
 mkdir -p "$W"
 record() {  # dataset episodes seed inits: skipped when an earlier run finished it
   [ -f "$W/$1/vlalens_record.json" ] && return 0
-  $V record-demos --episodes "$2" --seed "$3" --inits "$4" --noise 0.2 --objects all --out "$W/$1" > "$W/$1.log" 2>&1
+  $V record-demos --episodes "$2" --seed "$3" --inits "$4" --noise 0.2 --objects all --cameras $CAMERAS \
+    --out "$W/$1" > "$W/$1.log" 2>&1
 }
 ALL=("$W/dataset0" "$W/dataset1" "$W/dataset2" "$W/dataset3")
-train() { $V train-embedded --dataset "${ALL[@]}" --vision-steps 1500 --batch 32 --frame-stride 3 --work "$W" "$@"; }
+train() { $V train-embedded --dataset "${ALL[@]}" --vision-steps 1500 --batch 32 --frame-stride "$FRAME_STRIDE" --work "$W" "$@"; }
 t0=$(date +%s)
 { record dataset0 48 10 0:8; record dataset2 72 12 16:28; } &
 { record dataset1 48 11 8:16; record dataset3 72 13 28:40; }
