@@ -68,9 +68,9 @@ def linking_dataset():
             last = vars(self).setdefault("_last", {}).get(camera)
             if (isinstance(image, np.ndarray) and last is not None and last[1].exists()
                     and last[0].shape == image.shape and np.array_equal(last[0], image)):
-                os.link(last[1], fpath)
-            else:
-                super()._save_image(image, fpath, compress_level)
+                os.link(last[1], fpath)  # the file it links stays the camera's last: same pixels, no copy
+                return
+            super()._save_image(image, fpath, compress_level)
             self._last[camera] = (np.array(image), fpath)
 
     return LinkingDataset
