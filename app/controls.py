@@ -84,6 +84,8 @@ class Controls:
             self.init = gui.add_number("init", initial_value=init, min=0, max=499, step=1)
             self.seed = gui.add_number("seed", initial_value=seed, min=0, max=2**31 - 1, step=1)
             self.steps = gui.add_number("steps", initial_value=steps, min=1, max=MAX_STEPS, step=1)
+            self.stop_at_success = gui.add_checkbox("stop at success", initial_value=True,
+                                                    hint="off: run all the steps (a demo that runs until stopped)")
             self.instruction = gui.add_text("instruction", initial_value="", hint="empty = the task's own")
             # One click names an object of the scene (set_objects fills it once a task is loaded).
             self.fetch = gui.add_button_group("fetch", options=(OWN_TASK,),

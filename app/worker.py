@@ -181,7 +181,8 @@ class RolloutWorker:
 
     def run(self, spec_fn: Callable[[], str], steps: int = 100, seed: int = 0, init: int | None = None,
             instruction: str | None = None, on_step: Callable | None = None, rollout_id: str = "",
-            record_frames: bool = True, execution: str = "sync", meter: dict | None = None):
+            record_frames: bool = True, execution: str = "sync", meter: dict | None = None,
+            stop_at_success: bool = True):
         """One rollout in this thread with live steering. `spec_fn()` is read at every chunk start;
         `on_step(rec, poses, frame_or_None, live)` after each step. `meter`: a saved failure meter
         (core.analysis.failure.load_meter) read at every chunk start: rec gains `failure_risk` and
@@ -220,7 +221,7 @@ class RolloutWorker:
             with watch if watch is not None else nullcontext():
                 ro = run_rollout(self.model, self.sim, steps=steps, instruction=instruction, seed=seed, init=init,
                                  on_step=step_cb, stop_event=self.stop_event, rollout_id=rollout_id, live=live,
-                                 execution=execution)
+                                 execution=execution, stop_at_success=stop_at_success)
         finally:
             self._live = None
         extras = dict(spec_history=ro.spec_history, frames=frames, latents=live.latents(),
@@ -242,6 +243,7 @@ def policy_frame(sim) -> np.ndarray | None:
 
 
 def _libero_sim(info, suite="libero_object", task=0, init=0, seed=0, image_size=None):
-    from core.sim.libero import policy_sim
+    from core.sim.libero import MAX_STEPS, policy_sim
 
-    return policy_sim(info, suite, task, init, seed, image_size=image_size)
+    # The steps box is the limit, as `vlalens rollout --steps` (not the suite's LIBERO evaluation horizon)
+    return policy_sim(info, suite, task, init, seed, max_steps=MAX_STEPS, image_size=image_size)

@@ -55,6 +55,8 @@ def register(sub) -> None:
     p.add_argument("--async", dest="execution", action="store_const", const="async", default="sync",
                    help="compute the next chunk while the current one executes (LeRobot's asynchronous inference; "
                         "not reproducible bit for bit, labelled in the metrics)")
+    p.add_argument("--past-success", dest="stop_at_success", action="store_false",
+                   help="run all --steps even after the task succeeds (success stays latched; labelled in the metrics)")
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("sweep", help="run a sweep file on Ray into a results dir (resumable)")
@@ -95,7 +97,8 @@ def cmd_rollout(args) -> int:
     with contextlib.redirect_stdout(sys.stderr):  # lerobot/LIBERO print to stdout; keep it pure JSON
         model = load_model(args.model, device=args.device)
         r = run_rollout(model, SimParams(suite, task, args.init, args.seed), steers, steps=args.steps,
-                        instruction=instruction, seed=args.seed, record_poses=bool(args.out), execution=args.execution)
+                        instruction=instruction, seed=args.seed, record_poses=bool(args.out), execution=args.execution,
+                        stop_at_success=args.stop_at_success)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -94,12 +94,13 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
                 seed: int = 0, record_poses: bool = True, on_step: Callable | None = None,
                 stop_event: threading.Event | None = None, rollout_id: str = "", init: int | None = None,
                 live: LiveSteers | None = None, execution: str = "sync",
-                on_chunk: Callable | None = None) -> Rollout:
+                on_chunk: Callable | None = None, stop_at_success: bool = True) -> Rollout:
     """Run `model` closed loop in a LiberoSim (or build one from SimParams/dict in this thread and close
     it after). A given sim is reset to `init` (default: its current init) with `seed`. `steers`: a spec
     string or parsed steers; or `live`: a LiveSteers whose spec is re-read at every chunk start (the
     dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
-    after `steps` steps, on success, at the sim's max_steps, or within one step of `stop_event.set()`.
+    after `steps` steps, on success (unless `stop_at_success` is False: a demo that runs on until stopped;
+    success stays latched), at the sim's max_steps, or within one step of `stop_event.set()`.
     `on_step(record, poses)` is called after every step; `on_chunk(obs, step)` at every chunk start, with
     the observation the chunk was computed from, once the step's action is known and with the steers on (a
     reader that runs more passes, e.g. core.analysis.failure.ChunkSpread). `instruction` (default: the task's own) says which
@@ -127,7 +128,7 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
         sim.reset(init=init, seed=seed)
     try:
         return _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
-                     execution, on_chunk)
+                     execution, on_chunk, stop_at_success)
     finally:
         live.close()
         if own_sim:
@@ -135,7 +136,7 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
 
 
 def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, stop_event, rollout_id,
-          execution="sync", on_chunk=None) -> Rollout:
+          execution="sync", on_chunk=None, stop_at_success=True) -> Rollout:
     import pandas as pd
     import torch
 
@@ -218,7 +219,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
                 rec.update(rollout_id=rollout_id, eef_x=pos[0], eef_y=pos[1], eef_z=pos[2],
                            **{f"action_{i}": float(a) for i, a in enumerate(action)})
                 on_step(rec, poses)
-            if sim.success:
+            if sim.success and stop_at_success:
                 break
     if not actions:
         raise RolloutStopped("the rollout was stopped before its first step")
@@ -239,6 +240,8 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
         poses_df.insert(0, "rollout_id", rollout_id)
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
     metrics.update(named=named, placed=sim.placed(), execution=runner.label if runner else "sync")
+    if not stop_at_success:  # labelled: its steps (and so its means) run on past the success
+        metrics["stop_at_success"] = False
     if runner is not None:
         metrics.update(async_chunks=runner.chunks, async_stalls=runner.stalls)
     wall = time.perf_counter() - t_start

@@ -25,9 +25,21 @@ def _metric_steps(page) -> int:
     return int(m.group(1)) if m else 0
 
 
+_BOX_JS = """s => { const e = document.querySelector(s);
+  if (!e || getComputedStyle(e).visibility !== 'visible') return null;
+  const r = e.getBoundingClientRect(); return {x: r.x, y: r.y, width: r.width, height: r.height}; }"""
+
+
+def _box(page, selector: str) -> dict | None:
+    """The element's box in the page, read in one evaluation: a panel whose HTML is replaced at every
+    update (the live metrics) detaches between a locator's lookup and its bounding_box(), which then says
+    None for as long as the updates come faster than the round trip."""
+    return page.evaluate(_BOX_JS, selector)
+
+
 def _in_view(page, selector: str) -> bool:
     """The element is laid out, non-empty and entirely inside the viewport (no scrolling needed)."""
-    box = page.locator(selector).first.bounding_box()  # a slider's [role=slider] is its ~10 px thumb
+    box = _box(page, selector)  # a slider's [role=slider] is its ~10 px thumb
     return (box is not None and box["width"] > 3 and box["height"] > 3 and box["x"] >= 0 and box["y"] >= 0
             and box["x"] + box["width"] <= VIEWPORT["width"] + 1 and box["y"] + box["height"] <= VIEWPORT["height"] + 1)
 

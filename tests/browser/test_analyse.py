@@ -7,6 +7,8 @@ import time
 
 from browser_helpers import ARTIFACTS, _apply, _text, _url_spec, _wait
 
+from core.sim.libero import MAX_STEPS
+
 
 def _layers(text: str) -> set[int]:
     """The layers a panel names as L<n>, whole words only ("L1" is not read out of "L10")."""
@@ -87,7 +89,8 @@ def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
     spec box), and the controller, shown under the live metrics, keeps its α and turns it toward the new goal."""
     spec = "target:1.5(dir:L2:v=fast_slow@0[pos=text])[ref=5.2]"  # 7.8 mm/step: faster than the arm goes
     _apply(page, dashboard, spec)
-    dashboard.controls.steps.value = 300
+    # Runs on after a success (which comes at a step that differs between CPUs) until stopped below.
+    dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = MAX_STEPS, False
     try:
         page.get_by_role("button", name="run", exact=True).click()
         _wait(lambda: (_target_line(page) or (0, 0))[1] >= 10, 240, "the controller raising α toward 1.5x",
@@ -117,4 +120,4 @@ def test_target_speed_slider_re_aims_the_live_controller(page, dashboard):
         if dashboard.worker.running():
             dashboard.stop()
             dashboard.done_event.wait(60)
-        dashboard.controls.steps.value = 24
+        dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 24, True

@@ -6,8 +6,10 @@ import time
 
 import numpy as np
 import pytest
-from browser_helpers import (ARTIFACTS, _apply, _body, _chunk_s, _in_view, _metric_steps, _text, _type_spec,
+from browser_helpers import (ARTIFACTS, _apply, _body, _chunk_s, _box, _in_view, _metric_steps, _text, _type_spec,
                              _url_spec, _wait)
+
+from core.sim.libero import MAX_STEPS
 
 WHATIF_TARGET_S = 1.0  # slider release -> paths drawn, on an idle 2-core box (benchmarks/bench_dashboard.py)
 
@@ -165,7 +167,8 @@ def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
 
     spec = "sae:L16:v=open_close@8"
     _apply(page, dashboard, spec)
-    dashboard.controls.steps.value = 200  # long enough to still run after the checks; stopped below
+    # Runs on after a success (which comes at a step that differs between CPUs) until stopped below.
+    dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = MAX_STEPS, False
     try:
         page.get_by_role("button", name="run", exact=True).click()
         # A sync point only (the page still shows the last rollout's step count until this one's first flush).
@@ -174,8 +177,7 @@ def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
         _wait(lambda: "intended" in _text(page, "#vlalens-coact"), 120, "co-activation bars")
         # All three at once, without scrolling or switching tabs, beside the 3D view.
         for sel in ("#vlalens-vector-alpha", "#vlalens-multiplier", "#vlalens-metrics", "#vlalens-coact", "#vlalens-whatif"):
-            _wait(lambda: _in_view(page, sel), 30, f"{sel} in view during the run",
-                  got=lambda: page.locator(sel).first.bounding_box())
+            _wait(lambda: _in_view(page, sel), 30, f"{sel} in view during the run", got=lambda: _box(page, sel))
         # The bars as drawn: ✓ on exactly the features the vector writes (core's rule, as `vlalens sae coact`;
         # seed A Fig. 4), every printed value nonzero, and each bar as long as its value (the longest of
         # its list at 100 %).
@@ -199,7 +201,7 @@ def test_run_shows_sliders_metrics_and_coactivation_together(page, dashboard):
         if dashboard.worker.running():  # a failed check must not leave the shared session running
             dashboard.stop()
             dashboard.done_event.wait(60)
-        dashboard.controls.steps.value = 24
+        dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 24, True
     _wait(lambda: _metric_steps(page) >= 10 and "rollout stopped: " in _body(page), 30, "metrics and status after the rollout")
     assert f"spec {spec}" in _body(page)
     # The x axis counts control steps, not clock times.
@@ -229,7 +231,7 @@ def test_shared_url_restores_the_spec(open_page, page, dashboard):
 
 
 def test_stop_stops(page, dashboard):
-    dashboard.controls.steps.value = 400
+    dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 400, False
     try:
         page.get_by_role("button", name="run", exact=True).click()
         _wait(lambda: dashboard.worker.busy.is_set() and len(dashboard.metrics.t) > 0, 120, "rollout start")
@@ -256,7 +258,7 @@ def test_stop_stops(page, dashboard):
         if dashboard.worker.running():
             dashboard.stop()
             dashboard.done_event.wait(60)
-        dashboard.controls.steps.value = 24
+        dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 24, True
 
 
 @pytest.mark.slow

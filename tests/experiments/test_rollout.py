@@ -88,6 +88,18 @@ def test_stop_event_and_on_step(embedded_model, sim):
     assert r.stopped and seen == [0, 1, 2] and len(r.steps) == 3 and r.poses is None
 
 
+def test_past_success_runs_every_step_with_success_latched(embedded_model, sim):
+    """stop_at_success=False (the dashboard's demo that runs until stopped, `vlalens rollout --past-success`):
+    all the steps run, success stays True once reached, and the metrics say the rollout ran on."""
+    steps = 240  # the unsteered policy places the object at step ~175 from init 2 (AMD EPYC, 2026-12-22)
+    r = run_rollout(embedded_model, sim, None, steps=steps, seed=0, init=2, record_poses=False, stop_at_success=False)
+    done = r.steps["success_so_far"].to_numpy()
+    assert done.any(), "no success within 240 steps: nothing here shows the rollout running past one"
+    first = int(done.argmax())
+    assert first < steps - 1 and done[first:].all() and len(r.steps) == steps
+    assert r.metrics["success"] and r.metrics["stop_at_success"] is False
+
+
 @pytest.mark.parametrize("kw, msg", [(dict(steps=0), "steps=0"), (dict(steps=2.5), "steps=2.5"),
                                      (dict(seed=-1), "seed=-1"), (dict(on_step=3), "not callable")])
 def test_bad_arguments(embedded_model, sim, kw, msg):
