@@ -10,7 +10,8 @@ and an "Analyse" panel below it (vocabulary, effect list, density tabs). So whil
 α sliders, the metrics and the co-activation bars are all in view beside the 3D scene, and analysis is
 one tab click away without covering the controls.
 
-Experiments (compare, α sweep, export) are the `Experiments` mixin in app/experiments.py.
+Experiments (compare, α sweep, export) are the `Experiments` mixin in app/experiments.py; the what-if
+preview and the Effect tab's analyses at the current frame, the `FrameJobs` mixin in app/frame_jobs.py.
 
 What-if: every spec change (an α moved, a feature added, a spec typed) asks the worker for a preview
 (core.experiments.whatif) at the current observation; the two predicted paths are drawn in 3D.
@@ -31,12 +32,13 @@ from pathlib import Path
 from app.bridge import DomIds
 from app.controls import Controls
 from app.experiments import Experiments
+from app.frame_jobs import FrameJobs
 from app.panels.camera import CameraPanel
 from app.panels.coactivation import CoactivationPanel
 from app.panels.density import DensityPanel
 from app.panels.knows import KnowsPanel
 from app.panels.direction import DirectionPanel
-from app.panels.effect import SCAN_ALPHA, SCAN_LAYERS, SCAN_RANDOM, EffectPanel
+from app.panels.effect import EffectPanel
 from app.panels.metrics import MetricsPanel
 from app.panels.vocab import VocabPanel
 from app.panels.whatif import WhatIfView
@@ -49,7 +51,7 @@ NOTHING_TO_STOP = " · *stop: nothing is running*"
 SCENE_PERIOD_S = 0.1  # at most 10 scene updates/s during a rollout: what a software-WebGL browser draws
 
 
-class Dashboard(Experiments):
+class Dashboard(Experiments, FrameJobs):
     def __init__(self, model, suite="libero_object", task=0, init=0, seed=0, steps=100, host="127.0.0.1",
                  port=8080, face_budget=50_000, sim_factory=None, export_dir="runs/dashboard", load=True,
                  scene_period_s=SCENE_PERIOD_S, whatif=True, allow_remote=False):
@@ -263,111 +265,13 @@ class Dashboard(Experiments):
 
         check_spec(self.model, spec)
 
-    # -- what-if and effect (side jobs in the worker) ----------------------------------------------
+    # -- spec changes ------------------------------------------------------------------------------
     def _spec_changed(self, spec: str) -> None:
         self.ids.set_spec(spec)  # the URL follows the spec
         if getattr(self, "coact", None) is not None:
             self.coact.spec_changed(spec)  # bars of another spec are marked, of no SAE steer cleared
         if self.worker is not None and spec != self._previewed:
             self.preview(spec)
-
-    def preview(self, spec: str | None = None) -> None:
-        """Steered vs unsteered chunk at the current observation (same noise), drawn as two paths."""
-        if not self.whatif_enabled or self.worker is None:
-            return
-        spec = self.controls.current_spec() if spec is None else spec
-        self._previewed = spec
-        t_asked = time.perf_counter()
-        seed = int(self.controls.seed.value)
-        instruction = self.controls.instruction.value.strip() or None
-
-        draws = self._control_draws(spec)
-
-        def fn(w):
-            from core.experiments.whatif import preview
-            from core.steering.kinds.target import as_running
-            from core.steering.spec import format_spec, parse_spec
-
-            if w.sim is None:
-                return None
-            live = w._live.controllers if w._live is not None else []
-            run = format_spec(as_running(parse_spec(spec), live)) if "target:" in spec else spec  # α it has reached
-            obs = w.observation()
-            if instruction:
-                obs["task"] = [instruction]
-            step = getattr(self, "_step", 0) if w._live is not None else w.sim.steps  # the step this observation is at
-            # The unsteered chunk depends on the observation and noise only: reuse it while they stay.
-            key = (id(w.sim), w.sim.steps, self._counter, seed, obs["task"][0])
-            base = self._base_chunk[1] if self._base_chunk[0] == key else None
-            res = preview(self.model, obs, w.sim.eef_pos, run, noise_seed=seed, step=step, base=base,
-                          control_draws=draws)
-            self._base_chunk = (key, res.base)
-            return res, step
-
-        def done(result, error):
-            if error:
-                self.whatif.summary.content = f"<div id='vlalens-whatif'><b>what-if failed:</b> {error}</div>"
-            elif result is not None:
-                self.whatif.draw(*result, latency_s=time.perf_counter() - t_asked)
-
-        self.worker.side("whatif", fn, done)
-
-    def _control_draws(self, spec: str) -> int:
-        """The "random controls" N for `spec` (what-if paths, compare rollouts); 0 when the spec has no
-        matched control (a prompt alone, expert neurons, mode=set): then it runs without them."""
-        from core.steering.spec import SpecError, matched_control
-
-        n = int(self.whatif.random_controls.value)
-        try:
-            return n if n and matched_control(spec) else 0
-        except SpecError:
-            return 0
-
-    def _at_frame(self, key: str, analyse, done) -> None:
-        """`analyse(obs, seed)` on the current observation (under the typed instruction, if any) in the worker,
-        then `done(result, error)`: the Effect tab's analyses."""
-        seed = int(self.controls.seed.value)
-        instruction = self.controls.instruction.value.strip() or None
-
-        def fn(w):
-            obs = w.observation()
-            if instruction:
-                obs["task"] = [instruction]
-            return analyse(obs, seed)
-
-        self.worker.side(key, fn, done)
-
-    def _effect(self, metric: str, contrast, done) -> None:
-        def analyse(obs, seed):
-            from core.analysis.attribution import attribute
-            from core.analysis.contrasts import contrast_prompts
-
-            df = attribute(self.model, metric, [obs], contrast=contrast, noise_seed=seed)
-            df.attrs["prompts"] = list(contrast_prompts(obs["task"][0], df.attrs["contrast"]))  # the words it ran on
-            return df
-
-        self._at_frame("effect", analyse, done)
-
-    def _tokens(self, metric: str, done) -> None:
-        from core.analysis.token_attribution import attribute_tokens
-
-        self._at_frame("tokens", lambda obs, seed: attribute_tokens(self.model, metric, [obs], noise_seed=seed), done)
-
-    def _scan(self, direction: str | None, metric: str, done) -> None:
-        def analyse(obs, seed):
-            from core.analysis.direction_scan import scan
-            from core.analysis.directions import cached_direction, object_direction
-
-            if direction is None:  # an object's direction, built at this frame (the Effect tab's toward: metric)
-                steerable = [l for l in self.model.info.steerable_vlm_layers if l <= SCAN_LAYERS]
-                d = object_direction(self.model, [obs], metric.split(":", 1)[1], steerable, seed, "dashboard frame")
-            else:
-                d = cached_direction(direction)
-            layers = [l for l in d.layers if l <= SCAN_LAYERS]  # where the prompt's effect runs (docs/results)
-            return scan(self.model, d, [obs], alphas=(-SCAN_ALPHA, SCAN_ALPHA), n_random=SCAN_RANDOM,
-                        layers=layers, positions="text", noise_seed=seed)
-
-        self._at_frame("scan", analyse, done)
 
     def stop(self) -> None:
         """Stop what runs; the status then says what is true: "stopping…" until the job's own done
