@@ -19,7 +19,7 @@ from contextlib import contextmanager
 import lerobot.policies.smolvla.smolvlm_with_expert as lerobot_expert
 import torch
 
-from core.models.smolvla.reuse import cached_rope, lerobot_rope
+from core.models.smolvla.reuse import cached_rope, lerobot_rope, self_attention_layer
 
 
 def sdpa_attention(self, attention_mask, batch_size, head_dim, query_states, key_states, value_states):
@@ -70,14 +70,13 @@ def _denoising_pass(self, attention_mask, position_ids, past_key_values, h):
     """The expert over the suffix, reading the prefix from the cache."""
     batch, n = h.shape[:2]
     head_dim = self.vlm.config.text_config.head_dim
-    every, cross_mode = self.self_attn_every_n_layers, "cross" in self.attention_mode
     bias = _mask_bias(attention_mask)
     cross_bias = bias[:, -n:, : attention_mask.shape[2] - n]
     cross_positions = position_ids - position_ids.min(dim=1, keepdim=True).values  # LeRobot's: from 0
     for layer_idx, layer in enumerate(self._expert_layers):
         attn, cache = layer.self_attn, past_key_values[layer_idx]
 
-        if not cross_mode or (every > 0 and layer_idx % every == 0):  # self-attention over prefix + suffix
+        if self_attention_layer(self, layer_idx):  # over prefix + suffix
             def attend(q, x, attn=attn, cache=cache):
                 k = cached_rope(attn.k_proj(x).view(batch, n, -1, attn.head_dim), position_ids)
                 v = attn.v_proj(x).view(batch, n, -1, attn.head_dim)

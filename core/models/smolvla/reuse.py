@@ -72,15 +72,19 @@ def _memoized(linear: torch.nn.Linear):
     return memoized
 
 
+def self_attention_layer(vlm_with_expert, i: int) -> bool:
+    """Whether the expert's layer `i` attends over prefix + suffix (self-attention) rather than reading the
+    prefix cache through its own K/V projections (cross-attention): LeRobot's forward's rule."""
+    every = vlm_with_expert.self_attn_every_n_layers
+    return "cross" not in vlm_with_expert.attention_mode or (every > 0 and i % every == 0)
+
+
 def reuse_prefix_projections(vlm_with_expert) -> None:
     """Memoise the K/V projections of the expert's cross-attention layers (those that read the prefix
-    cache; LeRobot's forward picks them the same way)."""
+    cache)."""
     wx = vlm_with_expert
-    if "cross" not in wx.attention_mode:
-        return
-    n = wx.self_attn_every_n_layers
     expert_layers = wx.get_model_layers([wx.get_vlm_model().text_model, wx.lm_expert])[1]
     for i, layer in enumerate(expert_layers):
-        if layer is not None and not (n > 0 and i % n == 0):
+        if layer is not None and not self_attention_layer(wx, i):
             for proj in (layer.self_attn.k_proj, layer.self_attn.v_proj):
                 proj.forward = _memoized(proj)
