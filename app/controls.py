@@ -108,6 +108,7 @@ class Controls:
             ids.name(self.prompt, "vlalens-prompt")
             ids.name(self.multiplier, "vlalens-multiplier")
             ids.name(self.vector_alpha, "vlalens-vector-alpha")
+            ids.name(self.stop_at_success, "vlalens-stop-at-success")
 
         for h in (self.mode, self.layer, self.vector, self.vector_alpha, self.sae, self.multiplier, self.windowed,
                   self.win, self.prompt):

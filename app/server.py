@@ -207,6 +207,8 @@ class Dashboard(Experiments, FrameJobs):
                 c.replay.max = max(1, self._replay.max_step)
                 c.replay.value = self._replay.max_step
                 why = "stopped" if ro.stopped else ("success" if ro.metrics["success"] else "done")
+                if ro.metrics["success"] and ro.metrics.get("stop_at_success") is False:  # ran on past it
+                    why += f" at step {int(ro.steps['success_so_far'].to_numpy().argmax())}, ran on"
                 placed = ro.metrics.get("placed")
                 rate = ro.metrics["steps"] / max(extras["wall_s"], 1e-9)
                 stalls = f", {ro.metrics['async_stalls']} stalls" if "async_stalls" in ro.metrics else ""

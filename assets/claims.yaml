@@ -343,22 +343,22 @@ tables:
          pattern: 'overhead ratio ([0-9.]+)', claimed: 0.97, target: "<= 1.1"}
       - {cell: "new chunk / its FLOP floor", command: "benchmarks/bench_models.py --floor --repeats 11",
          pattern: 'chunk / floor ([0-9.]+)', claimed: 2.56, target: "<= 2.5",
-         missed: "2.24-2.56 over six runs on 2026-12-20 and 2026-12-22, AMD EPYC 2 cores (met in three, 2.33 on 2026-12-22): the prefix's 29-row products read their weights from memory (1.35x in cache)"}
+         missed: "2.24-2.56 over seven runs on 2026-12-20 and 2026-12-22, AMD EPYC 2 cores (met in four: 2.33 and 2.45 on 2026-12-22): the prefix's 29-row products read their weights from memory (1.24-1.35x in cache)"}
       - {cell: "SAE-steered / plain chunk", command: "benchmarks/bench_sae.py",
          pattern: 'steered chunk .*ratio ([0-9.]+)', target: "<= 1.1"}
       - {cell: "vocab projection / GEMM", command: "benchmarks/bench_vocab.py",
          pattern: 'ratio projection / GEMM: ([0-9.]+)', claimed: 1.10, target: "<= 1.5"}
       - {cell: "dashboard + browser steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 8.75, target: ">= 10",
-         missed: "8.75 on 2026-12-20, AMD EPYC 2 cores (12.90 on 2026-12-16's Intel Xeon): the simulator, the chunk and headless Chromium's software WebGL share two cores"}
+         pattern: 'dash\+browser +([0-9.]+) steps/s', claimed: 14.69, target: ">= 10",
+         note: "14.69 at 10:47 on 2026-12-22, AMD EPYC 2 cores; 11.82-14.81 in four runs that day; 8.75 on 2026-12-20 on a slower AMD EPYC host (headless 10.6 against 16.2)"}
       - {cell: "dashboard + browser, async steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser async +([0-9.]+) steps/s', claimed: 7.37, target: ">= 10",
-         missed: "7.37 on 2026-12-20, AMD EPYC 2 cores: the background chunk needs the core Chromium holds"}
+         pattern: 'dash\+browser async +([0-9.]+) steps/s', claimed: 13.80, target: ">= 10",
+         note: "13.80 at 10:47 on 2026-12-22, AMD EPYC 2 cores; 12.26-13.95 in four runs that day; 7.37 on 2026-12-20 on a slower AMD EPYC host"}
       - {cell: "dashboard + browser / headless steps/s", command: "benchmarks/bench_dashboard.py",
-         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.83, target: ">= 0.9",
-         missed: "0.83 on 2026-12-20 (0.96 earlier that day; 0.79 on 2026-12-16): headless Chromium's software WebGL takes ~0.7 of a core"}
+         pattern: 'dash\+browser / headless ([0-9.]+)', claimed: 0.892, target: ">= 0.9",
+         missed: "0.755, 0.892, 0.914, 0.906 in four runs on 2026-12-22, AMD EPYC 2 cores (met in two); 0.83 and 0.96 on 2026-12-20, 0.79 on 2026-12-16: headless Chromium's software WebGL takes 0.75 of a core"}
       - {cell: "what-if latency (s)", command: "benchmarks/bench_dashboard.py",
-         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.39, target: "<= 1"}
+         pattern: 'what-if latency .*? median ([0-9.]+) s', claimed: 0.27, target: "<= 1"}
 
   saliency:
     title: "Image saliency of the speed metric, checked by deletion and insertion against random cells (vlalens saliency --metric speed --frames 32)"

@@ -5,7 +5,8 @@ ratios hold on a loaded box even when the absolute numbers do not.
 Conditions (each `--rounds` times, interleaved): headless runner, sync and async | dashboard, no browser |
 dashboard + Chromium, sync and async | dashboard + Chromium with every step pushed to the scene (no throttle,
 the old behaviour).
-Then the what-if preview: an α change reaching the server -> both paths queued to the browser, next to
+For the two browser conditions, the cores each process used meanwhile (the dashboard's, and Chromium's
+by kind: gpu-process is SwiftShader's WebGL). Then the what-if preview: an α change reaching the server -> both paths queued to the browser, next to
 one bare chunk at the same observation (the preview's floor: it reuses the unsteered chunk).
 
 `--threads-study`: instead, the live rate at 1 and at 2 torch threads (headless and dashboard + Chromium,
@@ -49,6 +50,34 @@ def headless(model, steps: int, execution: str = "sync") -> float:
     t.start()
     t.join()
     return out["rate"]
+
+
+def chromium_cpu_s() -> dict[str, float]:
+    """CPU seconds so far of the running Chromium's processes by kind (browser, gpu-process: SwiftShader's
+    WebGL, renderer: the page's JS and layout), and of this process ("dashboard"), from /proc."""
+    tick, out = os.sysconf("SC_CLK_TCK"), {}
+    for pid in [p for p in os.listdir("/proc") if p.isdigit()]:
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").split()  # Chromium rewrites its own
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(pid) == os.getpid():
+            kind = "dashboard"
+        elif cmd and "chrom" in Path(cmd[0].decode(errors="replace")).name:  # /usr/bin/chromium execs its binary
+            kind = next((a.decode().split("=", 1)[1] for a in cmd if a.startswith(b"--type=")), "browser")
+        else:
+            continue
+        out[kind] = out.get(kind, 0.0) + (int(fields[11]) + int(fields[12])) / tick  # utime + stime
+    return out
+
+
+def with_cpu(fn, *args) -> tuple[float, dict[str, float]]:
+    """fn(*args) and the cores each kind of process used meanwhile (CPU seconds / wall seconds)."""
+    c0, t0 = chromium_cpu_s(), time.perf_counter()
+    out = fn(*args)
+    c1, wall = chromium_cpu_s(), time.perf_counter() - t0
+    return out, {k: (v - c0.get(k, 0.0)) / wall for k, v in c1.items()}
 
 
 def settle(app) -> None:
@@ -116,6 +145,7 @@ def main() -> int:
         return threads_study(app, model, port, args)
     rates: dict[str, list[float]] = {k: [] for k in ("headless", "headless async", "dash", "dash+browser",
                                                      "dash+browser async", "dash+browser unthrottled")}
+    cpu: dict[str, list[dict]] = {}
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(args.rounds):
@@ -126,8 +156,10 @@ def main() -> int:
             page.goto(f"http://127.0.0.1:{port}")
             page.locator("canvas").first.wait_for(timeout=120_000)
             time.sleep(5)  # the first SwiftShader frames
-            rates["dash+browser"].append(dashboard_rate(app, SCENE_PERIOD_S))
-            rates["dash+browser async"].append(dashboard_rate(app, SCENE_PERIOD_S, "async"))
+            for key, execution in (("dash+browser", "sync"), ("dash+browser async", "async")):
+                rate, cores = with_cpu(dashboard_rate, app, SCENE_PERIOD_S, execution)
+                rates[key].append(rate)
+                cpu.setdefault(key, []).append(cores)
             rates["dash+browser unthrottled"].append(dashboard_rate(app, 0.0))
             if _ == args.rounds - 1:
                 lat, chunk = whatif_latency(app)
@@ -139,6 +171,10 @@ def main() -> int:
     print(f"load average {load:.1f} on {os.cpu_count()} cores; {args.steps} steps, spec {SPEC}, rounds {args.rounds}")
     for k, v in rates.items():
         print(f"  {k:26s} {med[k]:6.2f} steps/s  ({', '.join(f'{x:.2f}' for x in v)})")
+    for key, rounds in cpu.items():
+        kinds = sorted({k for r in rounds for k in r})
+        print(f"  cores used during {key}: " + ", ".join(
+            f"{k} {statistics.median(r.get(k, 0.0) for r in rounds):.2f}" for k in kinds))
     print(f"  ratio dash+browser / headless {med['dash+browser'] / med['headless']:.3f}; "
           f"dash+browser / dash {med['dash+browser'] / med['dash']:.3f}; "
           f"throttled / unthrottled {med['dash+browser'] / med['dash+browser unthrottled']:.3f}; "

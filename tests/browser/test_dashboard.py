@@ -231,7 +231,12 @@ def test_shared_url_restores_the_spec(open_page, page, dashboard):
 
 
 def test_stop_stops(page, dashboard):
-    dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 400, False
+    dashboard.controls.steps.value = 400
+    # Unticked as a user does (Task folder): the rollout then runs on past a success, until the stop below.
+    page.get_by_text("Task", exact=True).first.click()
+    page.locator("#vlalens-stop-at-success").uncheck()
+    _wait(lambda: dashboard.controls.stop_at_success.value is False, 20, "'stop at success' unticked",
+          got=lambda: dashboard.controls.stop_at_success.value)
     try:
         page.get_by_role("button", name="run", exact=True).click()
         _wait(lambda: dashboard.worker.busy.is_set() and len(dashboard.metrics.t) > 0, 120, "rollout start")
@@ -259,6 +264,7 @@ def test_stop_stops(page, dashboard):
             dashboard.stop()
             dashboard.done_event.wait(60)
         dashboard.controls.steps.value, dashboard.controls.stop_at_success.value = 24, True
+        page.get_by_text("Task", exact=True).first.click()  # folded again, as the other tests find it
 
 
 @pytest.mark.slow
