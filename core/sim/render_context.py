@@ -17,6 +17,7 @@ reset, close or garbage collection.
 from __future__ import annotations
 
 import threading
+import sys
 import weakref
 import xml.etree.ElementTree as ET
 
@@ -32,7 +33,7 @@ def free_render_context(ctx) -> None:
     """Free a robosuite render context in its own GL context (once), then make current again the one that
     was current before. MuJoCo deletes the context's textures and buffers by their GL names in whichever
     context is current: another sim's, if it was made later in this thread."""
-    if getattr(ctx, "_freed", False):
+    if getattr(ctx, "_freed", False) or sys.is_finalizing():  # at exit the GL library goes first: the OS frees
         return
     ctx._freed = True
     before = getattr(_current, "gl_ctx", lambda: None)()
