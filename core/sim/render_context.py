@@ -16,8 +16,8 @@ reset, close or garbage collection.
 
 from __future__ import annotations
 
-import threading
 import sys
+import threading
 import weakref
 import xml.etree.ElementTree as ET
 
