@@ -12,6 +12,7 @@ import numpy as np
 from app.panels import format_metric
 from core.experiments.compare import ROLLOUT_METRICS, metric_deltas
 from core.experiments.rollout import gripper_counts
+from core.steering.kinds.target import REACH_CHUNKS
 
 
 class MetricsPanel:
@@ -103,8 +104,10 @@ class MetricsPanel:
         if c is None:
             return ""
         last = c.state.chunks[-1]["speed"] if c.state.chunks else float("nan")
+        far = (f" · <b style='color:#c92a2a'>out of reach</b> (α held at ±{c.bound:g} for {REACH_CHUNKS}+ chunks)"
+               if c.out_of_reach else "")
         return (f"<br><span id='vlalens-target'>target {c.ratio:g}× = {c.ratio * c.ref:.2f} mm/step · α "
-                f"{c.alpha_now:+.1f} · last chunk {last:.2f} mm/step</span>")
+                f"{c.alpha_now:+.1f} · last chunk {last:.2f} mm/step{far}</span>")
 
     def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None,
                    above: dict | None = None) -> None:

@@ -176,8 +176,10 @@ def _tracking(c) -> dict:
         return {}
     t = c[c["target_speed"].notna()]
     r = t["mean_disp"].to_numpy(float) * 1000 / t["target_speed"].to_numpy(float)
+    reach = t["out_of_reach"] if "out_of_reach" in t else None  # absent from results written before it
     return dict(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()),
-                tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()))
+                tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()),
+                out_of_reach=int(reach.fillna(False).astype(bool).sum()) if reach is not None else 0)
 
 
 def provenance_summary(df) -> tuple[str, list[str]]:

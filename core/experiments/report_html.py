@@ -48,7 +48,9 @@ def _target(row) -> str:
     x = row.get("speed_vs_target")
     if x is None or math.isnan(x):
         return "—"
-    return f"{x:.2f}× ({int(row['within_10pct'])}/{row.n}; chunk error {row['tracking_error']:.2f}, mean α {row['alpha_mean']:+.1f})"
+    far = int(row.get("out_of_reach", 0) or 0)
+    return (f"{x:.2f}× ({int(row['within_10pct'])}/{row.n}; chunk error {row['tracking_error']:.2f}, mean α "
+            f"{row['alpha_mean']:+.1f}" + (f"; out of reach in {far}/{row.n}" if far else "") + ")")
 
 
 def _pct(row) -> str:

@@ -190,6 +190,24 @@ def test_report_shows_a_condition_against_each_of_its_controls(tmp_path):
     assert "<td>dir α=5</td><td>iso</td>" in html and "<td>dir α=5</td><td>resid</td>" in html
 
 
+def test_report_counts_target_rollouts_out_of_reach(tmp_path):
+    """A target: cell whose controller ended pinned at its bound in 2 of 3 rollouts: the flag goes through the
+    results store and the report says "out of reach in 2/3" beside the tracking."""
+    from core.experiments.report import build_report, summarize
+    from core.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    for i, far in enumerate((True, True, False)):
+        store.write(dict(rollout_id=f"t{i}", model="embedded", suite="libero_object", task=0, init=i, seed=0,
+                         spec="target:1.5(dir:L2:v=fast_slow@0[pos=text])[ref=5]", condition="fast", steps=100,
+                         success=True, open_steps=1, closed_steps=1, mean_disp=0.006, max_height=0.3, wall_s=1.0,
+                         target_speed=7.5, tracking_error=0.2, alpha_mean=15.0, out_of_reach=far))
+    df = ResultStore(tmp_path).rollouts()
+    assert df["out_of_reach"].tolist() == [True, True, False]
+    assert summarize(df, n_boot=50).iloc[0]["out_of_reach"] == 2
+    assert "out of reach in 2/3" in open(build_report(tmp_path, n_boot=50)["html"]).read()
+
+
 def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
     """Which object each rollout's instruction named against which one ended in the basket, through the real
     results store: counts per cell, Wilson CIs, 'nothing' for an empty basket, the HTML table."""

@@ -51,6 +51,36 @@ def test_alpha_steps_by_the_clipped_log_error_within_the_bound(tiny_model):
     assert summary["tracking_error"] == pytest.approx(np.mean([0.5, 0, 9, 0.5, 0.5, 0.5]), rel=1e-9)
 
 
+def test_a_target_the_arm_cannot_reach_is_flagged_once_alpha_stays_pinned(tiny_model):
+    """Too slow chunk after chunk: α climbs to its bound (3), and once it has stayed pinned there, still pushing,
+    for REACH_CHUNKS chunks the target reads as out of reach; one chunk at the goal clears it. A bound that the
+    error pulls away from (too fast at α = +3) is no pin."""
+    from core.steering.kinds.target import REACH_CHUNKS
+
+    s = controller(tiny_model)
+    eef = path([3] * 8 + [6] + [60])  # half the goal for 8 chunks, then on it, then 10x it
+    flagged = []
+    for k in range(9):
+        s.on_chunk(4 * k, eef)
+        flagged.append(s.out_of_reach)
+    # α after each measured chunk: 1.39, 2.77, then 3 (2.77 + 1.39 clipped) and pinned from then on
+    assert [c["pinned"] for c in s.state.chunks] == [False, False] + [True] * 6
+    assert flagged == [False] * (3 + REACH_CHUNKS - 1) + [True] * (9 - 3 - REACH_CHUNKS + 1)
+    assert s.summary()["out_of_reach"] is True
+    s.on_chunk(36, eef)  # on the goal: error 0, no push
+    assert not s.state.chunks[-1]["pinned"] and not s.out_of_reach
+    s.on_chunk(40, eef)  # 10x the goal: α falls from the bound
+    assert s.alpha_now == pytest.approx(1.0) and not s.out_of_reach
+
+
+def test_a_reachable_target_is_never_out_of_reach(tiny_model):
+    s = controller(tiny_model)
+    eef = path([3, 6, 6, 6, 6, 6])
+    for k in range(7):
+        s.on_chunk(4 * k, eef)
+    assert not any(c["pinned"] for c in s.state.chunks) and s.summary()["out_of_reach"] is False
+
+
 def test_a_standing_arm_reads_as_the_speed_floor(tiny_model):
     """s = 0 is read as ref/20 (0.2 mm/step here): with a goal of 0.4 the error is ln 2, inside the clip."""
     s = controller(tiny_model, "target:0.1(add:L1:5@0)[ref=4,gain=2,max=3]")

@@ -13,7 +13,10 @@ At each new chunk after the first, with s the mean ‖Δeef‖ (mm) per step sin
 an integral controller on the log speed error (so a 2x too slow arm and a 2x too fast one move α by the same
 amount), bounded. +α must be the fast side of the inner steer (a `dir:` built with the speed contrast is).
 The controlled α of every step is the step table's `alpha` column; the rollout's metrics gain
-`tracking_error` (mean |s ÷ (ratio · ref) − 1| over the chunks after the first), `alpha_mean`, `alpha_final`.
+`tracking_error` (mean |s ÷ (ratio · ref) − 1| over the chunks after the first), `alpha_mean`, `alpha_final`,
+and `out_of_reach`: the controller ended pinned at its bound, still pushing the same way, for the last
+REACH_CHUNKS chunks: the inner steer cannot drive the arm to the target (a target faster than the arm goes,
+say), so its tracking error measures the lever, not the controller.
 Any steer with an α can be inside, its matched control too: `control(d)` wraps the inner's control."""
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from core.steering.grammar import SpecError, format_alpha, parse_alpha, split_op
 from core.steering.registry import Steer, register_steer
 
 DEFAULT_GAIN, DEFAULT_MAX = 10.0, 20.0
+REACH_CHUNKS = 3  # chunks pinned at the bound in a row, still pushing, before a target reads as out of reach
 
 
 class _State:
@@ -160,15 +164,22 @@ class TargetSteer(Steer):
             goal = self.ratio * self.ref
             err = float(np.clip(math.log(goal / max(speed, self.ref / 20)), -1.0, 1.0))
             st.alpha = float(np.clip(st.alpha + self.gain * err, -self.bound, self.bound))
-            st.chunks.append(dict(step=step, speed=speed, error=speed / goal - 1, alpha=st.alpha))
+            pinned = abs(st.alpha) == self.bound and err * st.alpha > 0  # the bound holds it back
+            st.chunks.append(dict(step=step, speed=speed, error=speed / goal - 1, alpha=st.alpha, pinned=pinned))
             self._rebuild()
         st.last = step
+
+    @property
+    def out_of_reach(self) -> bool:
+        """The last REACH_CHUNKS chunks ended with α pinned at its bound and the error still pushing past it."""
+        last = self.state.chunks[-REACH_CHUNKS:]
+        return len(last) == REACH_CHUNKS and all(x["pinned"] for x in last)
 
     def summary(self) -> dict:
         c = self.state.chunks
         return dict(tracking_error=float(np.mean([abs(x["error"]) for x in c])) if c else float("nan"),
                     alpha_mean=float(np.mean([x["alpha"] for x in c])) if c else self.state.alpha,
-                    alpha_final=self.state.alpha, target_speed=self.ratio * self.ref)
+                    alpha_final=self.state.alpha, target_speed=self.ratio * self.ref, out_of_reach=self.out_of_reach)
 
 
 def as_running(steers: list, controllers: list) -> list:
