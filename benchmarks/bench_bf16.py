@@ -65,24 +65,32 @@ def bench_gemms(repeats: int) -> None:
           f"({tot32 / tot16:.2f}x)")
 
 
+def synthetic_cache(policy, n: int, g: torch.Generator) -> tuple[dict, torch.Tensor, torch.Tensor]:
+    """`n` random cached prefixes of the embedded model's shapes (PREFIX tokens, fp16, as pad_cache keeps
+    them), with random action-chunk targets and an all-real pad mask: what a training step reads."""
+    from core.training.cache import pad_cache
+
+    wx = policy.model.vlm_with_expert
+    L, heads, dim = len(wx.lm_expert.layers), wx.config.text_config.num_key_value_heads, 64
+    cache = pad_cache({"keys": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
+                       "values": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
+                       "masks": [torch.ones(PREFIX, dtype=torch.bool) for _ in range(n)]})
+    targets = torch.randn(n, policy.config.chunk_size, policy.config.max_action_dim, generator=g)
+    return cache, targets, torch.ones(n, policy.config.chunk_size, dtype=torch.bool)
+
+
 def bench_step(repeats: int) -> None:
     """One real training step of the expert on random cached prefixes of the embedded model's shapes:
     LeRobot's eager attention vs the fused `sdpa_attention` (fp32), and fused under bf16 autocast."""
     from core.models.embedded.build import build_policy
-    from core.training.cache import pad_cache
     from core.training.embedded import flow_matching_loss, fused_attention, trainable_parameters
 
     policy = build_policy(state_dim=14, train_state_proj=False)
     inner = policy.model
     L = len(inner.vlm_with_expert.lm_expert.layers)
-    heads, dim = inner.vlm_with_expert.config.text_config.num_key_value_heads, 64
     n = 64
     g = torch.Generator().manual_seed(0)
-    cache = pad_cache({"keys": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-                       "values": [torch.randn(L, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-                       "masks": [torch.ones(PREFIX, dtype=torch.bool) for _ in range(n)]})
-    targets = torch.randn(n, policy.config.chunk_size, policy.config.max_action_dim, generator=g)
-    pad = torch.ones(n, policy.config.chunk_size, dtype=torch.bool)
+    cache, targets, pad = synthetic_cache(policy, n, g)
     params = trainable_parameters(policy)
     for p in policy.parameters():
         p.requires_grad_(False)

@@ -18,33 +18,29 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
+from bench_bf16 import synthetic_cache  # noqa: E402
 
-PREFIX = 35  # cached prefix tokens (the embedded policy's are 29-45 long)
+
+def train_only(module, params) -> None:
+    """Gradients for `params` alone, in training mode (the two steps share one policy, each its own part)."""
+    for p in module.parameters():
+        p.requires_grad_(False)
+    for p in params:
+        p.requires_grad_(True)
+    module.train()
 
 
 def expert_step(policy, batch: int):
     """One training step of the expert on random cached prefixes of the embedded model's shapes."""
-    from core.training.cache import pad_cache
     from core.training.embedded import flow_matching_loss, fused_attention, trainable_parameters
 
-    inner = policy.model
-    layers = len(inner.vlm_with_expert.lm_expert.layers)
-    heads, dim, n = inner.vlm_with_expert.config.text_config.num_key_value_heads, 64, 128
-    g = torch.Generator().manual_seed(0)
-    cache = pad_cache({"keys": [torch.randn(layers, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-                       "values": [torch.randn(layers, PREFIX, heads, dim, generator=g).half() for _ in range(n)],
-                       "masks": [torch.ones(PREFIX, dtype=torch.bool) for _ in range(n)]})
-    targets = torch.randn(n, policy.config.chunk_size, policy.config.max_action_dim, generator=g)
-    pad = torch.ones(n, policy.config.chunk_size, dtype=torch.bool)
+    n, g = 128, torch.Generator().manual_seed(0)
+    cache, targets, pad = synthetic_cache(policy, n, g)
     params = trainable_parameters(policy)
     opt = torch.optim.AdamW(params, lr=1e-4)
 
     def step():
-        for p in policy.parameters():
-            p.requires_grad_(False)
-        for p in params:
-            p.requires_grad_(True)
-        inner.train()
+        train_only(policy.model, params)
         rows = torch.randint(0, n, (batch,), generator=g).tolist()
         noise = torch.randn((batch, *targets.shape[1:]), generator=g)
         t = torch.rand(batch, generator=g) * 0.998 + 0.001
@@ -67,11 +63,7 @@ def vision_step(policy, batch: int = 64):
     images = torch.rand(batch, 3, 128, 128, generator=torch.Generator().manual_seed(0))
 
     def step():
-        for p in policy.parameters():
-            p.requires_grad_(False)
-        for p in params:
-            p.requires_grad_(True)
-        policy.train()
+        train_only(policy, params)
         loss = image_tokens(policy, images).pow(2).mean()
         opt.zero_grad()
         loss.backward()
