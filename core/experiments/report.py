@@ -176,10 +176,11 @@ def _tracking(c) -> dict:
         return {}
     t = c[c["target_speed"].notna()]
     r = t["mean_disp"].to_numpy(float) * 1000 / t["target_speed"].to_numpy(float)
-    reach = t["out_of_reach"] if "out_of_reach" in t else None  # absent from results written before it
+    # Results written before the flag have no out_of_reach column: none counted.
+    far = int(t["out_of_reach"].fillna(False).astype(bool).sum()) if "out_of_reach" in t else 0
     return dict(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()),
                 tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()),
-                out_of_reach=int(reach.fillna(False).astype(bool).sum()) if reach is not None else 0)
+                out_of_reach=far)
 
 
 def provenance_summary(df) -> tuple[str, list[str]]:

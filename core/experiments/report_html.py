@@ -7,6 +7,7 @@ from __future__ import annotations
 import html
 import math
 
+
 def confusion_table(c) -> str:
     """One table per condition × α: rows the named object, columns the placed one, cells k/n [CI]."""
     parts = []
