@@ -72,8 +72,9 @@ class Experiments:
         the 3D view and metrics (the first one becomes the ghost of the next when `ghost`)."""
         def run(spec: str, rid: str):
             self.metrics.reset()
-            self._step, self._stop_at_success = 0, True  # studies stop at success whatever the box says
+            self._step = 0
             self._status(f"running `{spec}`…")
+            # Studies: a rollout stops at success, whatever the "stop at success" box says.
             ro, extras = w.run(spec_fn=lambda: spec, steps=int(self.controls.steps.value),
                                seed=int(self.controls.seed.value), instruction=self._instruction(),
                                on_step=self._on_step, rollout_id=rid)

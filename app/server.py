@@ -116,7 +116,6 @@ class Dashboard(Experiments, FrameJobs):
         self._replay: Replay | None = None
         self._counter = 0
         self._stop_t, self.stop_latency_s = None, None
-        self._stop_at_success = True  # the running rollout's, read once at its start
         self._status_lock = threading.RLock()
         self.done_event = threading.Event()  # set whenever a rollout job finishes (tests, benchmark)
         c = self.controls
@@ -190,7 +189,6 @@ class Dashboard(Experiments, FrameJobs):
         execution = c.execution.value
         self._status(f"running {label} ({execution})…")
         steps = int(c.steps.value)
-        self._stop_at_success = bool(c.stop_at_success.value)
 
         def done(result, error):
             c.set_busy(False)
@@ -224,14 +222,13 @@ class Dashboard(Experiments, FrameJobs):
 
         self.worker.rollout(done=done, spec_fn=spec_fn or c.current_spec, steps=steps, seed=int(c.seed.value),
                             instruction=c.instruction.value.strip() or None, on_step=self._on_step, rollout_id=rid,
-                            execution=execution, meter=meter, stop_at_success=self._stop_at_success)
+                            execution=execution, meter=meter, stop_at_success=bool(c.stop_at_success.value))
 
     def _on_step(self, rec, poses, frame, live) -> None:
         # Scene poses at most every scene_period_s (SceneView sends only the bodies that moved since the
         # last push, so a skipped step loses nothing); the last step of a rollout always goes out.
         now = time.perf_counter()
-        last = rec["step"] + 1 >= int(self.controls.steps.value) or (rec["success_so_far"] and self._stop_at_success)
-        if last or now - self._last_scene_t >= self.scene_period_s:
+        if rec["final"] or now - self._last_scene_t >= self.scene_period_s:
             self._last_scene_t = now
             self.scene_pushes += 1
             self.view.push(poses)

@@ -101,7 +101,8 @@ def run_rollout(model, sim_or_params, steers=(), steps: int = 300, instruction: 
     dashboard's: α moved mid-rollout takes effect at the next chunk; a prompt steer's text too). Stops
     after `steps` steps, on success (unless `stop_at_success` is False: a demo that runs on until stopped;
     success stays latched), at the sim's max_steps, or within one step of `stop_event.set()`.
-    `on_step(record, poses)` is called after every step; `on_chunk(obs, step)` at every chunk start, with
+    `on_step(record, poses)` is called after every step (`record["final"]`: the last one, unless a stop
+    ends the rollout first); `on_chunk(obs, step)` at every chunk start, with
     the observation the chunk was computed from, once the step's action is known and with the steers on (a
     reader that runs more passes, e.g. core.analysis.failure.ChunkSpread). `instruction` (default: the task's own) says which
     object is the goal: success means the object it names is in the receptacle (metrics `named`, `placed`).
@@ -217,6 +218,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
             if on_step is not None:
                 rec = {key: v[-1] for key, v in cols.items()}
                 rec.update(rollout_id=rollout_id, eef_x=pos[0], eef_y=pos[1], eef_z=pos[2],
+                           final=k == n - 1 or (sim.success and stop_at_success),  # the rollout ends here
                            **{f"action_{i}": float(a) for i, a in enumerate(action)})
                 on_step(rec, poses)
             if sim.success and stop_at_success:

@@ -92,12 +92,15 @@ def test_past_success_runs_every_step_with_success_latched(embedded_model, sim):
     """stop_at_success=False (the dashboard's demo that runs until stopped, `vlalens rollout --past-success`):
     all the steps run, success stays True once reached, and the metrics say the rollout ran on."""
     steps = 240  # the unsteered policy places the object at step ~175 from init 2 (AMD EPYC, 2026-12-22)
-    r = run_rollout(embedded_model, sim, None, steps=steps, seed=0, init=2, record_poses=False, stop_at_success=False)
+    finals = []
+    r = run_rollout(embedded_model, sim, None, steps=steps, seed=0, init=2, record_poses=False, stop_at_success=False,
+                    on_step=lambda rec, poses: finals.append(rec["final"]))
     done = r.steps["success_so_far"].to_numpy()
     assert done.any(), "no success within 240 steps: nothing here shows the rollout running past one"
     first = int(done.argmax())
     assert first < steps - 1 and done[first:].all() and len(r.steps) == steps
     assert r.metrics["success"] and r.metrics["stop_at_success"] is False
+    assert finals == [False] * (steps - 1) + [True]  # the success step does not end this rollout: the last does
 
 
 @pytest.mark.parametrize("kw, msg", [(dict(steps=0), "steps=0"), (dict(steps=2.5), "steps=2.5"),
