@@ -18,13 +18,14 @@ def direction_names() -> list[str]:
 
 def direction_spec(name: str, layer: int, pos: str, alpha: float, target: float = 0.0, ref: float = 5.2) -> str:
     """The steer the widgets mean: `dir:…@α[pos=…]`, wrapped in `target:ratio(…)[ref=…]` when target > 0 (then α
-    is where the controller starts)."""
+    is where the controller starts; ref 0: no ref=, each chunk's unsteered twin is the reference)."""
     from core.steering.grammar import format_alpha
 
     opts = f"[pos={pos}]" if pos != "all" else ""
     steer = f"dir:L{int(layer)}:v={name}@{format_alpha(round(float(alpha), 3))}{opts}"
     if target > 0:
-        return f"target:{format_alpha(round(float(target), 3))}({steer})[ref={format_alpha(round(float(ref), 3))}]"
+        fixed = f"[ref={format_alpha(round(float(ref), 3))}]" if ref > 0 else ""
+        return f"target:{format_alpha(round(float(target), 3))}({steer}){fixed}"
     return steer
 
 
@@ -54,8 +55,9 @@ class DirectionPanel:
         self.alpha = gui.add_slider("direction α", min=-20.0, max=20.0, step=0.5, initial_value=5.0)
         self.target = gui.add_slider("target speed ×", min=0.0, max=2.0, step=0.05, initial_value=0.0,
                                      hint="0 = off; else a controller sets α per chunk to reach this × ref")
-        self.ref = gui.add_number("ref mm/step", initial_value=5.2, min=0.1, max=100.0, step=0.1,
-                                  hint="the unsteered speed (a baseline rollout's mean_disp × 1000)")
+        self.ref = gui.add_number("ref mm/step", initial_value=5.2, min=0.0, max=100.0, step=0.1,
+                                  hint="the unsteered speed (a baseline rollout's mean_disp × 1000); 0 = each chunk's "
+                                       "unsteered twin (a second model pass per chunk)")
         self.add = gui.add_button("add to steering")
         self.explain_button = gui.add_button("explain")
         self.out = gui.add_html("<i>a saved residual direction (`vlalens direction build`); explain = its logit-lens "

@@ -103,11 +103,15 @@ class MetricsPanel:
         c = self.controller
         if c is None:
             return ""
-        last = c.state.chunks[-1]["speed"] if c.state.chunks else float("nan")
+        last = c.state.chunks[-1] if c.state.chunks else {}
         far = (f" · <b style='color:#c92a2a'>out of reach</b> (α held at ±{c.bound:g} for {REACH_CHUNKS}+ chunks)"
                if c.out_of_reach else "")
-        return (f"<br><span id='vlalens-target'>target {c.ratio:g}× = {c.ratio * c.ref:.2f} mm/step · α "
-                f"{c.alpha_now:+.1f} · last chunk {last:.2f} mm/step{far}</span>")
+        if c.twin:  # the target is the chunk's unsteered twin's speed times the ratio
+            goal, now = "of its unsteered twin", f"{last.get('ratio', float('nan')):.2f}× its twin"
+        else:
+            goal, now = f"= {c.ratio * c.ref:.2f} mm/step", f"{last.get('speed', float('nan')):.2f} mm/step"
+        return (f"<br><span id='vlalens-target'>target {c.ratio:g}× {goal} · α {c.alpha_now:+.1f} · last chunk "
+                f"{now}{far}</span>")
 
     def show_delta(self, base: dict, steered: dict, controls: list[dict] | None = None,
                    above: dict | None = None) -> None:

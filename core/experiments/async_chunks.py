@@ -48,13 +48,14 @@ class AsyncChunks:
         left = sum(1 for s in self.queue if s >= step)
         return left <= self.threshold * self.chunk_size
 
-    def submit(self, obs: dict, step: int) -> None:
-        self._pending = (self._pool.submit(self._compute, obs, step), step)
+    def submit(self, obs: dict, step: int, noise=None) -> None:
+        """Compute the chunk of `obs` at `step` in the background (`noise`: its start noise, None to draw one)."""
+        self._pending = (self._pool.submit(self._compute, obs, step, noise), step)
         self.chunks += 1
 
-    def _compute(self, obs, step):
+    def _compute(self, obs, step, noise):
         with self.lock:
-            return self.model.predict_chunk(obs, step)
+            return self.model.predict_chunk(obs, step, noise=noise)
 
     def action(self, step: int) -> np.ndarray:
         """The action for `step`: merges a finished chunk first; waits for the pending one if the queue is dry."""

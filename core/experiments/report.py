@@ -170,17 +170,21 @@ def object_confusion(df):
 
 
 def _tracking(c) -> dict:
-    """For target: rollouts, how close the rollout's mean speed came to its target (ratio, and how many
-    within ±10 %) and the controller's mean per-chunk tracking error; empty for every other cell."""
-    if "target_speed" not in c or not c["target_speed"].notna().any():
+    """For target: rollouts, the controller's mean per-chunk tracking error and α, how many ended out of reach,
+    and, for a fixed ref=, how close the rollout's mean speed came to its target (ratio, and how many within
+    ±10 %; a twin reference's target moves chunk by chunk: none); empty for every other cell."""
+    if "tracking_error" not in c or not c["tracking_error"].notna().any():
         return {}
-    t = c[c["target_speed"].notna()]
-    r = t["mean_disp"].to_numpy(float) * 1000 / t["target_speed"].to_numpy(float)
+    t = c[c["tracking_error"].notna()]
     # Results written before the flag have no out_of_reach column: none counted.
     far = int(t["out_of_reach"].fillna(False).astype(bool).sum()) if "out_of_reach" in t else 0
-    return dict(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()),
-                tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()),
-                out_of_reach=far)
+    out = dict(tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()),
+               out_of_reach=far)
+    fixed = t[t["target_speed"].notna()] if "target_speed" in t else t.iloc[:0]
+    if len(fixed):
+        r = fixed["mean_disp"].to_numpy(float) * 1000 / fixed["target_speed"].to_numpy(float)
+        out.update(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()))
+    return out
 
 
 def provenance_summary(df) -> tuple[str, list[str]]:

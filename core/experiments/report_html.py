@@ -46,12 +46,14 @@ def _p(row, key) -> str:
 
 
 def _target(row) -> str:
-    x = row.get("speed_vs_target")
-    if x is None or math.isnan(x):
+    err = row.get("tracking_error")
+    if err is None or math.isnan(err):
         return "—"
     far = int(row.get("out_of_reach", 0) or 0)
-    return (f"{x:.2f}× ({int(row['within_10pct'])}/{row.n}; chunk error {row['tracking_error']:.2f}, mean α "
-            f"{row['alpha_mean']:+.1f}" + (f"; out of reach in {far}/{row.n}" if far else "") + ")")
+    x = row.get("speed_vs_target")
+    speed = "" if x is None or math.isnan(x) else f"{x:.2f}× ({int(row['within_10pct'])}/{row.n}); "
+    return (f"{speed}chunk error {err:.2f}, mean α {row['alpha_mean']:+.1f}"
+            + (f"; out of reach in {far}/{row.n}" if far else ""))
 
 
 def _pct(row) -> str:

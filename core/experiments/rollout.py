@@ -175,7 +175,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
                 break
             chunk = runner.wants_observation(k) if runner else bool(model.needs_new_chunk())
             if chunk:
-                live.at_chunk(k, eef)  # the spec now (re-read live), its controllers' α from the speed so far
+                live.at_chunk(k, eef, actions)  # the spec now (re-read live), its controllers' α from the steps so far
                 instr = steered_instruction(base, live.steers)
                 first_instr = first_instr or instr
             t0 = time.perf_counter()
@@ -183,11 +183,12 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
             obs["task"] = [instr]
             t1 = time.perf_counter()
             try:
+                noise = live.start_noise(obs, k) if chunk else None  # a controller's twin pass, when one asks
                 if runner is None:
-                    action = model.select_action(obs, step=k)
+                    action = model.select_action(obs, step=k, noise=noise)
                 else:
                     if chunk:
-                        runner.submit(obs, k)
+                        runner.submit(obs, k, noise)
                     action = runner.action(k)
             except RolloutStopped:  # stop pressed while a chunk was being computed
                 stopped = True

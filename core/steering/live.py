@@ -2,10 +2,12 @@
 
 One object for every rollout, so the CLI and the dashboard run one loop (core.experiments.rollout):
 a fixed spec is a LiveSteers whose spec never changes; the dashboard's reads the UI at every chunk start.
-At each chunk start the rollout calls `at_chunk(step, eef)`: the spec is re-read (a changed one is
+At each chunk start the rollout calls `at_chunk(step, eef, actions)`: the spec is re-read (a changed one is
 parsed, resolved and validated, then its hooks replace the old ones; a `target:` controller of the same
-inner steer carries its α over), then the controllers set their α from the end-effector positions so far.
-Every change is kept as (step, spec) in `history`.
+inner steer carries its α over), then the controllers set their α from the steps so far. Then, with the
+chunk's observation, `start_noise(obs, step)`: the chunk's start noise, drawn here when a controller
+needs the chunk's unsteered twin (computed here, from the same noise). Every change is kept as
+(step, spec) in `history`.
 """
 
 from __future__ import annotations
@@ -48,14 +50,30 @@ class LiveSteers:
         spec = self.spec_fn()
         self._prepared = (spec, *self._build(spec))
 
-    def at_chunk(self, step: int, eef: list) -> None:
-        """Before the chunk that starts at `step` (eef[j] = the position before step j): the current
-        spec's hooks on, then its controllers' α set from the speed since their last chunk."""
+    def at_chunk(self, step: int, eef: list, actions: list) -> None:
+        """Before the chunk that starts at `step` (eef[j] = the position before step j, actions[j] the action
+        of step j): the current spec's hooks on, then its controllers' α set from the steps since their last chunk."""
         spec = self.spec_fn()
         if spec != self.spec:
             self._swap(spec, step)
         for c in self.controllers:
-            c.on_chunk(step, eef)
+            c.on_chunk(step, eef, actions)
+
+    def start_noise(self, obs: dict, step: int):
+        """The start noise for the chunk at `step` when a controller compares it with its unsteered twin (the
+        twins computed here, from it: pass it to the model's pass), else None (the model draws its own).
+        Drawn from torch's default generator as LeRobot's sample_noise does."""
+        import torch
+
+        twins = [c for c in self.controllers if c.twin]
+        if not twins:
+            return None
+        shape = self.model.info.noise_shape
+        noise = None if shape is None else torch.normal(0.0, 1.0, (1, *shape), dtype=torch.float32).to(self.model.device)
+        for c in twins:
+            with self.quiet(step):  # the twin's hook fires count nothing
+                c.twin_chunk(self.model, obs, step, noise)
+        return noise
 
     def close(self) -> None:
         """All hooks off (also after an error: the rollout calls it in a finally)."""

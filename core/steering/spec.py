@@ -27,8 +27,9 @@
                  (options: pos=all|text|image|state|last, steps=a-b, at=resid_pre|resid_post)
     random-dir := "random-dir:L" layer ":~" direction "@" alpha "#" seed options?
                  its matched random control: a random direction of the same norm (cov=iso|resid)
-    target    := "target:" ratio "(" steer ")" "[ref=" mm/step ("," gain=g "," max=m)? "]"
-                 a controller that sets the inner steer's alpha once per chunk to reach ratio x ref
+    target    := "target:" ratio "(" steer ")" options?     (options: ref=mm/step, gain=g, max=m)
+                 a controller that sets the inner steer's alpha once per chunk to reach ratio x the
+                 chunk's unsteered twin (no ref), or ratio x a fixed ref
     options   := "[" key "=" value ("," key "=" value)* "]"
                  pos=all|last (token positions), steps=a-b (control steps a..b),
                  mode=add|set (sae features), err=keep|drop (sae reconstruction error), sae=path

@@ -24,9 +24,12 @@ def test_panel_spec_explain_and_add(tiny_model, tiny_dir):
     from app.panels.direction import DirectionPanel, direction_spec
     from core.steering.spec import format_spec, parse_spec
 
-    for s in (direction_spec("fast_slow", 2, "text", 5.0), direction_spec("fast_slow", 2, "all", -2.5, 1.3, 6.36)):
+    for s in (direction_spec("fast_slow", 2, "text", 5.0), direction_spec("fast_slow", 2, "all", -2.5, 1.3, 6.36),
+              direction_spec("fast_slow", 2, "text", -5, 0.85, 0)):
         assert format_spec(parse_spec(s)) == s
     assert direction_spec("fast_slow", 2, "all", -2.5, 1.3, 6.36) == "target:1.3(dir:L2:v=fast_slow@-2.5)[ref=6.36]"
+    # ref 0: the twin reference (each chunk against its unsteered twin), no ref= in the spec
+    assert direction_spec("fast_slow", 2, "text", -5, 0.85, 0) == "target:0.85(dir:L2:v=fast_slow@-5[pos=text])"
     server = viser.ViserServer(port=free_port(), verbose=False)
     try:
         added = []

@@ -140,3 +140,27 @@ def test_a_first_use_apply_shows_its_progress_and_locks_the_spec_box(gui, tiny_m
     assert not refused and "another spec is still being applied" in said and steering == "none"
     assert c.spec.value == c.current_spec() == "concept:fast/1@5"
     assert not c.spec.disabled and not c.apply_spec.disabled and "applying" not in c.working.content
+
+
+def test_metrics_controller_line_names_the_reference(gui, tiny_model):
+    """The live metrics' controller line: a fixed ref= target in mm/step, a twin target as a ratio to the
+    chunk's unsteered twin."""
+    import numpy as np
+
+    from app.panels.metrics import MetricsPanel
+    from core.steering.spec import parse_spec
+
+    panel = MetricsPanel(gui)
+    rec = dict(step=0, eef_x=0.0, eef_y=0.0, eef_z=0.1, gripper_open=0.04, gripper_cmd=-1.0, success_so_far=False)
+    fixed, twin = (parse_spec(s)[0] for s in ("target:1.5(add:L1:5@0)[ref=4]", "target:0.5(add:L1:5@2)"))
+    for c in (fixed, twin):
+        c.hooks(tiny_model)
+        c.on_chunk(0, [np.zeros(3)] * 5, [np.array([0.4, 0, 0, 0, 0, 0, -1])] * 4)
+    twin.state.twin = np.tile([1.0, 0, 0], (4, 1))
+    fixed.on_chunk(4, [np.zeros(3)] * 5, None)
+    twin.on_chunk(4, [np.zeros(3)] * 5, [np.array([0.4, 0, 0, 0, 0, 0, -1])] * 4)
+    panel.add(rec, force=True, controller=fixed)
+    assert "target 1.5× = 6.00 mm/step · α +10.0 · last chunk 0.00 mm/step" in panel.summary.content
+    panel.add(rec, force=True, controller=twin)
+    assert "target 0.5× of its unsteered twin · α " in panel.summary.content
+    assert "last chunk 0.40× its twin" in panel.summary.content

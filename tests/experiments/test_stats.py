@@ -208,6 +208,25 @@ def test_report_counts_target_rollouts_out_of_reach(tmp_path):
     assert "out of reach in 2/3" in open(build_report(tmp_path, n_boot=50)["html"]).read()
 
 
+def test_report_gives_a_twin_targets_chunk_error_without_a_fixed_speed(tmp_path):
+    """A target: cell with the twin reference (no ref=, so no target_speed): the report gives its chunk
+    tracking error and mean α, and no speed-vs-target ratio (the target moves chunk by chunk)."""
+    import math
+
+    from core.experiments.report import build_report, summarize
+    from core.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    for i, err in enumerate((0.1, 0.2)):
+        store.write(dict(rollout_id=f"t{i}", model="embedded", suite="libero_object", task=0, init=i, seed=0,
+                         spec="target:0.85(dir:L2:v=fast_slow@-5[pos=text])", condition="slow", steps=100,
+                         success=True, open_steps=1, closed_steps=1, mean_disp=0.006, max_height=0.3, wall_s=1.0,
+                         target_speed=None, tracking_error=err, alpha_mean=-4.0, out_of_reach=False))
+    row = summarize(ResultStore(tmp_path).rollouts(), n_boot=50).iloc[0]
+    assert row["tracking_error"] == pytest.approx(0.15) and math.isnan(row.get("speed_vs_target", math.nan))
+    assert "chunk error 0.15, mean α -4.0" in open(build_report(tmp_path, n_boot=50)["html"]).read()
+
+
 def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
     """Which object each rollout's instruction named against which one ended in the basket, through the real
     results store: counts per cell, Wilson CIs, 'nothing' for an empty basket, the HTML table."""

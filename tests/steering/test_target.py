@@ -130,3 +130,82 @@ def test_carry_from_keeps_alpha_and_the_window_of_the_same_inner_steer(tiny_mode
     assert not other.carry_from(old) and other.alpha_now == 0 and other.state.last is None
     unhooked = parse_spec(SPEC)[0]  # before hooks(): nothing to carry into
     assert not unhooked.carry_from(old) and unhooked.alpha_now == 0
+
+
+# ----- the twin reference (no ref=): each chunk against its unsteered twin ------------------------
+
+TWIN = "target:0.5(add:L1:5@2)[gain=2,max=10]"  # half the unsteered speed; start α 2, prior gain 2
+
+
+def executed(speeds: list[float], per_chunk: int = 4) -> list[np.ndarray]:
+    """Actions whose translation has norm speeds[k] (action units) during chunk k."""
+    return [np.array([s, 0, 0, 0, 0, 0, -1.0]) for s in speeds for _ in range(per_chunk)]
+
+
+def twin_of(s, speed: float, per_chunk: int = 4) -> None:
+    s.state.twin = np.tile([0.0, speed, 0.0], (per_chunk, 1))  # what twin_chunk keeps, as a norm
+
+
+def test_twin_alpha_takes_a_newton_step_with_the_measured_slope(tiny_model):
+    """r = executed ÷ twin translation; the slope ln r ÷ α is measured at each chunk (α ≥ 1), the gain is
+    1 / its median, bounded to [gain/4, 4·gain]; a chunk whose twin barely moves holds α."""
+    from core.steering.kinds.target import TWIN_FLOOR
+
+    s = controller(tiny_model, TWIN)
+    assert s.twin and s.format() == TWIN and math.isnan(s.summary()["target_speed"])
+    eef, acts = path([1] * 4), executed([0.8, 0.4, 0.01, 0.3])
+    s.on_chunk(0, eef, acts)
+    assert s.alpha_now == 2 and s.state.chunks == []
+    twin_of(s, 1.0)
+    s.on_chunk(4, eef, acts)  # r = 0.8 at α = 2: slope ln 0.8 / 2 < 0 (the wrong side), not kept: prior gain 2
+    assert s.state.slopes == [] and s.alpha_now == pytest.approx(2 + 2 * math.log(0.5 / 0.8))
+    c = s.state.chunks[-1]
+    assert c["ratio"] == pytest.approx(0.8) and c["error"] == pytest.approx(0.8 / 0.5 - 1) and c["gain"] == 2
+    a = s.alpha_now  # 1.06, on the slow side now: r = 0.4 measures slope ln 0.4 / 1.06 < 0 again; so flip a sign
+    s.state.alpha = -a  # (a +α slow steer would be wrong; here the step itself is what is checked)
+    twin_of(s, 1.0)
+    s.on_chunk(8, eef, acts)  # r = 0.4 at α = −1.06: slope = ln 0.4 / −1.06 = 0.864 > 0, gain 1/0.864 = 1.16
+    slope = math.log(0.4) / -a
+    assert s.state.slopes == [pytest.approx(slope)]
+    assert s.alpha_now == pytest.approx(-a + (1 / slope) * math.log(0.5 / 0.4))
+    held = s.alpha_now
+    twin_of(s, TWIN_FLOOR / 2)
+    s.on_chunk(12, eef, acts)  # the twin stands: α holds, the chunk's error is not counted
+    assert s.alpha_now == held and math.isnan(s.state.chunks[-1]["error"])
+    assert s.summary()["tracking_error"] == pytest.approx(np.mean([0.6, 0.2]))
+
+
+def test_twin_gain_is_bounded_by_the_prior(tiny_model):
+    s = controller(tiny_model, TWIN)
+    eef, acts = path([1] * 2), executed([1.001, 1.001])
+    s.on_chunk(0, eef, acts)
+    twin_of(s, 1.0)
+    s.on_chunk(4, eef, acts)  # r = 1.001 at α = 2: a slope of 5e-4 would mean a gain of 2000
+    assert s.state.chunks[-1]["gain"] == 2 * 4
+
+
+def test_a_chunk_without_its_twin_is_refused(tiny_model):
+    s = controller(tiny_model, TWIN)
+    eef, acts = path([1] * 2), executed([1, 1])
+    s.on_chunk(0, eef, acts)
+    with pytest.raises(RuntimeError, match="without their twin"):
+        s.on_chunk(4, eef, acts)
+
+
+def test_twin_rollout_compares_each_chunk_with_its_unsteered_twin(embedded_model, libero_assets):
+    """A real rollout: at α = 0 the twin is the executed chunk (same observation, same start noise), so the
+    first measured ratio is 1 and α moves by gain·ln(ratio); the twin's pass counts no hook fires."""
+    from core.experiments.rollout import run_rollout
+    from core.sim.libero import policy_sim
+
+    sim = policy_sim(embedded_model.info, "libero_object", 0, 0, seed=0)
+    try:
+        r = run_rollout(embedded_model, sim, "target:0.7(add:L1:5@0)", steps=24, seed=0, init=0,
+                        record_poses=False)
+    finally:
+        sim.close()
+    assert math.isnan(r.metrics["target_speed"]) and np.isfinite(r.metrics["tracking_error"])
+    alpha = r.steps["alpha"].to_numpy()
+    assert (alpha[:8] == 0).all() and alpha[8:16] == pytest.approx(10 * math.log(0.7))
+    starts = r.steps[r.steps["chunk_start"]]
+    assert (starts["hooks_fired"] == 1).all()  # one prefix pass per chunk: the twin's is not counted
