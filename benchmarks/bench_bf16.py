@@ -83,6 +83,7 @@ def bench_step(repeats: int) -> None:
     """One real training step of the expert on random cached prefixes of the embedded model's shapes:
     LeRobot's eager attention vs the fused `sdpa_attention` (fp32), and fused under bf16 autocast."""
     from core.models.embedded.build import build_policy
+    from core.training import train_only
     from core.training.embedded import flow_matching_loss, fused_attention, trainable_parameters
 
     policy = build_policy(state_dim=14, train_state_proj=False)
@@ -92,12 +93,8 @@ def bench_step(repeats: int) -> None:
     g = torch.Generator().manual_seed(0)
     cache, targets, pad = synthetic_cache(policy, n, g)
     params = trainable_parameters(policy)
-    for p in policy.parameters():
-        p.requires_grad_(False)
-    for p in params:
-        p.requires_grad_(True)
+    train_only(inner, params)
     opt = torch.optim.AdamW(params, lr=1e-4)
-    inner.train()
 
     def step(fused: bool, bf16: bool):
         rows = torch.randint(0, n, (B,), generator=g).tolist()

@@ -20,14 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torch  # noqa: E402
 from bench_bf16 import synthetic_cache  # noqa: E402
 
-
-def train_only(module, params) -> None:
-    """Gradients for `params` alone, in training mode (the two steps share one policy, each its own part)."""
-    for p in module.parameters():
-        p.requires_grad_(False)
-    for p in params:
-        p.requires_grad_(True)
-    module.train()
+from core.training import train_only  # noqa: E402
 
 
 def expert_step(policy, batch: int):

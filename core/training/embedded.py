@@ -22,6 +22,7 @@ import torch
 from core.hashes import sha256_file
 from core.models.embedded.build import ACTION_DIM
 from core.models.smolvla.denoise import sdpa_attention
+from core.training import train_only
 from core.training.cache import _collate, cache_rows, prefix_phase
 
 
@@ -80,10 +81,6 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
     cfg = policy.config
     inner = policy.model
     params = trainable_parameters(policy)
-    for p in policy.parameters():
-        p.requires_grad_(False)
-    for p in params:
-        p.requires_grad_(True)
     opt = torch.optim.AdamW(params, lr=lr, betas=cfg.optimizer_betas, eps=cfg.optimizer_eps,
                             weight_decay=cfg.optimizer_weight_decay)
     warmup = max(1, steps // 20)
@@ -92,7 +89,7 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
     g = torch.Generator().manual_seed(seed)
     n = cache_rows(cache)
     losses = []
-    inner.train()
+    train_only(inner, params)
     with fused_attention(policy) if fused else nullcontext():
         for step in range(steps):
             rows = torch.randint(0, n, (batch,), generator=g).tolist()

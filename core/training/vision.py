@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from core.training import train_only
+
 GRID = 4  # image tokens per side (128 px / patch 16 / pixel-shuffle 2)
 
 
@@ -159,16 +161,12 @@ def train_vision(policy, tokenizer, images: torch.Tensor, points: np.ndarray, ep
     target_rms = emb.detach().pow(2).mean(-1).sqrt().mean()
     inside, offsets, visible = point_targets(points, cells)
     params = tower_parameters(policy)
-    for p in policy.parameters():
-        p.requires_grad_(False)
-    for p in params:
-        p.requires_grad_(True)
     opt = torch.optim.AdamW([*params, *heads.parameters()], lr=recipe.lr, weight_decay=1e-4)
     warmup = max(1, recipe.steps // 20)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / warmup) * 0.5 * (1 + math.cos(math.pi * min(1.0, s / recipe.steps))))
     before = evaluate(policy, heads, images[test], points[test], cells)
-    policy.train()
+    train_only(policy, params)
     history = []
     for step in range(recipe.steps):
         rows = train_idx[torch.randint(0, len(train_idx), (recipe.batch,), generator=g)]
