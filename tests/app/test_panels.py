@@ -156,7 +156,7 @@ def test_metrics_controller_line_names_the_reference(gui, tiny_model):
     for c in (fixed, twin):
         c.hooks(tiny_model)
         c.on_chunk(0, [np.zeros(3)] * 5, [np.array([0.4, 0, 0, 0, 0, 0, -1])] * 4)
-    twin.state.twin = np.tile([1.0, 0, 0], (4, 1))
+    twin.state.twin_xyz = np.tile([1.0, 0, 0], (4, 1))
     fixed.on_chunk(4, [np.zeros(3)] * 5, None)
     twin.on_chunk(4, [np.zeros(3)] * 5, [np.array([0.4, 0, 0, 0, 0, 0, -1])] * 4)
     panel.add(rec, force=True, controller=fixed)

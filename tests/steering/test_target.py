@@ -143,7 +143,7 @@ def executed(speeds: list[float], per_chunk: int = 4) -> list[np.ndarray]:
 
 
 def twin_of(s, speed: float, per_chunk: int = 4) -> None:
-    s.state.twin = np.tile([0.0, speed, 0.0], (per_chunk, 1))  # what twin_chunk keeps, as a norm
+    s.state.twin_xyz = np.tile([0.0, speed, 0.0], (per_chunk, 1))  # what twin_chunk keeps, as a norm
 
 
 def test_twin_alpha_takes_a_newton_step_with_the_measured_slope(tiny_model):
@@ -190,6 +190,23 @@ def test_a_chunk_without_its_twin_is_refused(tiny_model):
     s.on_chunk(0, eef, acts)
     with pytest.raises(RuntimeError, match="without their twin"):
         s.on_chunk(4, eef, acts)
+
+
+def test_a_fixed_ref_controller_carried_into_a_twin_one_measures_from_the_next_chunk(tiny_model):
+    """The dashboard's ref box set to 0 mid-rollout: the twin controller keeps the α reached but starts its
+    window at the next chunk (the running one has no twin), instead of failing for the missing twin."""
+    old = controller(tiny_model)
+    eef = path([3, 3, 3])
+    for step in (0, 4):
+        old.on_chunk(step, eef)
+    new = controller(tiny_model, "target:0.5(add:L1:5@0)[gain=2,max=3]")
+    assert new.carry_from(old) and new.alpha_now == old.alpha_now and new.state.last is None
+    acts = executed([0.5, 0.5, 0.5])
+    new.on_chunk(8, eef, acts)  # opens the window: no update, no error
+    assert new.alpha_now == old.alpha_now and len(new.state.chunks) == len(old.state.chunks)
+    twin_of(new, 1.0)
+    new.on_chunk(12, eef, acts)  # r = 0.5 = the ratio: on target
+    assert new.state.chunks[-1]["error"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_twin_rollout_compares_each_chunk_with_its_unsteered_twin(embedded_model, libero_assets):

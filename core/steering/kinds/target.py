@@ -58,7 +58,7 @@ class _State:
     def __init__(self):
         self.model, self.alpha, self.fns, self.last = None, 0.0, {}, None
         self.chunks: list[dict] = []  # step, speed, error, alpha set for the next chunk, pinned
-        self.twin: np.ndarray | None = None  # [chunk, 3] the last chunk's unsteered translation (twin reference)
+        self.twin_xyz: np.ndarray | None = None  # [chunk, 3] the last chunk's twin's translation (twin reference)
         self.slopes: list[float] = []  # ln r ÷ α measured so far (twin reference)
 
 
@@ -139,7 +139,7 @@ class TargetSteer(Steer):
         self.validate(model)
         st = self.state
         st.model, st.alpha, st.last, st.chunks = model, float(self.inner.alpha), None, []
-        st.twin, st.slopes = None, []
+        st.twin_xyz, st.slopes = None, []
         self._rebuild()
 
         def dispatch(name):
@@ -172,7 +172,10 @@ class TargetSteer(Steer):
             return False
         a = float(np.clip(old.state.alpha, -self.bound, self.bound))
         self.state.alpha, self.state.last, self.state.chunks = a, old.state.last, list(old.state.chunks)
-        self.state.twin, self.state.slopes = old.state.twin, list(old.state.slopes)
+        if self.twin:  # from a fixed ref there is no twin of the running chunk: measure from the next one on
+            self.state.twin_xyz, self.state.slopes = old.state.twin_xyz, list(old.state.slopes)
+            if not old.twin:
+                self.state.last = None
         self._rebuild()
         return True
 
@@ -190,7 +193,7 @@ class TargetSteer(Steer):
             chunk = model.predict_chunk(obs, step, noise=noise)
         finally:
             st.fns = fns
-        st.twin = np.asarray(chunk, dtype=np.float64).reshape(-1, chunk.shape[-1])[:, :3]
+        st.twin_xyz = np.asarray(chunk, dtype=np.float64).reshape(-1, chunk.shape[-1])[:, :3]
 
     def on_chunk(self, step: int, eef: list, actions: list | None = None) -> None:
         """Called by the rollout before the chunk that starts at `step`; eef[j] is the position before step j,
@@ -201,7 +204,7 @@ class TargetSteer(Steer):
             speed = 1000.0 * float(np.linalg.norm(np.diff(seg, axis=0), axis=1).mean())
             if self.twin:
                 done = np.asarray(actions[st.last: step], dtype=np.float64)[:, :3]
-                twin = st.twin[: len(done)] if st.twin is not None else None
+                twin = st.twin_xyz[: len(done)] if st.twin_xyz is not None else None
                 if twin is None or len(twin) < len(done):
                     raise RuntimeError(f"target: chunk at step {st.last} ran {len(done)} steps without their twin "
                                        f"({0 if twin is None else len(twin)} twin steps): call twin_chunk at each chunk start")
