@@ -1,6 +1,6 @@
 # Does the embedded policy see and choose? Every graspable of libero_object task 0's scene named in turn, on
-# ten init states no demonstration used (40-49), with the camera as it is and blank (blank:image: the policy
-# reads mid-grey, the simulator runs on): what it places when it can look, and what it places blind.
+# ten init states no demonstration used (40-49), with the cameras as they are and blank (blank:all: the policy
+# reads mid-grey from every camera, the simulator runs on): what it places when it can look, and what it places blind.
 # Run: vlalens sweep assets/sweeps/embedded_objects.yaml --out runs/embedded_objects --workers 2
 #      vlalens report runs/embedded_objects        (named x placed, Wilson CIs)
 name: embedded_objects
@@ -13,4 +13,4 @@ tasks:
 record_poses: false
 conditions:
   - {name: baseline}
-  - {name: blind, spec: "blank:image"}
+  - {name: blind, spec: "blank:all"}

@@ -11,4 +11,4 @@ tasks:
 record_poses: false
 conditions:
   - {name: baseline}
-  - {name: blind, spec: "blank:image"}
+  - {name: blind, spec: "blank:all"}
