@@ -291,6 +291,66 @@ tables:
       - {cell: "target_up_random (1.1×) within ±10 %", condition: "target_up_random", metric: "within_target", claimed: 0.6, ci: [0.31, 0.83], n: 10}
       - {cell: "target_down_random (0.85×) within ±10 %", condition: "target_down_random", metric: "within_target", claimed: 0.1, ci: [0.02, 0.4], n: 10}
 
+  direction_target:
+    title: "The target: controller with the twin reference (issue #29 item 6): chunk tracking on the fast_slow direction vs matched random"
+    readme: "docs/results/directions.md"
+    sweep: assets/sweeps/direction_target.yaml
+    # All 10 init states (paired draws). Measured 2026-12-22 on AMD EPYC, in-process, beside a training run.
+    metric: "mean:mean_disp"
+    controls: {twin_down: twin_down_random, twin_up: twin_up_random, twin_slow: twin_slow_random, twin_fast: twin_fast_random}
+    cells:
+      # mean eef displacement, m/step
+      - {cell: "baseline", claimed: 0.00617, ci: [0.00573, 0.0064], n: 10}
+      - {cell: "twin_down", condition: "twin_down", claimed: 0.00562, ci: [0.00538, 0.00578], n: 10}
+      - {cell: "twin_up", condition: "twin_up", claimed: 0.00599, ci: [0.00498, 0.00667], n: 10}
+      - {cell: "twin_slow", condition: "twin_slow", claimed: 0.00384, ci: [0.00299, 0.00445], n: 10}
+      - {cell: "twin_fast", condition: "twin_fast", claimed: 0.00579, ci: [0.00519, 0.00655], n: 10}
+      - {cell: "twin_down_random", condition: "twin_down_random", claimed: 0.00577, ci: [0.00519, 0.00617], n: 10}
+      - {cell: "twin_up_random", condition: "twin_up_random", claimed: 0.00528, ci: [0.00463, 0.00589], n: 10}
+      - {cell: "twin_slow_random", condition: "twin_slow_random", claimed: 0.0046, ci: [0.00369, 0.00547], n: 10}
+      - {cell: "twin_fast_random", condition: "twin_fast_random", claimed: 0.00433, ci: [0.00362, 0.00495], n: 10}
+      # success (Wilson 95 %)
+      - {cell: "baseline success", metric: "success", claimed: 1.0, ci: [0.722, 1.0], n: 10}
+      - {cell: "twin_down success", condition: "twin_down", metric: "success", claimed: 1.0, ci: [0.722, 1.0], n: 10}
+      - {cell: "twin_up success", condition: "twin_up", metric: "success", claimed: 0.7, ci: [0.397, 0.892], n: 10}
+      - {cell: "twin_slow success", condition: "twin_slow", metric: "success", claimed: 0.3, ci: [0.108, 0.603], n: 10}
+      - {cell: "twin_fast success", condition: "twin_fast", metric: "success", claimed: 0.7, ci: [0.397, 0.892], n: 10}
+      - {cell: "twin_down_random success", condition: "twin_down_random", metric: "success", claimed: 1.0, ci: [0.722, 1.0], n: 10}
+      - {cell: "twin_up_random success", condition: "twin_up_random", metric: "success", claimed: 0.7, ci: [0.397, 0.892], n: 10}
+      - {cell: "twin_slow_random success", condition: "twin_slow_random", metric: "success", claimed: 0.4, ci: [0.168, 0.687], n: 10}
+      - {cell: "twin_fast_random success", condition: "twin_fast_random", metric: "success", claimed: 0.4, ci: [0.168, 0.687], n: 10}
+      # per-chunk tracking error: mean |executed / twin translation / ratio - 1| over the chunks after the first
+      - {cell: "twin_down tracking error", condition: "twin_down", metric: "mean:tracking_error", claimed: 0.101, ci: [0.0849, 0.12], n: 10}
+      - {cell: "twin_up tracking error", condition: "twin_up", metric: "mean:tracking_error", claimed: 0.0918, ci: [0.08, 0.108], n: 10}
+      - {cell: "twin_slow tracking error", condition: "twin_slow", metric: "mean:tracking_error", claimed: 0.32, ci: [0.266, 0.387], n: 10}
+      - {cell: "twin_fast tracking error", condition: "twin_fast", metric: "mean:tracking_error", claimed: 0.187, ci: [0.159, 0.219], n: 10}
+      - {cell: "twin_down_random tracking error", condition: "twin_down_random", metric: "mean:tracking_error", claimed: 0.209, ci: [0.185, 0.228], n: 10}
+      - {cell: "twin_up_random tracking error", condition: "twin_up_random", metric: "mean:tracking_error", claimed: 0.187, ci: [0.158, 0.208], n: 10}
+      - {cell: "twin_slow_random tracking error", condition: "twin_slow_random", metric: "mean:tracking_error", claimed: 0.453, ci: [0.391, 0.548], n: 10}
+      - {cell: "twin_fast_random tracking error", condition: "twin_fast_random", metric: "mean:tracking_error", claimed: 0.324, ci: [0.28, 0.372], n: 10}
+      - {cell: "twin_down tracking error - random", condition: "twin_down", metric: "diff:tracking_error", over: {condition: "twin_down_random"}, claimed: -0.108, ci: [-0.134, -0.0777], n: 10}
+      - {cell: "twin_up tracking error - random", condition: "twin_up", metric: "diff:tracking_error", over: {condition: "twin_up_random"}, claimed: -0.095, ci: [-0.122, -0.0609], n: 10}
+      - {cell: "twin_slow tracking error - random", condition: "twin_slow", metric: "diff:tracking_error", over: {condition: "twin_slow_random"}, claimed: -0.132, ci: [-0.242, -0.0444], n: 10}
+      - {cell: "twin_fast tracking error - random", condition: "twin_fast", metric: "diff:tracking_error", over: {condition: "twin_fast_random"}, claimed: -0.137, ci: [-0.192, -0.0845], n: 10}
+      # the episode speed over the baseline and against the random cell
+      - {cell: "twin_down speed / baseline", condition: "twin_down", metric: "ratio:mean_disp", over: {condition: "baseline"}, claimed: 0.911, ci: [0.864, 0.981], n: 10}
+      - {cell: "twin_up speed / baseline", condition: "twin_up", metric: "ratio:mean_disp", over: {condition: "baseline"}, claimed: 0.971, ci: [0.811, 1.1], n: 10}
+      - {cell: "twin_slow speed / baseline", condition: "twin_slow", metric: "ratio:mean_disp", over: {condition: "baseline"}, claimed: 0.622, ci: [0.481, 0.723], n: 10}
+      - {cell: "twin_fast speed / baseline", condition: "twin_fast", metric: "ratio:mean_disp", over: {condition: "baseline"}, claimed: 0.939, ci: [0.833, 1.07], n: 10}
+      - {cell: "twin_down d vs random", condition: "twin_down", metric: "d:mean_disp", over: {condition: "twin_down_random"}, claimed: -0.238, ci: [-1.27, 0.759], n: 10}
+      - {cell: "twin_up d vs random", condition: "twin_up", metric: "d:mean_disp", over: {condition: "twin_up_random"}, claimed: 0.552, ci: [-0.452, 1.55], n: 10}
+      - {cell: "twin_slow d vs random", condition: "twin_slow", metric: "d:mean_disp", over: {condition: "twin_slow_random"}, claimed: -0.544, ci: [-1.53, 0.412], n: 10}
+      - {cell: "twin_fast d vs random", condition: "twin_fast", metric: "d:mean_disp", over: {condition: "twin_fast_random"}, claimed: 1.25, ci: [0.376, 2.16], n: 10}
+      # share of rollouts ending out of reach (alpha pinned at its bound, still pushing)
+      - {cell: "twin_down out of reach", condition: "twin_down", metric: "mean:out_of_reach", claimed: 0.0, ci: [0.0, 0.0], n: 10}
+      - {cell: "twin_up out of reach", condition: "twin_up", metric: "mean:out_of_reach", claimed: 0.0, ci: [0.0, 0.0], n: 10}
+      - {cell: "twin_slow out of reach", condition: "twin_slow", metric: "mean:out_of_reach", claimed: 0.4, ci: [0.1, 0.7], n: 10}
+      - {cell: "twin_fast out of reach", condition: "twin_fast", metric: "mean:out_of_reach", claimed: 0.1, ci: [0.0, 0.4], n: 10}
+      - {cell: "twin_down_random out of reach", condition: "twin_down_random", metric: "mean:out_of_reach", claimed: 0.2, ci: [0.0, 0.5], n: 10}
+      - {cell: "twin_up_random out of reach", condition: "twin_up_random", metric: "mean:out_of_reach", claimed: 0.8, ci: [0.5, 1.0], n: 10}
+      - {cell: "twin_slow_random out of reach", condition: "twin_slow_random", metric: "mean:out_of_reach", claimed: 0.5, ci: [0.2, 0.8], n: 10}
+      - {cell: "twin_fast_random out of reach", condition: "twin_fast_random", metric: "mean:out_of_reach", claimed: 0.9, ci: [0.545, 1.0], n: 10}
+
   attribution:
     title: "Attribution patching of the speed contrast \"quickly\" / \"slowly\" (vlalens attribute --metric speed --frames 64 --check 50)"
     readme: "docs/results/attribution.md"
