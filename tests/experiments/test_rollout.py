@@ -155,7 +155,7 @@ def test_async_chunks_merge_by_step():
     from core.experiments.async_chunks import AsyncChunks
 
     class Chunks:  # the model's predict_chunk contract: a [chunk, 7] array per observation
-        def predict_chunk(self, obs, step=None):
+        def predict_chunk(self, obs, step=None, noise=None):
             return np.full((4, 7), float(obs["value"]))
 
     runner = AsyncChunks(Chunks(), chunk_size=4, threshold=0.5)

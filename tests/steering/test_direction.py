@@ -39,11 +39,12 @@ def resid(model, spec, layers=(0, 1, 2, 6), obs=None):
 def test_specs_round_trip_and_bad_ones_name_the_value(dir_file):
     for s in [f"dir:L6:v={dir_file}@10[pos=text]", f"dir:L1:v={dir_file}@-5[pos=state,steps=0-16,at=resid_post]",
               f"random-dir:L6:~{dir_file}@10#3[pos=text,cov=resid]",
-              f"target:1.3(dir:L1:v={dir_file}@0[pos=text])[ref=5.2,gain=5,max=15]"]:
+              f"target:1.3(dir:L1:v={dir_file}@0[pos=text])[ref=5.2,gain=5,max=15]",
+              f"target:0.85(dir:L2:v={dir_file}@-5[pos=text])[max=10]"]:
         assert format_spec(parse_spec(s)) == s
     for bad, msg in [("dir:L6:fast@1", "expected e.g. dir:L6:v="), ("dir:L6:v=x@1[pos=middle]", "pos='middle'"),
                      ("random-dir:L6:~x@1", "needs '#seed'"), ("random-dir:L6:~x@1#0[cov=full]", "cov='full'"),
-                     ("target:1.3(dir:L1:v=x@0)", "needs ref="), ("target:1.3(prompt:\"a \")[ref=5]", "with an alpha"),
+                     ("target:1.3(dir:L1:v=x@0)[ref=0]", "ref=0"), ("target:1.3(prompt:\"a \")[ref=5]", "with an alpha"),
                      ("target:-1(dir:L1:v=x@0)[ref=5]", "ratio=-1"), ("target:1.3(dir:L1:v=x@30)[ref=5]", "outside ±max")]:
         with pytest.raises(SpecError, match=msg.replace("(", r"\(").replace("[", r"\[")):
             parse_spec(bad)

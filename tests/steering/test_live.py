@@ -38,7 +38,7 @@ def test_a_saliency_map_inside_a_rollout_leaves_its_records_alone(tiny_llama, ti
     m.reset()
     m.reset_counts()
     try:
-        live.at_chunk(5, [])
+        live.at_chunk(5, [], [])
         m.select_action(obs, step=5)
         z, z_base = live.latents()
         fired = m.fired()
