@@ -11,8 +11,9 @@
 # Usage: [CAMERAS="image image2"] [FRAME_STRIDE=3] scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
 #   CAMERAS  the cameras recorded and read by the policy (default: the agent view; "image image2" adds the
 #            wrist, in a WORK of its own); its cache is 45/29 the size per frame, so FRAME_STRIDE=6 keeps it
-#            near the agent view's at 3 (~17 GB for the four datasets by token and frame counts, not yet run;
-#            training needs the whole cache in the page cache)
+#            near the agent view's at 3 (6.2 GB for two datasets measured, so ~16 GB for four; training needs
+#            the whole cache in the page cache). On two datasets it placed fewer objects than the agent view
+#            alone (docs/results/objects.md), so it is not the default
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CAMERAS=${CAMERAS:-image}
