@@ -107,7 +107,9 @@ class MetricsPanel:
         far = (f" · <b style='color:#c92a2a'>out of reach</b> (α held at ±{c.bound:g} for {REACH_CHUNKS}+ chunks)"
                if c.out_of_reach else "")
         if c.twin:  # the target is the chunk's unsteered twin's speed times the ratio
-            goal, now = "of its unsteered twin", f"{last.get('ratio', float('nan')):.2f}× its twin"
+            now = ("—" if not last else f"{last['ratio']:.2f}× its twin" if "ratio" in last
+                   else "its twin stood (α held)")
+            goal = "of its unsteered twin"
         else:
             goal, now = f"= {c.ratio * c.ref:.2f} mm/step", f"{last.get('speed', float('nan')):.2f} mm/step"
         return (f"<br><span id='vlalens-target'>target {c.ratio:g}× {goal} · α {c.alpha_now:+.1f} · last chunk "

@@ -180,7 +180,7 @@ def _tracking(c) -> dict:
     far = int(t["out_of_reach"].fillna(False).astype(bool).sum()) if "out_of_reach" in t else 0
     out = dict(tracking_error=float(t["tracking_error"].mean()), alpha_mean=float(t["alpha_mean"].mean()),
                out_of_reach=far)
-    fixed = t[t["target_speed"].notna()] if "target_speed" in t else t.iloc[:0]
+    fixed = c[c["target_speed"].notna()] if "target_speed" in c else c.iloc[:0]  # as reproduce's within_target counts
     if len(fixed):
         r = fixed["mean_disp"].to_numpy(float) * 1000 / fixed["target_speed"].to_numpy(float)
         out.update(speed_vs_target=float(np.mean(r)), within_10pct=int((np.abs(r - 1) <= 0.10).sum()))

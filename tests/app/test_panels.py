@@ -164,3 +164,7 @@ def test_metrics_controller_line_names_the_reference(gui, tiny_model):
     panel.add(rec, force=True, controller=twin)
     assert "target 0.5× of its unsteered twin · α " in panel.summary.content
     assert "last chunk 0.40× its twin" in panel.summary.content
+    twin.state.twin_xyz = np.zeros((4, 3))  # the policy itself stands: the controller holds α
+    twin.on_chunk(8, [np.zeros(3)] * 9, [np.array([0.4, 0, 0, 0, 0, 0, -1])] * 8)
+    panel.add(rec, force=True, controller=twin)
+    assert "last chunk its twin stood (α held)" in panel.summary.content

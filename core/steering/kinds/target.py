@@ -226,14 +226,14 @@ class TargetSteer(Steer):
             st.slopes.append(math.log(r) / before)
         gain = self.gain if not st.slopes else float(np.clip(1 / np.median(st.slopes), self.gain / 4, 4 * self.gain))
         err = float(np.clip(math.log(self.ratio / r), -1.0, 1.0))
-        self._step(step, speed, r / self.ratio - 1, gain * err, err)
-        st.chunks[-1].update(ratio=r, gain=gain)
+        self._step(step, speed, r / self.ratio - 1, gain * err, err, ratio=r, gain=gain)
 
-    def _step(self, step: int, speed: float, error: float, delta: float, err: float) -> None:
+    def _step(self, step: int, speed: float, error: float, delta: float, err: float, **measured) -> None:
+        """α moved by `delta` within its bound; the chunk's record (`measured`: what the twin reference adds)."""
         st = self.state
         st.alpha = float(np.clip(st.alpha + delta, -self.bound, self.bound))
         pinned = abs(st.alpha) == self.bound and err * st.alpha > 0  # the bound holds it back
-        st.chunks.append(dict(step=step, speed=speed, error=error, alpha=st.alpha, pinned=pinned))
+        st.chunks.append(dict(step=step, speed=speed, error=error, alpha=st.alpha, pinned=pinned, **measured))
         self._rebuild()
 
     @property
