@@ -33,6 +33,9 @@ def register(sub) -> None:
                    help="train the vision tower first for N steps on the datasets' fresh frames and their object "
                         "positions (needs datasets recorded with label.points); 0 keeps it random and frozen")
     p.add_argument("--vision-batch", type=int, default=64)
+    p.add_argument("--state-proj", choices=("fixed", "trained"), default="fixed",
+                   help="the state projection: a fixed random map (the older recipes) or trained through the frozen "
+                        "VLM as SmolVLA trains it (the cached prefixes are the same)")
     p.add_argument("--init", default=None, metavar="DIR",
                    help="continue from this checkpoint's expert (a `train-embedded --out` dir of the same recipe: "
                         "seed, state, vision tower) with its normalisation stats; meta.json records it")
@@ -112,6 +115,7 @@ def run(args) -> int:
                           datasets=[Path(d) for d in args.dataset] if args.dataset else None,
                           fused=args.attention == "fused", vision=vision,
                           init=Path(args.init) if args.init else None,
-                          cache_only=None if args.cache_only is None else [Path(d) for d in args.cache_only])
+                          cache_only=None if args.cache_only is None else [Path(d) for d in args.cache_only],
+                          state_proj=args.state_proj)
     print(json.dumps({k: v for k, v in meta.items() if k != "stats"}, indent=1))
     return 0

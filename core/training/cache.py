@@ -157,3 +157,48 @@ def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path,
         pads.append(p[frames])
         n_frames += len(ds)
     return parts, torch.cat(targets), torch.cat(pads), n_frames
+
+
+def frame_states(dss, s_stats: dict, frame_stride: int, dim: int) -> torch.Tensor:
+    """[frames, dim] every training frame's robot state as the prefix reads it: normalised as LeRobot's
+    MEAN_STD normaliser does (its eps 1e-8) and zero-padded to `dim` (max_state_dim), in prefix_phase's order."""
+    out = []
+    for ds in dss:
+        x = torch.stack([torch.as_tensor(v) for v in ds.hf_dataset["observation.state"]]).float()
+        x = (x - s_stats["mean"]) / (s_stats["std"] + 1e-8)
+        out.append(pad_actions(x, dim)[training_frames(ds, frame_stride)])
+    return torch.cat(out)
+
+
+def with_state_token(policy, kv: dict, mask: torch.Tensor, state: torch.Tensor) -> dict:
+    """`kv` (a batch of cached prefixes) with each row's state token — its last real prefix token — computed
+    anew from `state` [B, max_state_dim] through the frozen VLM, so that the state projection trains through
+    the VLM as SmolVLA trains it (a fixed random projection reaches the expert through 30 frozen layers as
+    a lossy code of the state). The image and language tokens never attend to the state token (LeRobot's
+    prefix attention mask), so their cached K/V are exact whatever the projection becomes."""
+    import lerobot.policies.smolvla.smolvlm_with_expert as lerobot_expert
+
+    from core.models.smolvla.denoise import decoder_layer
+
+    vwe = policy.model.vlm_with_expert
+    layers = vwe.get_model_layers([vwe.get_vlm_model().text_model, vwe.lm_expert])[0]
+    batch, head_dim = mask.shape[0], vwe.vlm.config.text_config.head_dim
+    slot = torch.zeros_like(mask)
+    slot[torch.arange(batch), mask.long().cumsum(1).argmax(1)] = True
+    slot = slot[:, :, None, None]
+    position = (mask.sum(1, keepdim=True) - 1)  # LeRobot's position ids: cumsum(pad) - 1
+    h, out = policy.model.state_proj(state)[:, None, :], {}
+    for layer_idx, layer in enumerate(layers):
+        attn = layer.self_attn
+
+        def attend(q, x, layer_idx=layer_idx, attn=attn):
+            k = lerobot_expert.apply_rope(attn.k_proj(x).view(batch, 1, -1, attn.head_dim), position)
+            v = attn.v_proj(x).view(batch, 1, -1, attn.head_dim)
+            cached = kv[layer_idx]
+            out[layer_idx] = {"key_states": torch.where(slot, k, cached["key_states"]),
+                              "value_states": torch.where(slot, v, cached["value_states"])}
+            return vwe.get_attention_interface()(mask[:, None, :], batch, head_dim, lerobot_expert.apply_rope(q, position),
+                                                 out[layer_idx]["key_states"], out[layer_idx]["value_states"])
+
+        h = decoder_layer(layer, h, attend)
+    return out

@@ -23,7 +23,7 @@ from core.hashes import sha256_file
 from core.models.embedded.build import ACTION_DIM
 from core.models.smolvla.denoise import sdpa_attention
 from core.training import train_only
-from core.training.cache import _collate, cache_rows, prefix_phase
+from core.training.cache import _collate, cache_rows, frame_states, prefix_phase, with_state_token
 
 
 def dataset_stats(datasets) -> dict:
@@ -53,10 +53,13 @@ def fused_attention(policy):
             vwe.eager_attention_forward = before
 
 
-def flow_matching_loss(policy, cache, targets, pad, rows, noise, t) -> torch.Tensor:
+def flow_matching_loss(policy, cache, targets, pad, rows, noise, t, states=None) -> torch.Tensor:
     """LeRobot SmolVLA's loss on cached prefixes: mean squared error of the predicted velocity against
-    noise − actions, over the real (unpadded) actions and action dimensions."""
+    noise − actions, over the real (unpadded) actions and action dimensions. `states` (every cached frame's,
+    `frame_states`): the state token is computed anew from them, so the state projection trains."""
     kv, mask = _collate(cache, rows)
+    if states is not None:
+        kv = with_state_token(policy, kv, mask, states[rows])
     actions = targets[rows]
     t = t[:, None, None]
     x_t = t * noise + (1 - t) * actions
@@ -70,11 +73,13 @@ def trainable_parameters(policy):
     inner = policy.model
     mods = [inner.vlm_with_expert.lm_expert, inner.action_in_proj, inner.action_out_proj,
             inner.action_time_mlp_in, inner.action_time_mlp_out]
+    if policy.config.train_state_proj:
+        mods.append(inner.state_proj)
     return [p for m in mods for p in m.parameters()]
 
 
 def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: float = 3e-4, seed: int = 0,
-                 log=None, fused: bool = True) -> list[float]:
+                 log=None, fused: bool = True, states=None) -> list[float]:
     """AdamW with LeRobot SmolVLA's betas/eps/weight decay and grad clip, cosine decay after warm-up.
     `cache` as `pad_cache` returns it, or a list of such parts; `fused`: through `sdpa_attention` (bf16 autocast on top of it was
     measured slower than fp32: benchmarks/bench_bf16.py --step)."""
@@ -95,7 +100,7 @@ def train_expert(policy, cache, targets, pad, steps: int, batch: int = 32, lr: f
             rows = torch.randint(0, n, (batch,), generator=g).tolist()
             noise = torch.randn((batch, *targets.shape[1:]), generator=g)
             t = torch.distributions.Beta(1.5, 1.0).sample((batch,)) * 0.999 + 0.001
-            loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t)
+            loss = flow_matching_loss(policy, cache, targets, pad, rows, noise, t, states)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.optimizer_grad_clip_norm)
@@ -226,7 +231,7 @@ def warm_start(policy, init: Path, expect: dict) -> dict:
 def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: int, steps: int, batch: int = 32,
                    seed: int = 0, image_stride: int = 8, frame_stride: int = 2,
                    datasets: list[Path] | None = None, fused: bool = True, vision=None,
-                   init: Path | None = None, cache_only: list[Path] | None = None) -> dict:
+                   init: Path | None = None, cache_only: list[Path] | None = None, state_proj: str = "fixed") -> dict:
     """The whole recipe: scripted demos -> LeRobotDataset(s) -> [vision tower] -> cached prefixes -> expert
     -> assets. `datasets`: already recorded ones (e.g. by parallel `vlalens record-demos`); else record here.
     `vision`: a core.training.vision.VisionRecipe to train the tower first (needs datasets with
@@ -234,7 +239,9 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     recipe whose expert the training continues from (a warm start, recorded in meta.json as `init`), with the
     init's normalisation stats. `steps` 0 runs the phases up to the cached prefixes and returns; `cache_only`
     (with steps 0): cache only these of `datasets` — statistics and vision tower still from all of them, so
-    two processes can cache halves of one recipe — and [] stops after the vision tower."""
+    two processes can cache halves of one recipe — and [] stops after the vision tower. `state_proj`: "fixed"
+    (a random map, frozen: the older recipes) or "trained" (through the frozen VLM, as SmolVLA trains it; the
+    cache is the same either way)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from tqdm import tqdm
@@ -266,7 +273,9 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
     t_record = time.time() - t0
     state_dim = dss[0].meta.features["observation.state"]["shape"][0]
     privileged = state_dim > 8  # LIBERO's 8-D robot state, then the older recipe's object offsets
-    policy_overrides = {"train_state_proj": False}
+    if state_proj not in ("fixed", "trained"):
+        raise ValueError(f"state_proj={state_proj!r} is invalid: expected 'fixed' or 'trained'")
+    policy_overrides = {"train_state_proj": state_proj == "trained"}
     held = [[k.removeprefix("observation.images.") for k in ds.meta.features if k.startswith("observation.images.")]
             for ds in dss]
     cameras = held[0]
@@ -321,7 +330,10 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
 
         # A warm start draws batches of its own: the first run's seed would replay its batch order.
         data_seed = seed + (init_report["steps_before"] if init_report else 0)
-        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=data_seed, log=log, fused=fused)
+        states = (frame_states(to_cache, stats["observation.state"], frame_stride, policy.config.max_state_dim)
+                  if policy.config.train_state_proj else None)
+        losses = train_expert(policy, cache, targets, pad, steps, batch=batch, seed=data_seed, log=log, fused=fused,
+                              states=states)
     bar.close()
     t_train = time.time() - t0 - t_record - t_vision - t_cache
     meta = {"suite": suite, "task": task, "state_dim": state_dim, "policy": policy_overrides,

@@ -379,3 +379,58 @@ def test_cache_builds_take_turns(tmp_path):
     for t in threads:
         t.join()
     assert order == ["a_out", "b_in"]
+
+
+def test_the_state_token_computed_anew_equals_the_prefix_pass_and_trains_the_state_projection(tmp_path):
+    """`--state-proj trained`: the training recomputes each cached frame's state token through the frozen VLM
+    from the frame's state; it must equal what the full prefix pass cached (float rounding: cached fp16),
+    leave every other token's K/V alone, and carry the gradient to the state projection only."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from core.models.embedded.build import build_policy
+    from core.training import cache as C
+    from core.training import embedded as T
+    from core.training.demos import features
+
+    policy = build_policy(state_dim=8, train_state_proj=True)
+    ds = LeRobotDataset.create(repo_id="vlalens/states", fps=20, root=tmp_path / "ds", use_videos=False,
+                               features=features(128, 8, 2))
+    rng = np.random.default_rng(0)
+    for i in range(4):
+        ds.add_frame({"observation.images.image": rng.random((128, 128, 3), dtype=np.float32),
+                      "observation.state": rng.standard_normal(8).astype(np.float32),
+                      "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
+                      "label.points": rng.random(4, dtype=np.float32),
+                      "task": ["pick up the milk", "pick up the alphabet soup quickly"][i % 2]})
+    ds.save_episode()
+    ds.finalize()
+    ds = LeRobotDataset("vlalens/states", root=tmp_path / "ds")
+    stats = T.dataset_stats([ds])
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
+    cache = C.pad_cache(C.cache_prefixes(policy, pre, ds, [0, 1, 2, 3]))
+    states = C.frame_states([ds], stats["observation.state"], 1, policy.config.max_state_dim)
+    kv, mask = C._collate(cache, [0, 1, 2, 3])
+    slot = mask.long().cumsum(1).argmax(1)
+    assert len(set(mask.sum(1).tolist())) == 2  # texts of two lengths: the state token's position differs
+    with torch.no_grad():
+        blanked = {l: {k: v.clone() for k, v in d.items()} for l, d in kv.items()}
+        for d in blanked.values():
+            for v in d.values():
+                v[torch.arange(4), slot] = 0.0
+        anew = C.with_state_token(policy, blanked, mask, states)
+    for l in (0, 15, 29):
+        for name in ("key_states", "value_states"):
+            torch.testing.assert_close(anew[l][name], kv[l][name], atol=2e-2, rtol=2e-3)  # cached in fp16
+            other = torch.ones_like(mask)
+            other[torch.arange(4), slot] = False
+            assert torch.equal(anew[l][name][other], blanked[l][name][other])
+    params = T.trainable_parameters(policy)
+    assert any(p is policy.model.state_proj.weight for p in params)
+    frozen = {k: v.clone() for k, v in policy.state_dict().items() if "text_model" in k}
+    before = policy.model.state_proj.weight.detach().clone()
+    targets = torch.zeros(4, policy.config.chunk_size, policy.config.max_action_dim)
+    pad = torch.ones(4, policy.config.chunk_size, dtype=torch.bool)
+    T.train_expert(policy, cache, targets, pad, steps=2, batch=4, states=states)
+    assert not torch.equal(policy.model.state_proj.weight, before)
+    assert all(torch.equal(v, policy.state_dict()[k]) for k, v in frozen.items())

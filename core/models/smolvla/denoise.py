@@ -40,7 +40,7 @@ def _mask_bias(attention_mask: torch.Tensor) -> torch.Tensor:
     return bias.masked_fill_(~attention_mask, torch.finfo(torch.float32).min)
 
 
-def _layer(layer, h, attend):
+def decoder_layer(layer, h, attend):
     """One decoder layer as LeRobot's forward runs it: norm, projections, `attend(q, x)` (the attention's
     output), o_proj and the residual, norm, MLP and the residual; every call a module call, so hooks fire."""
     attn = layer.self_attn
@@ -62,7 +62,7 @@ def _prefix_pass(self, attention_mask, position_ids, h):
             cache[layer_idx] = {"key_states": k, "value_states": v}
             return sdpa_attention(self, bias, batch, head_dim, cached_rope(q, position_ids), k, v)
 
-        h = _layer(layer, h, attend)
+        h = decoder_layer(layer, h, attend)
     return [self.get_vlm_model().text_model.norm(h), None], cache
 
 
@@ -90,7 +90,7 @@ def _denoising_pass(self, attention_mask, position_ids, past_key_values, h):
                 v = attn.v_proj(pv.view(*pv.shape[:2], -1)).view(*pv.shape[:2], -1, attn.head_dim)
                 return sdpa_attention(self, cross_bias, batch, head_dim, cached_rope(q, cross_positions), k, v)
 
-        h = _layer(layer, h, attend)
+        h = decoder_layer(layer, h, attend)
     return [None, self.lm_expert.norm(h)], past_key_values
 
 
