@@ -155,12 +155,14 @@ def object_confusion(df):
     if not len(ok) or ok["named"].isna().all() and ok["placed"].isna().all():
         return pd.DataFrame()
     ok = ok.assign(named=ok["named"].fillna("none"), placed=ok["placed"].fillna("nothing"))
+    # Every named object is also a placed column, so its own cell is there (0/n) when it was never placed.
+    objects = sorted((set(ok["placed"]) | set(ok["named"])) - {"nothing", "none"})
     rows = []
     for (suite, task, cond, named), g in ok.groupby(["suite", "task", "condition", "named"], sort=False):
         for alpha, ga in g.groupby(g["alpha"].fillna(-math.inf), sort=True):
             n = len(ga)
             counts = ga["placed"].value_counts()
-            for placed in ["nothing", *sorted(set(ok["placed"]) - {"nothing"})]:
+            for placed in ["nothing", *objects]:
                 k = int(counts.get(placed, 0))
                 lo, hi = wilson(k, n)
                 rows.append(dict(suite=suite, task=int(task), condition=cond,

@@ -236,7 +236,8 @@ def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
     from core.experiments.store import ResultStore
 
     store = ResultStore(tmp_path)
-    outcomes = {"milk_1": ["milk_1"] * 7 + ["butter_1"] * 2 + [None], "butter_1": ["butter_1"] * 4 + [None]}
+    outcomes = {"milk_1": ["milk_1"] * 7 + ["butter_1"] * 2 + [None], "butter_1": ["butter_1"] * 4 + [None],
+                "cream_cheese_1": [None] * 3}  # named, never placed: its own cell is 0/3, not missing
     i = 0
     for named, placed in outcomes.items():
         for p in placed:
@@ -250,6 +251,8 @@ def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
     assert (c.loc[("milk_1", "nothing"), "k"], c.loc[("butter_1", "milk_1"), "k"]) == (1, 0)
     lo, hi = wilson(7, 10)
     assert (c.loc[("milk_1", "milk_1"), "lo"], c.loc[("milk_1", "milk_1"), "hi"]) == pytest.approx((lo, hi))
-    assert c.groupby("named")["k"].sum().to_dict() == {"butter_1": 5, "milk_1": 10}
+    assert c.groupby("named")["k"].sum().to_dict() == {"butter_1": 5, "cream_cheese_1": 3, "milk_1": 10}
+    assert (c.loc[("cream_cheese_1", "cream_cheese_1"), "k"], c.loc[("cream_cheese_1", "cream_cheese_1"), "n"]) == (0, 3)
+    assert c.loc[("milk_1", "cream_cheese_1"), "k"] == 0
     html = open(paths["html"]).read()
     assert "named × placed" in html and f"<b>7/10</b> [{lo:.2f}, {hi:.2f}]" in html
