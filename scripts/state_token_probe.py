@@ -7,7 +7,7 @@ fixed image and instruction.
     .venv/bin/python scripts/state_token_probe.py                        # the random state projection, frozen
     .venv/bin/python scripts/state_token_probe.py --model DIR            # DIR's (a `train-embedded --out` dir)
 
-About 4 min on 2 cores (2,000 prefix passes).
+About 8 min on one core (2,000 prefix passes; AMD EPYC, 2026-12-25).
 """
 
 from __future__ import annotations
@@ -32,11 +32,12 @@ def main() -> int:
     if args.frames < 100:
         raise SystemExit(f"--frames {args.frames} is invalid: expected at least 100 (a fifth are held out)")
 
-    from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
     from safetensors.torch import load_file
     from sklearn.linear_model import RidgeCV
 
     from core.models.embedded.build import build_policy
+    from core.models.hooks import last_token_index
+    from core.training.cache import prefix_kv
 
     torch.set_num_threads(1)
     meta = json.loads((Path(args.model) / "meta.json").read_text()) if args.model else {}
@@ -52,18 +53,16 @@ def main() -> int:
     tok = policy.model.vlm_with_expert.processor.tokenizer
     text = tok(["pick up the milk and place it in the basket\n"], padding="max_length",
                max_length=policy.config.tokenizer_max_length, return_tensors="pt")
-    inner, feats = policy.model, {}
+    feats = {}
     with torch.no_grad():
         for s in range(0, args.frames, 50):
             st = torch.as_tensor(states[s:s + 50])
-            images, masks = policy.prepare_images({k: image.expand(len(st), -1, -1, -1) for k in policy.config.image_features})
-            state = policy.prepare_state({"observation.state": st})
-            embs, pad, att = inner.embed_prefix(images, masks, text["input_ids"].expand(len(st), -1),
-                                                text["attention_mask"].bool().expand(len(st), -1), state=state)
-            _, kv = inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
-                                                  position_ids=torch.cumsum(pad, 1) - 1, past_key_values=None,
-                                                  inputs_embeds=[embs, None], use_cache=True, fill_kv_cache=True)
-            slot = pad.long().cumsum(1).argmax(1)  # the state token: the last real prefix token
+            kv, pad = prefix_kv(policy, {**{k: image.expand(len(st), -1, -1, -1) for k in policy.config.image_features},
+                                         "observation.state": st,
+                                         "observation.language.tokens": text["input_ids"].expand(len(st), -1),
+                                         "observation.language.attention_mask":
+                                             text["attention_mask"].bool().expand(len(st), -1)})
+            slot = last_token_index(pad)  # the state token: the last real prefix token
             rows = torch.arange(len(st))
             for layer, d in kv.items():
                 feats.setdefault(layer, []).append(

@@ -28,24 +28,30 @@ def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
     return actions[idx], same
 
 
-@torch.no_grad()
-def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress=None) -> dict:
-    """Per training frame: the VLM's K/V per layer (fp16) and the prefix pad mask."""
+def prefix_kv(policy, b: dict) -> tuple[dict, torch.Tensor]:
+    """The VLM's K/V per layer over the prefix of a preprocessed batch `b` (LeRobot's keys: images, language
+    tokens and mask, state), and the prefix pad mask."""
     from lerobot.policies.smolvla.modeling_smolvla import make_att_2d_masks
 
     inner = policy.model
+    images, img_masks = policy.prepare_images(b)
+    embs, pad, att = inner.embed_prefix(images, img_masks, b["observation.language.tokens"],
+                                        b["observation.language.attention_mask"], state=policy.prepare_state(b))
+    _, kv = inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
+                                          position_ids=torch.cumsum(pad, 1) - 1, past_key_values=None,
+                                          inputs_embeds=[embs, None], use_cache=True, fill_kv_cache=True)
+    return kv, pad
+
+
+@torch.no_grad()
+def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress=None) -> dict:
+    """Per training frame: the VLM's K/V per layer (fp16) and the prefix pad mask."""
     keys, vals, masks = [], [], []
     for start in range(0, len(frames), batch):
         items = [ds[i] for i in frames[start:start + batch]]
         obs = {k: torch.stack([it[k] for it in items]) for k in [*policy.config.image_features, "observation.state"]}
         obs["task"] = [it["task"] for it in items]
-        b = pre(obs)
-        images, img_masks = policy.prepare_images(b)
-        embs, pad, att = inner.embed_prefix(images, img_masks, b["observation.language.tokens"],
-                                            b["observation.language.attention_mask"], state=policy.prepare_state(b))
-        _, kv = inner.vlm_with_expert.forward(attention_mask=make_att_2d_masks(pad, att),
-                                              position_ids=torch.cumsum(pad, 1) - 1, past_key_values=None,
-                                              inputs_embeds=[embs, None], use_cache=True, fill_kv_cache=True)
+        kv, pad = prefix_kv(policy, pre(obs))
         for j in range(len(items)):
             keys.append(torch.stack([kv[l]["key_states"][j] for l in sorted(kv)]).half())
             vals.append(torch.stack([kv[l]["value_states"][j] for l in sorted(kv)]).half())
@@ -178,15 +184,16 @@ def with_state_token(policy, kv: dict, mask: torch.Tensor, state: torch.Tensor) 
     prefix attention mask), so their cached K/V are exact whatever the projection becomes."""
     import lerobot.policies.smolvla.smolvlm_with_expert as lerobot_expert
 
+    from core.models.hooks import last_token_index
     from core.models.smolvla.denoise import decoder_layer
 
     vwe = policy.model.vlm_with_expert
     layers = vwe.get_model_layers([vwe.get_vlm_model().text_model, vwe.lm_expert])[0]
     batch, head_dim = mask.shape[0], vwe.vlm.config.text_config.head_dim
     slot = torch.zeros_like(mask)
-    slot[torch.arange(batch), mask.long().cumsum(1).argmax(1)] = True
+    slot[torch.arange(batch), last_token_index(mask)] = True
     slot = slot[:, :, None, None]
-    position = (mask.sum(1, keepdim=True) - 1)  # LeRobot's position ids: cumsum(pad) - 1
+    position = mask.sum(1, keepdim=True) - 1  # LeRobot's position ids: cumsum(pad) - 1
     h, out = policy.model.state_proj(state)[:, None, :], {}
     for layer_idx, layer in enumerate(layers):
         attn = layer.self_attn

@@ -25,6 +25,26 @@ def demo(tmp_path_factory):
     return root, ds, stats
 
 
+def _random_dataset(root: Path, tasks: list[str], cameras=("image",)):
+    """A one-episode dataset of random frames in the recorder's layout, one frame per task string, read back
+    as training reads it (the writer's own table is empty after finalize)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from core.training.demos import features
+
+    ds = LeRobotDataset.create(repo_id="vlalens/random", fps=20, root=root, use_videos=False,
+                               features=features(128, 8, 2, cameras=cameras))
+    rng = np.random.default_rng(0)
+    for task in tasks:
+        ds.add_frame({**{f"observation.images.{c}": rng.random((128, 128, 3), dtype=np.float32) for c in cameras},
+                      "observation.state": rng.standard_normal(8).astype(np.float32),
+                      "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
+                      "label.points": rng.random(4, dtype=np.float32), "task": task})
+    ds.save_episode()
+    ds.finalize()
+    return LeRobotDataset("vlalens/random", root=root)
+
+
 def test_record_rejects_bad_noise_and_inits(tmp_path):
     from core.cli.train import parse_inits
     from core.training.demos import record
@@ -82,13 +102,11 @@ def test_a_repeated_image_is_linked_and_reads_back_as_lerobot_writes_it(tmp_path
 def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     """The wrist camera as a second input (`cameras`): its image through the same vision tower, its tokens
     after the agent view's, which it leaves as they were; the training cache holds both."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
 
     from core.models.embedded.build import build_policy
     from core.training import cache as C
     from core.training import embedded as T
-    from core.training.demos import features
 
     policy = build_policy(state_dim=8, cameras=("image", "image2"))
     assert list(policy.config.image_features) == ["observation.images.image", "observation.images.image2"]
@@ -105,18 +123,7 @@ def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     torch.testing.assert_close(both[:, :n], one[:, :n])  # the agent view's tokens
     assert not torch.allclose(both[:, n:2 * n], both[:, :n])  # then the wrist's
     torch.testing.assert_close(both[:, 2 * n:], one[:, n:])  # then the text and the state, as before
-    ds = LeRobotDataset.create(repo_id="vlalens/two_cameras", fps=20, root=tmp_path / "ds", use_videos=False,
-                               features=features(128, 8, 2, cameras=("image", "image2")))
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        ds.add_frame({"observation.images.image": rng.random((128, 128, 3), dtype=np.float32),
-                      "observation.images.image2": rng.random((128, 128, 3), dtype=np.float32),
-                      "observation.state": rng.standard_normal(8).astype(np.float32),
-                      "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
-                      "label.points": rng.random(4, dtype=np.float32), "task": "pick up the milk"})
-    ds.save_episode()
-    ds.finalize()
-    ds = LeRobotDataset("vlalens/two_cameras", root=tmp_path / "ds")  # the writer's own table is empty now
+    ds = _random_dataset(tmp_path / "ds", ["pick up the milk"] * 3, cameras=("image", "image2"))
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
     cache = C.cache_prefixes(policy, pre, ds, [0, 1, 2])
     assert len(cache["masks"]) == 3 and cache["keys"][0].shape[1] == cache["masks"][0].shape[0] > 2 * n
@@ -385,33 +392,21 @@ def test_the_state_token_computed_anew_equals_the_prefix_pass_and_trains_the_sta
     """`--state-proj trained`: the training recomputes each cached frame's state token through the frozen VLM
     from the frame's state; it must equal what the full prefix pass cached (float rounding: cached fp16),
     leave every other token's K/V alone, and carry the gradient to the state projection only."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
 
     from core.models.embedded.build import build_policy
+    from core.models.hooks import last_token_index
     from core.training import cache as C
     from core.training import embedded as T
-    from core.training.demos import features
 
     policy = build_policy(state_dim=8, train_state_proj=True)
-    ds = LeRobotDataset.create(repo_id="vlalens/states", fps=20, root=tmp_path / "ds", use_videos=False,
-                               features=features(128, 8, 2))
-    rng = np.random.default_rng(0)
-    for i in range(4):
-        ds.add_frame({"observation.images.image": rng.random((128, 128, 3), dtype=np.float32),
-                      "observation.state": rng.standard_normal(8).astype(np.float32),
-                      "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
-                      "label.points": rng.random(4, dtype=np.float32),
-                      "task": ["pick up the milk", "pick up the alphabet soup quickly"][i % 2]})
-    ds.save_episode()
-    ds.finalize()
-    ds = LeRobotDataset("vlalens/states", root=tmp_path / "ds")
+    ds = _random_dataset(tmp_path / "ds", ["pick up the milk", "pick up the alphabet soup quickly"] * 2)
     stats = T.dataset_stats([ds])
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=stats)
     cache = C.pad_cache(C.cache_prefixes(policy, pre, ds, [0, 1, 2, 3]))
     states = C.frame_states([ds], stats["observation.state"], 1, policy.config.max_state_dim)
     kv, mask = C._collate(cache, [0, 1, 2, 3])
-    slot = mask.long().cumsum(1).argmax(1)
+    slot = last_token_index(mask)
     assert len(set(mask.sum(1).tolist())) == 2  # texts of two lengths: the state token's position differs
     with torch.no_grad():
         blanked = {l: {k: v.clone() for k, v in d.items()} for l, d in kv.items()}
