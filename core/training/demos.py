@@ -3,7 +3,8 @@
 The instruction names the object to fetch (any graspable of the scene, not only the task's own) and wraps
 it with a speed word and a height phrase that change the demonstration, so a policy trained on it must read
 language: "quickly pick up the milk and place it in the basket, lifting it high". Every frame also carries
-where the policy's camera shows each object and the gripper (`label.points`): the vision tower's labels.
+where the policy's camera shows each object and the gripper (`label.points`; the wrist camera's view of them,
+when it is recorded, `label.wrist_points`): the vision tower's labels.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ SPEEDS = {"": 1.0, "quickly ": 1.6, "slowly ": 0.5}
 # Carry heights above the grasp (m). Lower than 0.15 the object catches the basket rim (measured).
 HEIGHTS = {"": 0.22, ", lifting it high": 0.32, ", keeping it low": 0.15}
 FPS = 20  # LIBERO's control rate
+# Each camera's point labels: dataset key -> LeRobot's LIBERO camera key.
+LABELS = {"label.points": "image", "label.wrist_points": "image2"}
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,9 @@ def features(image_size: int, state_dim: int, n_points: int, cameras=("image",))
         "observation.camera_fresh": {"dtype": "bool", "shape": (1,), "names": None},
         # Not an input: where the agent view shows each point class (record()'s `classes`), x, y in [0, 1].
         "label.points": {"dtype": "float32", "shape": (2 * n_points,), "names": None},
+        # The same points as the wrist camera shows them (outside [0, 1]: out of its view).
+        **({"label.wrist_points": {"dtype": "float32", "shape": (2 * n_points,), "names": None}}
+           if "image2" in cameras else {}),
     }
 
 
@@ -92,7 +98,7 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
     default all); manners and noise are drawn with `seed`. `observation.state` is LIBERO's 8-D robot state,
     plus the privileged object and receptacle offsets when `environment_state` (the older recipe). `cameras`:
     LeRobot's LIBERO camera keys recorded ("image" the agent view, which `label.points` refers to, "image2"
-    the wrist).
+    the wrist, with `label.wrist_points`).
 
     Camera images are rendered every `image_stride` steps (renders cost 10x a physics step); frames in
     between repeat the last image and carry observation.camera_fresh = False.
@@ -160,12 +166,12 @@ def record(root: Path, suite: str, task: int, episodes: int, seed: int = 0, imag
             state = obs["observation.state"][0]
             if environment_state:
                 state = torch.cat([state, obs["observation.environment_state"][0]])
-            if fresh:  # the points of the image the frame shows (stale frames repeat the last render)
-                at = sim.image_points("image")
-                points = np.concatenate([at[n] for n in names]).astype(np.float32)
+            if fresh:  # the points of the images the frame shows (stale frames repeat the last render)
+                labels = {key: np.concatenate([at[n] for n in names]).astype(np.float32)
+                          for key, cam in LABELS.items() if cam in cameras for at in [sim.image_points(cam)]}
             action = expert.act().astype(np.float32)
             ds.add_frame({**images, "observation.state": state.numpy(), "action": action,
-                          "observation.camera_fresh": np.array([fresh]), "label.points": points, "task": text})
+                          "observation.camera_fresh": np.array([fresh]), **labels, "task": text})
             drift = 0.9 * drift + np.sqrt(1 - 0.9**2) * sigma * rng.standard_normal(3)
             executed = action.copy()
             if not expert.done:  # let the object settle in peace

@@ -132,20 +132,28 @@ def export(policy, stats: dict, meta: dict, out_dir: Path) -> Path:
     return out_dir / "expert.safetensors"
 
 
-def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
-    """The freshly rendered frames of recorded datasets with their `label.points`: images [N, 3, H, W] in
-    [0, 1], points [N, C, 2], and a global episode index [N] (for splitting by episode)."""
-    images, points, episode, offset = [], [], [], 0
+def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray, np.ndarray]:
+    """The freshly rendered frames of recorded datasets with their point labels, every camera that has them
+    (core.training.demos.LABELS: the agent view's `label.points`, the wrist's `label.wrist_points`): images
+    [N, 3, H, W] in [0, 1], points [N, C, 2], a global episode index [N] (for splitting by episode) and the
+    camera key of each image [N]."""
+    from core.training.demos import LABELS
+
+    images, points, episode, camera, offset = [], [], [], [], 0
     for ds in datasets:
         fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
-        pts = np.asarray(ds.hf_dataset["label.points"], dtype=np.float32)
         eps = np.asarray(ds.hf_dataset["episode_index"])
-        for i in np.flatnonzero(fresh):
-            images.append(ds[int(i)]["observation.images.image"])
-        points.append(pts[fresh].reshape(int(fresh.sum()), -1, 2))
-        episode.append(eps[fresh] + offset)
+        for key, cam in LABELS.items():
+            if key not in ds.features or f"observation.images.{cam}" not in ds.features:
+                continue
+            pts = np.asarray(ds.hf_dataset[key], dtype=np.float32)
+            for i in np.flatnonzero(fresh):
+                images.append(ds[int(i)][f"observation.images.{cam}"])
+            points.append(pts[fresh].reshape(int(fresh.sum()), -1, 2))
+            episode.append(eps[fresh] + offset)
+            camera.append(np.full(int(fresh.sum()), cam))
         offset += int(eps.max()) + 1
-    return torch.stack(images), np.concatenate(points), np.concatenate(episode)
+    return torch.stack(images), np.concatenate(points), np.concatenate(episode), np.concatenate(camera)
 
 
 def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
@@ -174,9 +182,10 @@ def vision_phase(policy, datasets, work: Path, recipe, log=None) -> dict:
         raise ValueError("the vision phase needs datasets recorded with label.points of one scene (vlalens "
                          "record-demos of this version, one suite and task); or pass --vision-steps 0")
     words = list(next(iter(words)))
-    images, points, episode = vision_frames(datasets)
+    images, points, episode, camera = vision_frames(datasets)
     tok = AutoTokenizer.from_pretrained(policy.config.vlm_model_name)
-    report = {**train_vision(policy, tok, images, points, episode, words, recipe, log=log), "datasets": recorded}
+    report = {**train_vision(policy, tok, images, points, episode, words, recipe, log=log, camera=camera),
+              "datasets": recorded}
     params = dict(policy.named_parameters())
     work.mkdir(parents=True, exist_ok=True)
     save_file({n: params[n].detach().contiguous() for n in names}, str(weights))

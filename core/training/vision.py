@@ -140,9 +140,10 @@ def evaluate(policy, heads, images, points, cells, chunk: int = 64) -> dict:
 
 
 def train_vision(policy, tokenizer, images: torch.Tensor, points: np.ndarray, episode: np.ndarray, words: list[str],
-                 recipe: VisionRecipe = VisionRecipe(), log=None) -> dict:
+                 recipe: VisionRecipe = VisionRecipe(), log=None, camera: np.ndarray | None = None) -> dict:
     """Train the tower on `images` [N, 3, H, W] in [0, 1] with `points` [N, C, 2] (class order `words`);
-    episodes `episode` [N] split for the held-out scores. Leaves the tower frozen; returns the recipe,
+    episodes `episode` [N] split for the held-out scores. `camera` [N]: each image's camera key, when there
+    are several (the scores are then also given per camera). Leaves the tower frozen; returns the recipe,
     the scores before and after on the held-out episodes, and the minutes it took."""
     t0 = time.time()
     g = torch.Generator().manual_seed(recipe.seed)
@@ -183,7 +184,11 @@ def train_vision(policy, tokenizer, images: torch.Tensor, points: np.ndarray, ep
     for p in params:
         p.requires_grad_(False)
     after = evaluate(policy, heads, images[test], points[test], cells)
+    cameras = sorted(set(camera)) if camera is not None else []
+    per_camera = {c: evaluate(policy, heads, images[m], points[m], cells)
+                  for c in cameras if (m := test & (camera == c)).any()} if len(cameras) > 1 else {}
     return {"recipe": asdict(recipe), "classes": words, "frames": int(len(images)), "held_out_frames": int(test.sum()),
+            **({"after_per_camera": per_camera} if per_camera else {}),
             "held_out_episodes": sorted(int(e) for e in held), "before": before, "after": after,
             # Mean loss over the first and the last tenth of the steps.
             "loss_start": float(np.mean([h["loss"] for h in history[:max(1, len(history) // 10)]])),

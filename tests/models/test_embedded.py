@@ -28,7 +28,8 @@ def _random_dataset(root: Path, tasks: list[str], cameras=("image",)):
         ds.add_frame({**{f"observation.images.{c}": rng.random((128, 128, 3), dtype=np.float32) for c in cameras},
                       "observation.state": rng.standard_normal(8).astype(np.float32),
                       "action": rng.standard_normal(7).astype(np.float32), "observation.camera_fresh": np.array([True]),
-                      "label.points": rng.random(4, dtype=np.float32), "task": task})
+                      "label.points": rng.random(4, dtype=np.float32), "task": task,
+                      **({"label.wrist_points": rng.random(4, dtype=np.float32) - 0.5} if "image2" in cameras else {})})
     ds.save_episode()
     ds.finalize()
     return LeRobotDataset("vlalens/random", root=root)
@@ -62,6 +63,22 @@ def test_a_second_camera_is_a_second_image_in_the_prefix(tmp_path):
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=T.dataset_stats([ds]))
     cache = C.cache_prefixes(policy, pre, ds, [0, 1, 2])
     assert len(cache["masks"]) == 3 and cache["keys"][0].shape[1] == cache["masks"][0].shape[0] > 2 * n
+
+
+def test_the_vision_phase_reads_each_cameras_frames_with_its_own_labels(tmp_path):
+    """A dataset with the wrist camera gives the tower its wrist frames too, each with the wrist's labels
+    (`label.wrist_points`), under the episode of its frame; an agent-view dataset only its own."""
+    from core.training.embedded import vision_frames
+
+    both = _random_dataset(tmp_path / "both", ["pick up the milk"] * 3, cameras=("image", "image2"))
+    images, points, episode, camera = vision_frames([both])
+    assert camera.tolist() == ["image"] * 3 + ["image2"] * 3 and episode.tolist() == [0] * 6
+    wrist = np.asarray(both.hf_dataset["label.wrist_points"], dtype=np.float32).reshape(3, 2, 2)
+    assert np.array_equal(points[3:], wrist) and (points[3:] < 0.5).all() and (points[:3] >= 0).all()
+    assert torch.equal(images[4], both[1]["observation.images.image2"])
+    one = _random_dataset(tmp_path / "one", ["pick up the milk"] * 2)
+    images, points, episode, camera = vision_frames([both, one])
+    assert camera.tolist() == ["image"] * 3 + ["image2"] * 3 + ["image"] * 2 and episode.tolist()[-2:] == [1, 1]
 
 
 def test_cache_only_names_datasets_of_the_recipe(tmp_path):

@@ -65,8 +65,10 @@ def test_a_short_run_lowers_the_loss_and_trains_only_the_tower(policy, frames):
     before = {k: v.clone() for k, v in policy.state_dict().items()}
     with torch.no_grad():
         start = V.losses(policy, heads, images, inside, offsets, visible, target, recipe)
-    report = V.train_vision(policy, tok, images, points, np.arange(6), words, recipe)
+    camera = np.array(["image", "image2"] * 3)  # scored per camera when the frames come from two
+    report = V.train_vision(policy, tok, images, points, np.arange(6), words, recipe, camera=camera)
     assert report["loss_end"] < report["loss_start"]
+    assert len(report["after_per_camera"]) == 1  # the one held-out frame's camera: no score without frames
     assert report["held_out_frames"] == 1 and 0 <= report["after"]["cell_accuracy"] <= 1
     after = policy.state_dict()
     changed = {k for k in after if not torch.equal(after[k], before[k])}

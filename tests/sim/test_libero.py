@@ -299,6 +299,28 @@ def test_image_points_follow_the_gripper_in_the_policy_image(sim):
     assert all(np.allclose(others[n], start[n], atol=0.01) for n in others)  # nothing else moved
 
 
+def test_image_points_of_the_wrist_camera_ride_with_the_gripper(sim):
+    """The wrist camera's labels: the gripper stays where the wrist image shows it (bottom centre) wherever the
+    arm goes, the scene's points draw towards the image centre as the camera rises (perspective), and the
+    object the expert grasps ends between the fingers."""
+    sim.reset(init=0)
+    start = sim.image_points("image2")
+    assert start["eef"][0] == pytest.approx(0.5, abs=0.05) and start["eef"][1] > 0.7
+    for _ in range(15):
+        sim.step(np.array([0, 0, 1.0, 0, 0, 0, -1.0]))
+    up = sim.image_points("image2")
+    assert np.allclose(up["eef"], start["eef"], atol=0.01)
+    seen = [n for n in sim.graspables if all(0 <= v <= 1 for v in start[n])]
+    assert seen and all(np.linalg.norm(up[n] - 0.5) < np.linalg.norm(start[n] - 0.5) for n in seen)
+    sim.reset(init=0)
+    expert = ScriptedExpert(sim, obj="milk_1")
+    far = np.linalg.norm(sim.image_points("image2")["milk_1"] - start["eef"])
+    while (action := expert.act())[6] < 0:  # open until the grasp
+        sim.step(action)
+    near = np.linalg.norm(sim.image_points("image2")["milk_1"] - sim.image_points("image2")["eef"])
+    assert near < 0.1 < far
+
+
 def test_expert_refuses_an_object_the_scene_lacks(sim):
     with pytest.raises(ValueError, match=r"obj='ketchup_1' is invalid: expected one of this scene's alphabet_soup_1"):
         ScriptedExpert(sim, obj="ketchup_1")
