@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.experiments.report_html import (confusion_table, controls_table, ratio_figure, summary_table,
+from core.experiments.report_html import (confusion_table, controls_table, grasp_table, ratio_figure, summary_table,
                                          tradeoff_figure)
 from core.experiments.stats import (bootstrap_ci, d_with_ci, mean_sd, permutation_p, ratio_of_ratios_with_ci,
                                    ratio_with_ci, wilson)
@@ -171,6 +171,33 @@ def object_confusion(df):
     return pd.DataFrame(rows)
 
 
+LIFTED = 0.03  # m: the named object rose this far, so the gripper held it (as core.analysis.probes' `grasped`)
+
+
+def grasp_outcomes(df):
+    """Where the picks went wrong: per (suite, task, condition, α, named object), of its n rollouts how many
+    placed it (success), how many lifted it ≥ 3 cm and still failed (`dropped`: the grasp held, the carry or
+    the release did not), and how many never lifted it (`missed`: the grasp failed); with the median
+    `close_offset` (cm, gripper to object when first told to close) of the successes and of the misses.
+    Empty when the results predate these columns or named no object."""
+    import pandas as pd
+
+    ok = df[df["error"].isna()] if "object_lift" in df else df.iloc[:0]
+    ok = ok[ok["object_lift"].notna()]
+    rows = []
+    for (suite, task, cond, named), g in ok.groupby(["suite", "task", "condition", "named"], sort=False):
+        for alpha, ga in g.groupby(g["alpha"].fillna(-math.inf), sort=True):
+            won = ga["success"].astype(bool)
+            lifted = ga["object_lift"] >= LIFTED
+            missed = ~won & ~lifted
+            rows.append(dict(suite=suite, task=int(task), condition=cond,
+                             alpha=math.nan if alpha == -math.inf else alpha, named=named, n=len(ga),
+                             placed=int(won.sum()), dropped=int((~won & lifted).sum()), missed=int(missed.sum()),
+                             close_offset_placed_cm=float(ga.loc[won, "close_offset"].median() * 100),
+                             close_offset_missed_cm=float(ga.loc[missed, "close_offset"].median() * 100)))
+    return pd.DataFrame(rows)
+
+
 def _tracking(c) -> dict:
     """For target: rollouts, the controller's mean per-chunk tracking error and α, how many ended out of reach,
     and, for a fixed ref=, how close the rollout's mean speed came to its target (ratio, and how many within
@@ -250,6 +277,10 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
     if len(confusion):
         paths["objects_csv"] = out.with_name(out.stem + "_objects.csv")
         confusion.to_csv(paths["objects_csv"], index=False)
+    grasps = grasp_outcomes(df)
+    if len(grasps):
+        paths["grasps_csv"] = out.with_name(out.stem + "_grasps.csv")
+        grasps.to_csv(paths["grasps_csv"], index=False)
     if len(against):
         paths["controls_csv"] = out.with_name(out.stem + "_controls.csv")
         against.to_csv(paths["controls_csv"], index=False)
@@ -279,6 +310,12 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
             parts.append("<h3>Which object: named × placed</h3><p>k/n of the rollouts whose instruction named "
                          "the row's object, with the Wilson 95 % CI; bold: the named object placed (success).</p>"
                          + confusion_table(c))
+        gr = grasps[(grasps["suite"] == suite) & (grasps["task"] == task)] if len(grasps) else grasps
+        if len(gr):
+            parts.append("<h3>Where the picks went wrong</h3><p>Of the rollouts naming the row's object: placed it; "
+                         f"lifted it ≥ {LIFTED * 100:.0f} cm and still failed (dropped); never lifted it (missed). "
+                         "Close offset: the gripper's horizontal distance from the object when first told to close "
+                         "(median, cm).</p>" + grasp_table(gr))
     # A plot only where it has something to show; plotly.js goes inline once, with the first one.
     figs = [ratio_figure(s, base)] if has_ratio_curve(s) else []
     if s["mean_disp_mean"].notna().any() and base is not None and (s["condition"] != base).any():

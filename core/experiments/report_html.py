@@ -28,6 +28,18 @@ def confusion_table(c) -> str:
     return "".join(parts)
 
 
+def grasp_table(g) -> str:
+    """One row per condition × α × named object: n, placed, dropped, missed, the median close offsets."""
+    head = "".join(f"<th>{h}</th>" for h in ("condition", "named", "n", "placed", "dropped", "missed",
+                                             "close offset placed (cm)", "close offset missed (cm)"))
+    body = "".join(
+        f"<tr><td>{html.escape(r.condition if math.isnan(r.alpha) else f'{r.condition} α={r.alpha:g}')}</td>"
+        f"<td>{html.escape(r.named)}</td><td>{r.n}</td><td>{r.placed}</td><td>{r.dropped}</td><td>{r.missed}</td>"
+        f"<td>{_fmt(r.close_offset_placed_cm, 1)}</td><td>{_fmt(r.close_offset_missed_cm, 1)}</td></tr>"
+        for r in g.itertuples())
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
 def _fmt(x, digits=5) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 

@@ -75,6 +75,31 @@ def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> 
                 steps=len(cmd), open_steps=open_steps, closed_steps=closed_steps, open_ratio=ratio)
 
 
+class GraspMeter:
+    """Where a pick goes wrong, from the simulator's pose of the named object (an evaluation-only read, never a
+    policy input): `object_lift`, its highest rise above where it started (m: a failed rollout that lifted it
+    dropped it, one that did not missed the grasp), and `close_offset`, the gripper's horizontal distance from
+    it when the gripper is first told to close (m). Both null without a named object; `close_offset` also
+    when the gripper never closes."""
+
+    def __init__(self, sim, named: str | None):
+        self.sim, self.named = sim, named
+        self.z0 = self.top = sim.object_poses()[named][0][2] if named else None
+        self.close_offset = None
+
+    def step(self, eef: np.ndarray, gripper_cmd: float) -> None:
+        if self.named is None:
+            return
+        at = self.sim.object_poses()[self.named][0]
+        self.top = max(self.top, float(at[2]))
+        if self.close_offset is None and gripper_cmd > 0:
+            self.close_offset = float(np.hypot(*(np.asarray(eef[:2]) - at[:2])))
+
+    def metrics(self) -> dict:
+        return {"object_lift": None if self.named is None else float(self.top - self.z0),
+                "close_offset": self.close_offset}
+
+
 def _check_args(steps, seed, on_step, stop_event):
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps={steps!r} is invalid: expected an int >= 1")
@@ -161,6 +186,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
     cols: dict[str, list] = {k: [] for k in ("step", "t", "gripper_open", "gripper_cmd", "success_so_far",
                                              "chunk_start", "hooks_fired", "alpha")}
     actions, qpos = [], []
+    grasp = GraspMeter(sim, named)
     pose_rows = _poses_rows(sim.body_poses(), -1) if record_poses else []
     t_env = t_policy = 0.0
     stopped = False
@@ -207,6 +233,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
             eef.append(pos)
             actions.append(np.asarray(action, dtype=np.float64))
             qpos.append(sim.qpos)
+            grasp.step(pos, action[6])
             for key, val in (("step", k), ("t", (k + 1) / CONTROL_HZ), ("gripper_open", sim.gripper_opening),
                              ("gripper_cmd", float(action[6])), ("success_so_far", bool(sim.success)),
                              ("chunk_start", chunk), ("hooks_fired", fired_now - fired_total),
@@ -242,7 +269,7 @@ def _loop(model, sim, live, steps, instruction, seed, record_poses, on_step, sto
         poses_df = pd.DataFrame(pose_rows, columns=["step", "body", "px", "py", "pz", "qw", "qx", "qy", "qz"])
         poses_df.insert(0, "rollout_id", rollout_id)
     metrics = rollout_metrics(eef_arr, act[:, 6], sim.success)
-    metrics.update(named=named, placed=sim.placed(), execution=runner.label if runner else "sync")
+    metrics.update(named=named, placed=sim.placed(), execution=runner.label if runner else "sync", **grasp.metrics())
     if not stop_at_success:  # labelled: its steps (and so its means) run on past the success
         metrics["stop_at_success"] = False
     if runner is not None:

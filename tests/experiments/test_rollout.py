@@ -60,6 +60,26 @@ def test_records_and_metrics(sim, base):
     assert {k: base.metrics[k] for k in expect} == expect
     assert base.metrics["mean_disp"] > 0 and base.metrics["wall_s"] > 0
     assert base.metrics["named"] == "alphabet_soup_1" and base.metrics["placed"] is None and base.note == ""
+    assert abs(base.metrics["object_lift"]) < 0.005  # three chunks from the start: nothing picked up yet
+
+
+def test_the_grasp_meter_reads_a_pick_as_the_scripted_expert_makes_it(sim):
+    """GraspMeter on the scripted expert's own pick of the milk: the gripper is first told to close within 1.5 cm
+    of the carton (the expert's 8 mm, read one step on), and the carton then rises by about the lift height."""
+    from core.experiments.rollout import GraspMeter
+    from core.sim.scripted import ScriptedExpert
+
+    sim.reset(init=0, seed=0)
+    sim.instruct("pick up the milk and place it in the basket")
+    expert, meter = ScriptedExpert(sim, obj="milk_1", lift_height=0.15), GraspMeter(sim, "milk_1")
+    while expert.phase != "carry":
+        action = expert.act()
+        sim.step(action)
+        meter.step(sim.eef_pos, action[6])
+    m = meter.metrics()
+    assert m["close_offset"] < 0.015 and 0.1 < m["object_lift"] < 0.2
+    assert GraspMeter(sim, None).metrics() == {"object_lift": None, "close_offset": None}
+    sim.instruct(None)
 
 
 def test_the_instruction_names_the_goal_and_an_absent_object_is_said(embedded_model, sim):

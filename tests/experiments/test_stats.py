@@ -256,3 +256,30 @@ def test_report_gives_named_by_placed_with_wilson_intervals(tmp_path):
     assert c.loc[("milk_1", "cream_cheese_1"), "k"] == 0
     html = open(paths["html"]).read()
     assert "named × placed" in html and f"<b>7/10</b> [{lo:.2f}, {hi:.2f}]" in html
+    assert "grasps_csv" not in paths  # no grasp measures in these rows: no table
+
+
+def test_report_says_where_the_picks_went_wrong(tmp_path):
+    """Placed, lifted and still lost (dropped), never lifted (missed), per named object, with the median close
+    offsets of the placed and the missed rollouts, through the real results store."""
+    import pandas as pd
+
+    from core.experiments.report import build_report
+    from core.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    rows = [("milk_1", "milk_1", 0.20, 0.01), ("milk_1", "milk_1", 0.22, 0.02), ("milk_1", None, 0.10, 0.015),
+            ("milk_1", None, 0.002, 0.04), ("milk_1", None, 0.0, 0.06), ("butter_1", None, 0.001, None)]
+    for i, (named, placed, lift, offset) in enumerate(rows):
+        store.write(dict(rollout_id=f"r{i}", model="embedded", suite="libero_object", task=0, init=i, seed=0,
+                         spec="none", condition="baseline", success=placed == named, named=named, placed=placed,
+                         object_lift=lift, close_offset=offset, mean_disp=0.01, max_height=0.3, open_steps=1,
+                         closed_steps=1, steps=10, wall_s=1.0))
+    paths = build_report(tmp_path, n_boot=50)
+    g = pd.read_csv(paths["grasps_csv"]).set_index("named")
+    assert g.loc["milk_1", ["n", "placed", "dropped", "missed"]].tolist() == [5, 2, 1, 2]
+    assert g.loc["milk_1", "close_offset_placed_cm"] == pytest.approx(1.5)
+    assert g.loc["milk_1", "close_offset_missed_cm"] == pytest.approx(5.0)
+    assert g.loc["butter_1", ["placed", "dropped", "missed"]].tolist() == [0, 0, 1]  # never told to close
+    assert np.isnan(g.loc["butter_1", "close_offset_missed_cm"])
+    assert "Where the picks went wrong" in open(paths["html"]).read()
