@@ -19,6 +19,7 @@ def register(sub) -> None:
     c.add_argument("--workers", type=int, default=1, help="Ray workers (0: in this process)")
     c.add_argument("--model", default=None, help="instead of the file's model")
     c.add_argument("--device", default=None)
+    c.add_argument("--conditions", nargs="+", default=None, metavar="NAME", help="only these conditions of the file")
     c.set_defaults(func=cmd_collect)
 
     f = ps.add_parser("fit", help="a probe per label, layer and position group, with its control task")
@@ -63,7 +64,8 @@ def cmd_collect(args) -> int:
     if not any(j.features for j in load_sweep(args.file, args.model, args.device)):
         raise ValueError(f"{args.file} records no features: add features: {{layers: [0, 8, ...]}} to it")
     with contextlib.redirect_stdout(sys.stderr):
-        stats = run_sweep(args.file, args.out, workers=args.workers, model=args.model, device=args.device)
+        stats = run_sweep(args.file, args.out, workers=args.workers, model=args.model, device=args.device,
+                          conditions=args.conditions)
     print(json.dumps(stats))
     return 0
 

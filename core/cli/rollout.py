@@ -67,6 +67,8 @@ def register(sub) -> None:
     p.add_argument("--retry-failed", action="store_true", help="rerun rollouts recorded as failed")
     p.add_argument("--model", default=None, help="run this model instead of the file's (hub id or checkpoint dir)")
     p.add_argument("--device", default=None, help="instead of the file's device")
+    p.add_argument("--conditions", nargs="+", default=None, metavar="NAME",
+                   help="only these conditions of the file (the same rollout ids: the whole file later runs the rest)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", help="statistics of a results dir as HTML + CSV")
@@ -124,7 +126,8 @@ def cmd_sweep(args) -> int:
 
     with contextlib.redirect_stdout(sys.stderr):
         stats = run_sweep(args.file, args.out, workers=args.workers, ray_address=args.ray_address,
-                          retry_failed=args.retry_failed, model=args.model, device=args.device)
+                          retry_failed=args.retry_failed, model=args.model, device=args.device,
+                          conditions=args.conditions)
     print(json.dumps(stats), file=sys.stdout)
     return 0
 

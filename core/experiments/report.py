@@ -178,7 +178,8 @@ def grasp_outcomes(df):
     """Where the picks went wrong: per (suite, task, condition, α, named object), of its n rollouts how many
     placed it (success), how many lifted it ≥ 3 cm and still failed (`dropped`: the grasp held, the carry or
     the release did not), and how many never lifted it (`missed`: the grasp failed); with the median
-    `close_offset` (cm, gripper to object when first told to close) of the successes and of the misses.
+    `close_offset` and `close_height` (cm, gripper to object when first told to close) of the successes and
+    of the misses.
     Empty when the results predate these columns or named no object."""
     import pandas as pd
 
@@ -193,8 +194,9 @@ def grasp_outcomes(df):
             rows.append(dict(suite=suite, task=int(task), condition=cond,
                              alpha=math.nan if alpha == -math.inf else alpha, named=named, n=len(ga),
                              placed=int(won.sum()), dropped=int((~won & lifted).sum()), missed=int(missed.sum()),
-                             close_offset_placed_cm=float(ga.loc[won, "close_offset"].median() * 100),
-                             close_offset_missed_cm=float(ga.loc[missed, "close_offset"].median() * 100)))
+                             **{f"{m}_{k}_cm": float(ga.loc[rows_k, m].median() * 100) if m in ga else math.nan
+                                for m in ("close_offset", "close_height") for k, rows_k in (("placed", won),
+                                                                                           ("missed", missed))}))
     return pd.DataFrame(rows)
 
 
@@ -314,8 +316,8 @@ def build_report(results_dir: str | Path, out: str | Path | None = None, n_boot:
         if len(gr):
             parts.append("<h3>Where the picks went wrong</h3><p>Of the rollouts naming the row's object: placed it; "
                          f"lifted it ≥ {LIFTED * 100:.0f} cm and still failed (dropped); never lifted it (missed). "
-                         "Close offset: the gripper's horizontal distance from the object when first told to close "
-                         "(median, cm).</p>" + grasp_table(gr))
+                         "Close offset and height: the gripper's horizontal distance from the object and its height "
+                         "above the object's origin when first told to close (median, cm).</p>" + grasp_table(gr))
     # A plot only where it has something to show; plotly.js goes inline once, with the first one.
     figs = [ratio_figure(s, base)] if has_ratio_curve(s) else []
     if s["mean_disp_mean"].notna().any() and base is not None and (s["condition"] != base).any():

@@ -31,11 +31,12 @@ def confusion_table(c) -> str:
 def grasp_table(g) -> str:
     """One row per condition × α × named object: n, placed, dropped, missed, the median close offsets."""
     head = "".join(f"<th>{h}</th>" for h in ("condition", "named", "n", "placed", "dropped", "missed",
-                                             "close offset placed (cm)", "close offset missed (cm)"))
+                                             "close offset placed / missed (cm)", "close height placed / missed (cm)"))
     body = "".join(
         f"<tr><td>{html.escape(r.condition if math.isnan(r.alpha) else f'{r.condition} α={r.alpha:g}')}</td>"
         f"<td>{html.escape(r.named)}</td><td>{r.n}</td><td>{r.placed}</td><td>{r.dropped}</td><td>{r.missed}</td>"
-        f"<td>{_fmt(r.close_offset_placed_cm, 1)}</td><td>{_fmt(r.close_offset_missed_cm, 1)}</td></tr>"
+        f"<td>{_fmt(r.close_offset_placed_cm, 1)} / {_fmt(r.close_offset_missed_cm, 1)}</td>"
+        f"<td>{_fmt(r.close_height_placed_cm, 1)} / {_fmt(r.close_height_missed_cm, 1)}</td></tr>"
         for r in g.itertuples())
     return f"<table><tr>{head}</tr>{body}</table>"
 

@@ -78,14 +78,15 @@ def rollout_metrics(eef: np.ndarray, gripper_cmd: np.ndarray, success: bool) -> 
 class GraspMeter:
     """Where a pick goes wrong, from the simulator's pose of the named object (an evaluation-only read, never a
     policy input): `object_lift`, its highest rise above where it started (m: a failed rollout that lifted it
-    dropped it, one that did not missed the grasp), and `close_offset`, the gripper's horizontal distance from
-    it when the gripper is first told to close (m). Both null without a named object; `close_offset` also
-    when the gripper never closes."""
+    dropped it, one that did not missed the grasp); `close_offset` and `close_height`, the gripper's horizontal
+    distance from it and its height above the object's origin when the gripper is first told to close (m). All null without a named movable object (a task whose goal
+    is a fixture, a drawer say, has none); the close ones also when the gripper never closes."""
 
     def __init__(self, sim, named: str | None):
-        self.sim, self.named = sim, named
-        self.z0 = self.top = sim.object_poses()[named][0][2] if named else None
-        self.close_offset = None
+        poses = sim.object_poses()
+        self.sim, self.named = sim, named if named in poses else None
+        self.z0 = self.top = poses[named][0][2] if self.named else None
+        self.close_offset = self.close_height = None
 
     def step(self, eef: np.ndarray, gripper_cmd: float) -> None:
         if self.named is None:
@@ -94,10 +95,11 @@ class GraspMeter:
         self.top = max(self.top, float(at[2]))
         if self.close_offset is None and gripper_cmd > 0:
             self.close_offset = float(np.hypot(*(np.asarray(eef[:2]) - at[:2])))
+            self.close_height = float(eef[2] - at[2])
 
     def metrics(self) -> dict:
         return {"object_lift": None if self.named is None else float(self.top - self.z0),
-                "close_offset": self.close_offset}
+                "close_offset": self.close_offset, "close_height": self.close_height}
 
 
 def _check_args(steps, seed, on_step, stop_event):

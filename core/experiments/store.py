@@ -17,7 +17,7 @@ from core.experiments.provenance import FIELDS as PROVENANCE
 
 ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruction", "spec", "resolved", "alpha",
                "condition", "control", "draw", "steps", "success", "mean_disp", "max_height", "open_ratio",
-               "open_steps", "closed_steps", "named", "placed", "object_lift", "close_offset", "wall_s", "target_speed",
+               "open_steps", "closed_steps", "named", "placed", "object_lift", "close_offset", "close_height", "wall_s", "target_speed",
                "tracking_error", "alpha_mean", "out_of_reach", "error", "code_version", "fired", *PROVENANCE, "node"]
 
 
@@ -25,7 +25,7 @@ ROW_COLUMNS = ["rollout_id", "model", "suite", "task", "init", "seed", "instruct
 DTYPES = {"task": "Int64", "init": "Int64", "seed": "Int64", "alpha": "float64", "draw": "Int64", "steps": "Int64",
           "success": "boolean", "mean_disp": "float64", "max_height": "float64", "open_ratio": "float64",
           "open_steps": "Int64", "closed_steps": "Int64", "wall_s": "float64", "object_lift": "float64",
-          "close_offset": "float64",
+          "close_offset": "float64", "close_height": "float64",
           "target_speed": "float64", "tracking_error": "float64", "alpha_mean": "float64", "out_of_reach": "boolean",
           **{k: "string" for k in ("rollout_id", "model", "suite", "instruction", "spec", "resolved", "condition", "named", "placed",
                                    "control", "error", "code_version", "fired", *PROVENANCE, "node")}}
@@ -35,7 +35,7 @@ MEASURED = ("steps", "success", "mean_disp", "max_height", "open_ratio", "open_s
 # Which object the instruction named and which one ended in the receptacle (scene names; null: none).
 OBJECTS = ("named", "placed")
 # Where a pick went wrong (core.experiments.rollout.GraspMeter); null where no object was named.
-GRASP = ("object_lift", "close_offset")
+GRASP = ("object_lift", "close_offset", "close_height")
 # What a target: controller reports (core.steering.kinds.target); null for every other rollout.
 CONTROLLED = ("target_speed", "tracking_error", "alpha_mean", "out_of_reach")
 

@@ -259,14 +259,23 @@ def load_sweep(path: str | Path, model: str | None = None, device: str | None = 
 
 def run_sweep(path: str | Path, out: str | Path, workers: int = 1, ray_address: str | None = None,
               retry_failed: bool = False, progress: bool = True, model: str | None = None,
-              device: str | None = None) -> dict:
+              device: str | None = None, conditions: list[str] | None = None) -> dict:
     """Run the sweep's missing rollouts; returns {total, skipped, done, failed, wall_s}. workers=0 runs
-    in this process without Ray (debugging); otherwise one Ray actor per worker."""
+    in this process without Ray (debugging); otherwise one Ray actor per worker. `conditions`: only the
+    rollouts of these conditions of the file (their ids are the file's, so a later run of the whole file into
+    the same `out` runs only the rest)."""
     from tqdm import tqdm
 
     from core.experiments.workers import WORKER_THREADS, Worker, WorkersLost, run_ray
 
     jobs = load_sweep(path, model, device)  # validate before touching the store
+    if conditions is not None:
+        names = list(dict.fromkeys(j.condition for j in jobs))
+        bad = [c for c in conditions if c not in names]
+        if bad or not conditions:
+            raise SweepError(f"--conditions: {(bad or [''])[0]!r} is not a condition of {path}: expected names "
+                             f"from {', '.join(names)}")
+        jobs = [j for j in jobs if j.condition in conditions]
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
         raise ValueError(f"workers={workers!r} is invalid: expected an int >= 0")
     store = ResultStore(out)

@@ -77,8 +77,9 @@ def test_the_grasp_meter_reads_a_pick_as_the_scripted_expert_makes_it(sim):
         sim.step(action)
         meter.step(sim.eef_pos, action[6])
     m = meter.metrics()
-    assert m["close_offset"] < 0.015 and 0.1 < m["object_lift"] < 0.2
-    assert GraspMeter(sim, None).metrics() == {"object_lift": None, "close_offset": None}
+    assert m["close_offset"] < 0.015 and 0.1 < m["object_lift"] < 0.2 and 0 < m["close_height"] < 0.1
+    for fixture in (None, "wooden_cabinet_1"):  # no named object, or one that is no movable object of the scene
+        assert GraspMeter(sim, fixture).metrics() == {"object_lift": None, "close_offset": None, "close_height": None}
     sim.instruct(None)
 
 

@@ -136,3 +136,23 @@ def test_bad_sweep_file_never_touches_results(swept, tmp_path, own_sae_files):
         r = subprocess.run(_sweep(bad, out), capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and "error" in r.stderr
     assert sorted(p.stat().st_mtime_ns for p in out.rglob("*.parquet")) == before
+
+
+def test_conditions_run_a_part_of_the_file_and_the_file_the_rest(tmp_path, libero_assets):
+    """`--conditions`: only those conditions' rollouts, under the file's own ids, so the whole file run into the
+    same dir afterwards runs only the others; a name the file lacks is refused before anything runs."""
+    from core.experiments.sweep import run_sweep
+
+    file, out = tmp_path / "two.yaml", tmp_path / "out"
+    file.write_text(SWEEP.split("  - {name: random")[0])  # baseline and out_of_range: one rollout each
+    with pytest.raises(SweepError, match=r"--conditions: 'blind' is not a condition of .*two.yaml: expected names "
+                                         r"from baseline, out_of_range"):
+        run_sweep(file, out, workers=0, progress=False, conditions=["blind"])
+    assert not out.exists()
+    first = run_sweep(file, out, workers=0, progress=False, conditions=["baseline"])
+    assert (first["total"], first["done"]) == (1, 1)
+    assert ResultStore(out).rollouts()["condition"].tolist() == ["baseline"]
+    rest = run_sweep(file, out, workers=0, progress=False)
+    assert (rest["total"], rest["skipped"], rest["done"]) == (2, 1, 1)
+    ids = {j.condition: j.rollout_id for j in load_sweep(file)}
+    assert set(ResultStore(out).rollouts()["rollout_id"]) == set(ids.values())
