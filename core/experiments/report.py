@@ -179,8 +179,7 @@ def grasp_outcomes(df):
     placed it (success), how many lifted it ≥ 3 cm and still failed (`dropped`: the grasp held, the carry or
     the release did not), and how many never lifted it (`missed`: the grasp failed); with the median
     `close_offset` and `close_height` (cm, gripper to object when first told to close) of the successes and
-    of the misses.
-    Empty when the results predate these columns or named no object."""
+    of the misses. Empty when the results predate these columns or named no object."""
     import pandas as pd
 
     ok = df[df["error"].isna()] if "object_lift" in df else df.iloc[:0]
@@ -194,9 +193,9 @@ def grasp_outcomes(df):
             rows.append(dict(suite=suite, task=int(task), condition=cond,
                              alpha=math.nan if alpha == -math.inf else alpha, named=named, n=len(ga),
                              placed=int(won.sum()), dropped=int((~won & lifted).sum()), missed=int(missed.sum()),
-                             **{f"{m}_{k}_cm": float(ga.loc[rows_k, m].median() * 100) if m in ga else math.nan
-                                for m in ("close_offset", "close_height") for k, rows_k in (("placed", won),
-                                                                                           ("missed", missed))}))
+                             **{f"{m}_{k}_cm": float(ga.loc[sel, m].median() * 100) if m in ga else math.nan
+                                for m in ("close_offset", "close_height")
+                                for k, sel in (("placed", won), ("missed", missed))}))
     return pd.DataFrame(rows)
 
 

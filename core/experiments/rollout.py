@@ -79,8 +79,9 @@ class GraspMeter:
     """Where a pick goes wrong, from the simulator's pose of the named object (an evaluation-only read, never a
     policy input): `object_lift`, its highest rise above where it started (m: a failed rollout that lifted it
     dropped it, one that did not missed the grasp); `close_offset` and `close_height`, the gripper's horizontal
-    distance from it and its height above the object's origin when the gripper is first told to close (m). All null without a named movable object (a task whose goal
-    is a fixture, a drawer say, has none); the close ones also when the gripper never closes."""
+    distance from it and its height above the object's origin when the gripper is first told to close (m).
+    All null without a named movable object (a task whose goal is a fixture, a drawer say, has none); the
+    close ones also when the gripper never closes."""
 
     def __init__(self, sim, named: str | None):
         poses = sim.object_poses()
