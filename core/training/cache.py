@@ -64,7 +64,8 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
 def pad_cache(cache: dict) -> dict:
     """The cached prefixes as three padded tensors: keys/values [layer, frame, token, head, dim] (fp16) and
     masks [frame, token]. One index then gathers a batch instead of a copy per row. Empties the lists as it
-    copies: the full recipe's padded cache is 6.3 GB, and a second copy beside the training does not fit."""
+    copies, and hands what it freed back to the system as it goes: a 72-episode wrist-camera dataset's padded
+    cache is 6 GB, and a second copy does not fit beside another caching process."""
     keys, values, masks = cache["keys"], cache["values"], cache["masks"]
     n, T = len(masks), max(m.shape[0] for m in masks)
     L, _, H, D = keys[0].shape
@@ -74,7 +75,25 @@ def pad_cache(cache: dict) -> dict:
         t = m.shape[0]
         out["keys"][:, i, :t], out["values"][:, i, :t], out["masks"][i, :t] = keys[i], values[i], m
         keys[i] = values[i] = None
+        if i % 256 == 255:
+            release_freed_memory()
+    release_freed_memory()
     return out
+
+
+def release_freed_memory() -> None:
+    """Give freed heap memory back to the system (glibc's malloc_trim). Each frame's K/V is a tensor of about
+    a megabyte, below glibc's mmap threshold once the forward pass's larger temporaries have raised it, so the
+    frames pad_cache frees would stay resident beside the padded copy (measured: a caching process at 14 GB
+    for a 6 GB cache, killed for memory). A no-op without glibc."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        ctypes.CDLL(name).malloc_trim(0)
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 def _collate(cache, rows):
