@@ -58,6 +58,8 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
             masks.append(pad[j])
         if progress:
             progress(min(start + batch, len(frames)), len(frames))
+        if start // batch % 64 == 63:  # the forward passes' freed temporaries, between the frames kept
+            release_freed_memory()
     return {"keys": keys, "values": vals, "masks": masks}
 
 
