@@ -158,17 +158,23 @@ def object_confusion(df):
     # Every named object is also a placed column, so its own cell is there (0/n) when it was never placed.
     objects = sorted((set(ok["placed"]) | set(ok["named"])) - {"nothing", "none"})
     rows = []
+    for cell, ga in _named_cells(ok):
+        n = len(ga)
+        counts = ga["placed"].value_counts()
+        for placed in ["nothing", *objects]:
+            k = int(counts.get(placed, 0))
+            lo, hi = wilson(k, n)
+            rows.append(dict(**cell, placed=placed, k=k, n=n, rate=k / n, lo=lo, hi=hi))
+    return pd.DataFrame(rows)
+
+
+def _named_cells(ok):
+    """(suite, task, condition, α, named) cells of the rows `ok`, each as its key fields and its rows; α NaN
+    where the condition has none."""
     for (suite, task, cond, named), g in ok.groupby(["suite", "task", "condition", "named"], sort=False):
         for alpha, ga in g.groupby(g["alpha"].fillna(-math.inf), sort=True):
-            n = len(ga)
-            counts = ga["placed"].value_counts()
-            for placed in ["nothing", *objects]:
-                k = int(counts.get(placed, 0))
-                lo, hi = wilson(k, n)
-                rows.append(dict(suite=suite, task=int(task), condition=cond,
-                                 alpha=math.nan if alpha == -math.inf else alpha, named=named, placed=placed,
-                                 k=k, n=n, rate=k / n, lo=lo, hi=hi))
-    return pd.DataFrame(rows)
+            yield dict(suite=suite, task=int(task), condition=cond, alpha=math.nan if alpha == -math.inf else alpha,
+                       named=named), ga
 
 
 LIFTED = 0.03  # m: the named object rose this far, so the gripper held it (as core.analysis.probes' `grasped`)
@@ -185,17 +191,15 @@ def grasp_outcomes(df):
     ok = df[df["error"].isna()] if "object_lift" in df else df.iloc[:0]
     ok = ok[ok["object_lift"].notna()]
     rows = []
-    for (suite, task, cond, named), g in ok.groupby(["suite", "task", "condition", "named"], sort=False):
-        for alpha, ga in g.groupby(g["alpha"].fillna(-math.inf), sort=True):
-            won = ga["success"].astype(bool)
-            lifted = ga["object_lift"] >= LIFTED
-            missed = ~won & ~lifted
-            rows.append(dict(suite=suite, task=int(task), condition=cond,
-                             alpha=math.nan if alpha == -math.inf else alpha, named=named, n=len(ga),
-                             placed=int(won.sum()), dropped=int((~won & lifted).sum()), missed=int(missed.sum()),
-                             **{f"{m}_{k}_cm": float(ga.loc[sel, m].median() * 100) if m in ga else math.nan
-                                for m in ("close_offset", "close_height")
-                                for k, sel in (("placed", won), ("missed", missed))}))
+    for cell, ga in _named_cells(ok):
+        won = ga["success"].astype(bool)
+        lifted = ga["object_lift"] >= LIFTED
+        missed = ~won & ~lifted
+        rows.append(dict(**cell, n=len(ga), placed=int(won.sum()), dropped=int((~won & lifted).sum()),
+                         missed=int(missed.sum()),
+                         **{f"{m}_{k}_cm": float(ga.loc[sel, m].median() * 100) if m in ga else math.nan
+                            for m in ("close_offset", "close_height")
+                            for k, sel in (("placed", won), ("missed", missed))}))
     return pd.DataFrame(rows)
 
 

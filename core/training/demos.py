@@ -52,11 +52,10 @@ def features(image_size: int, state_dim: int, n_points: int, cameras=("image",))
         "action": {"dtype": "float32", "shape": (7,), "names": None},
         # No "image" in this name: LeRobot validates any feature whose key contains "image" as a picture.
         "observation.camera_fresh": {"dtype": "bool", "shape": (1,), "names": None},
-        # Not an input: where the agent view shows each point class (record()'s `classes`), x, y in [0, 1].
-        "label.points": {"dtype": "float32", "shape": (2 * n_points,), "names": None},
-        # The same points as the wrist camera shows them (outside [0, 1]: out of its view).
-        **({"label.wrist_points": {"dtype": "float32", "shape": (2 * n_points,), "names": None}}
-           if "image2" in cameras else {}),
+        # Not inputs: where each recorded camera (LABELS) shows each point class (record()'s `classes`), x, y in
+        # [0, 1] (outside: out of its view).
+        **{key: {"dtype": "float32", "shape": (2 * n_points,), "names": None}
+           for key, cam in LABELS.items() if cam in cameras},
     }
 
 

@@ -143,13 +143,16 @@ def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray, np.nd
     for ds in datasets:
         fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
         eps = np.asarray(ds.hf_dataset["episode_index"])
-        for key, cam in LABELS.items():
-            if key not in ds.features or f"observation.images.{cam}" not in ds.features:
-                continue
-            pts = np.asarray(ds.hf_dataset[key], dtype=np.float32)
-            for i in np.flatnonzero(fresh):
-                images.append(ds[int(i)][f"observation.images.{cam}"])
-            points.append(pts[fresh].reshape(int(fresh.sum()), -1, 2))
+        labelled = {key: cam for key, cam in LABELS.items()
+                    if key in ds.features and f"observation.images.{cam}" in ds.features}
+        shown = {cam: [] for cam in labelled.values()}
+        for i in np.flatnonzero(fresh):  # each frame read once, every camera's image taken from it
+            item = ds[int(i)]
+            for cam, out in shown.items():
+                out.append(item[f"observation.images.{cam}"])
+        for key, cam in labelled.items():
+            images += shown[cam]
+            points.append(np.asarray(ds.hf_dataset[key], dtype=np.float32)[fresh].reshape(int(fresh.sum()), -1, 2))
             episode.append(eps[fresh] + offset)
             camera.append(np.full(int(fresh.sum()), cam))
         offset += int(eps.max()) + 1
