@@ -6,6 +6,7 @@ cache stays valid while the expert trains.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -66,16 +67,19 @@ def cache_prefixes(policy, pre, ds, frames: list[int], batch: int = 16, progress
 def pad_cache(cache: dict) -> dict:
     """The cached prefixes as three padded tensors: keys/values [layer, frame, token, head, dim] (fp16) and
     masks [frame, token]. One index then gathers a batch instead of a copy per row. Empties the lists as it
-    copies, and hands what it freed back to the system as it goes: a 72-episode wrist-camera dataset's padded
-    cache is 6 GB, and a second copy does not fit beside another caching process."""
+    copies and hands what it freed back to the system as it goes, into tensors left unwritten (so not yet
+    resident) until each frame is copied: the process holds about one copy of the cache at any time, not two
+    (a 72-episode wrist-camera dataset's padded cache is 6 GB, and a second copy does not fit beside another
+    caching process)."""
     keys, values, masks = cache["keys"], cache["values"], cache["masks"]
     n, T = len(masks), max(m.shape[0] for m in masks)
     L, _, H, D = keys[0].shape
-    out = {"keys": torch.zeros(L, n, T, H, D, dtype=torch.float16), "masks": torch.zeros(n, T, dtype=torch.bool)}
-    out["values"] = torch.zeros_like(out["keys"])
+    out = {"keys": torch.empty(L, n, T, H, D, dtype=torch.float16), "masks": torch.zeros(n, T, dtype=torch.bool)}
+    out["values"] = torch.empty_like(out["keys"])
     for i, m in enumerate(masks):
         t = m.shape[0]
         out["keys"][:, i, :t], out["values"][:, i, :t], out["masks"][i, :t] = keys[i], values[i], m
+        out["keys"][:, i, t:] = out["values"][:, i, t:] = 0  # pads are masked out, but NaN garbage times 0 is NaN
         keys[i] = values[i] = None
         if i % 256 == 255:
             release_freed_memory()
@@ -88,14 +92,17 @@ def release_freed_memory() -> None:
     a megabyte, below glibc's mmap threshold once the forward pass's larger temporaries have raised it, so the
     frames pad_cache frees would stay resident beside the padded copy (measured: a caching process at 14 GB
     for a 6 GB cache, killed for memory). A no-op without glibc."""
-    import ctypes
-    import ctypes.util
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
 
-    name = ctypes.util.find_library("c")
-    try:
-        ctypes.CDLL(name).malloc_trim(0)
-    except (OSError, AttributeError, TypeError):
-        pass
+
+@functools.cache
+def _malloc_trim():
+    """glibc's malloc_trim from the process's own symbols, looked up once (None without glibc)."""
+    import ctypes
+
+    return getattr(ctypes.CDLL(None), "malloc_trim", None)
 
 
 def _collate(cache, rows):
@@ -176,6 +183,11 @@ def prefix_phase(policy, pre, dss, a_stats: dict, frame_stride: int, work: Path,
             # a second copy of the cache that pushed a 24 GB machine out of memory beside a test run.
             torch.save(part, tmp)
             tmp.replace(path)  # whole or absent: an interrupted save is never read back
+            # Read back memory-mapped like a cached part, so the next dataset's caching does not sit beside
+            # this one's GBs in anonymous memory (the page cache can drop them; measured: a process at 14 GB).
+            del part
+            release_freed_memory()
+            part = torch.load(path, mmap=True, weights_only=True)
         if len(part["masks"]) != len(frames):
             raise ValueError(f"{path} holds {len(part['masks'])} frames, expected {len(frames)}: delete it to recache")
         parts.append({k: part[k] for k in ("keys", "values", "masks")})

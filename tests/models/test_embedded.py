@@ -223,6 +223,8 @@ def test_a_batch_gathers_rows_across_cache_parts():
     whole = pad_cache({k: list(v) for k, v in frames.items()})
     parts = [pad_cache({k: v[:2] for k, v in frames.items()}), pad_cache({k: v[2:] for k, v in frames.items()})]
     assert parts[0]["masks"].shape[1] == 5 and parts[1]["masks"].shape[1] == 7 and cache_rows(parts) == 5
+    # A frame shorter than the longest is zero past its end (its pads are masked, yet NaN times 0 is NaN).
+    assert not whole["keys"][:, 1, 3:].any() and not whole["values"][:, 1, 3:].any()
     rows = [4, 0, 2, 2, 1]
     kv_whole, mask_whole = _collate(whole, rows)
     kv_parts, mask_parts = _collate(parts, rows)
