@@ -187,12 +187,15 @@ def dataset_observations(roots: list, every: int = 4) -> list[dict]:
     `every`-th frame whose camera image was fresh."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from core.training.demos import column
+
     out = []
     for root in roots:
         ds = LeRobotDataset("vlalens/demos", root=root)
-        fresh = ds.hf_dataset["observation.camera_fresh"] if "observation.camera_fresh" in ds.features else None
+        fresh = (column(ds, "observation.camera_fresh").reshape(-1).astype(bool)
+                 if "observation.camera_fresh" in ds.features else None)
         for i in range(0, len(ds), every):
-            if fresh is not None and not bool(torch.as_tensor(fresh[i]).reshape(-1)[0]):
+            if fresh is not None and not fresh[i]:
                 continue
             item = ds[i]
             state = item["observation.state"]

@@ -11,15 +11,16 @@ import hashlib
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
+
+from core.training.demos import column
 
 
 def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:
     """For every frame: the next `chunk` actions of its episode, padded with the last one, and a mask
     of the real ones (LeRobot's action_is_pad)."""
-    actions = torch.stack([torch.as_tensor(a) for a in ds.hf_dataset["action"]]).float()
-    episode = torch.as_tensor(np.asarray(ds.hf_dataset["episode_index"]))
+    actions = torch.as_tensor(column(ds, "action")).float()
+    episode = torch.as_tensor(column(ds, "episode_index"))
     n = len(actions)
     raw = torch.arange(n)[:, None] + torch.arange(chunk)[None, :]
     idx = raw.clamp_max(n - 1)
@@ -144,7 +145,7 @@ def pad_actions(actions: torch.Tensor, dim: int) -> torch.Tensor:
 def training_frames(ds, frame_stride: int) -> list[int]:
     """Frames whose image was rendered then (as at inference, where a chunk starts on a fresh render), and
     every `frame_stride`-th frame in between with the last image."""
-    fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
+    fresh = column(ds, "observation.camera_fresh").reshape(-1).astype(bool)
     return [i for i in range(len(ds)) if fresh[i] or i % frame_stride == 0]
 
 
@@ -203,7 +204,7 @@ def frame_states(dss, s_stats: dict, frame_stride: int, dim: int) -> torch.Tenso
     MEAN_STD normaliser does (its eps 1e-8) and zero-padded to `dim` (max_state_dim), in prefix_phase's order."""
     out = []
     for ds in dss:
-        x = torch.stack([torch.as_tensor(v) for v in ds.hf_dataset["observation.state"]]).float()
+        x = torch.as_tensor(column(ds, "observation.state")).float()
         x = (x - s_stats["mean"]) / (s_stats["std"] + 1e-8)
         out.append(pad_actions(x, dim)[training_frames(ds, frame_stride)])
     return torch.cat(out)

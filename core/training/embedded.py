@@ -24,13 +24,14 @@ from core.models.embedded.build import ACTION_DIM
 from core.models.smolvla.denoise import sdpa_attention
 from core.training import train_only
 from core.training.cache import _collate, cache_rows, frame_states, prefix_phase, with_state_token
+from core.training.demos import column
 
 
 def dataset_stats(datasets) -> dict:
     """Mean/std (and min/max) of state and action over all datasets, as LeRobot stores them."""
     out = {}
     for key in ("observation.state", "action"):
-        x = torch.stack([torch.as_tensor(v) for ds in datasets for v in ds.hf_dataset[key]]).float()
+        x = torch.as_tensor(np.concatenate([column(ds, key) for ds in datasets])).float()
         out[key] = {"mean": x.mean(0), "std": x.std(0).clamp_min(1e-3), "min": x.min(0).values,
                     "max": x.max(0).values}
     return out
@@ -141,8 +142,8 @@ def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray, np.nd
 
     images, points, episode, camera, offset = [], [], [], [], 0
     for ds in datasets:
-        fresh = np.asarray(ds.hf_dataset["observation.camera_fresh"]).reshape(-1).astype(bool)
-        eps = np.asarray(ds.hf_dataset["episode_index"])
+        fresh = column(ds, "observation.camera_fresh").reshape(-1).astype(bool)
+        eps = column(ds, "episode_index")
         labelled = {key: cam for key, cam in LABELS.items()
                     if key in ds.features and f"observation.images.{cam}" in ds.features}
         shown = {cam: [] for cam in labelled.values()}
@@ -152,7 +153,7 @@ def vision_frames(datasets) -> tuple[torch.Tensor, np.ndarray, np.ndarray, np.nd
                 out.append(item[f"observation.images.{cam}"])
         for key, cam in labelled.items():
             images += shown[cam]
-            points.append(np.asarray(ds.hf_dataset[key], dtype=np.float32)[fresh].reshape(int(fresh.sum()), -1, 2))
+            points.append(column(ds, key).astype(np.float32)[fresh].reshape(int(fresh.sum()), -1, 2))
             episode.append(eps[fresh] + offset)
             camera.append(np.full(int(fresh.sum()), cam))
         offset += int(eps.max()) + 1
@@ -310,6 +311,8 @@ def train_embedded(work: Path, out_dir: Path, suite: str, task: int, episodes: i
                 bar.set_postfix(loss=f"{out['loss']:.3f}", bce=f"{out['bce']:.3f}")
 
         vision_report = vision_phase(policy, dss, work, vision, log=log_vision)
+        if vision_report.get("resumed"):
+            bar.set_description(f"vision tower: resumed from {work}")
         bar.close()
     t_vision = time.time() - t0 - t_record
     init_report = None
