@@ -8,16 +8,16 @@
 # Every phase is resumable: a finished recording, the vision tower of the same recipe and datasets, and every
 # cached dataset are kept in WORK and reused. Writes the checkpoint to OUT (default: a fresh dir in the
 # cache; pass assets/embedded to replace the shipped one) and the phase times to WORK/phases.txt.
-# Usage: [CAMERAS="image image2"] [FRAME_STRIDE=3] scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
-#   CAMERAS  the cameras recorded and read by the policy (default: the agent view; "image image2" adds the
-#            wrist, in a WORK of its own); its cache is 45/29 the size per frame, so FRAME_STRIDE=6 keeps it
-#            near the agent view's at 3 (6.2 GB for two datasets measured, so ~16 GB for four; training needs
-#            the whole cache in the page cache). On two datasets it placed fewer objects than the agent view
-#            alone (docs/results/objects.md), so it is not the default
+# Usage: [CAMERAS=image] [FRAME_STRIDE=3] scripts/train_embedded.sh [OUT] [WORK] [EXPERT_STEPS]
+#   CAMERAS  the cameras recorded and read by the policy (default: the agent view and the wrist, "image
+#            image2"; "image" for the agent view alone, in a WORK of its own). The wrist build placed 21 of
+#            30 named objects against 16 of 30 for the agent view alone (docs/results/objects.md). A wrist
+#            frame's cache is 45/29 the agent view's, so its FRAME_STRIDE defaults to 6 (3 for the agent view
+#            alone): ~16 GB for four datasets, and training needs the whole cache in the page cache
 set -euo pipefail
 cd "$(dirname "$0")/.."
-CAMERAS=${CAMERAS:-image}
-FRAME_STRIDE=${FRAME_STRIDE:-3}
+CAMERAS=${CAMERAS:-image image2}
+FRAME_STRIDE=${FRAME_STRIDE:-$([ "$CAMERAS" = image ] && echo 3 || echo 6)}
 OUT=${1:-$HOME/.cache/vlalens/retrained}
 W=${2:-$HOME/.cache/vlalens/train-seeing$([ "$CAMERAS" = image ] || echo "-${CAMERAS// /-}")}
 STEPS=${3:-3000}
