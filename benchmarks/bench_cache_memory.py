@@ -9,12 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from watch_memory import kb  # beside this file: run as a script, its folder is on sys.path
+
 
 def anon_gb() -> float:
-    for line in open("/proc/self/smaps_rollup"):
-        if line.startswith("Anonymous:"):
-            return int(line.split()[1]) / 2**20
-    raise RuntimeError("no Anonymous line in /proc/self/smaps_rollup (Linux only)")
+    return kb(Path("/proc/self/smaps_rollup"), "Anonymous:") / 2**20
 
 
 def one(dataset: Path, frames: int, stride: int, trim: bool) -> None:

@@ -1,4 +1,4 @@
-"""Claim: reading one field of every frame with core.training.demos.column costs a small fraction of iterating
+"""Claim: reading one field of every frame with core.dataset_columns.column costs a small fraction of iterating
 the dataset's own column, which decodes every frame's camera images too. Times both on the first N frames of
 a recorded dataset (vlalens record-demos), in one run, and prints the ratio and what a whole pass over the
 dataset costs each way.
@@ -15,7 +15,7 @@ import numpy as np
 def main() -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from core.training.demos import column
+    from core.dataset_columns import column
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--dataset", type=Path, required=True)

@@ -187,7 +187,7 @@ def dataset_observations(roots: list, every: int = 4) -> list[dict]:
     `every`-th frame whose camera image was fresh."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from core.training.demos import column
+    from core.dataset_columns import column
 
     out = []
     for root in roots:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from core.training.demos import column
+from core.dataset_columns import column
 
 
 def chunk_targets(ds, chunk: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -28,12 +28,6 @@ FPS = 20  # LIBERO's control rate
 LABELS = {"label.points": "image", "label.wrist_points": "image2"}
 
 
-def column(ds, key: str) -> np.ndarray:
-    """One field of every frame of a LeRobot dataset, read without the rest of each row: iterating the
-    dataset's own column decodes every frame's camera images too (minutes for a recipe's four datasets)."""
-    return np.asarray(ds.hf_dataset.select_columns([key])[key])
-
-
 @dataclass(frozen=True)
 class Manner:
     speed_word: str = ""

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.dataset_columns import column
 from core.hashes import sha256_file
 from core.models.embedded.build import ACTION_DIM
 from core.models.smolvla.denoise import sdpa_attention
 from core.training import train_only
 from core.training.cache import _collate, cache_rows, frame_states, prefix_phase, with_state_token
-from core.training.demos import column
 
 
 def dataset_stats(datasets) -> dict:
